@@ -1,0 +1,139 @@
+"""The control-step stepper: velocity action -> PID (once per control step) -> physics substeps.
+
+``Simulator`` holds only configuration; the state lives in a :class:`SimState` the caller owns, so the same
+simulator steps the real state and any copy of it (the clean counterfactual).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from asgard.errors import ConfigError, check_array, check_known_keys, check_positive
+from asgard.sim.control import PIDGains, velocity_pid, velocity_target
+from asgard.sim.dynamics import motor_wrench, substep
+from asgard.sim.params import QuadrotorParams
+from asgard.sim.state import SimState
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator configuration."""
+
+    ctrl_hz: int = 30
+    """Control rate: PID calls and policy actions per second, Hz."""
+    physics_hz: int = 240
+    """Physics rate, Hz; must be a whole multiple of ``ctrl_hz``."""
+    damping: bool = True
+    """Apply PyBullet's default multibody damping (the reference's RL envs carry it)."""
+    ground: bool = True
+    """Keep drones above a ground plane at z = 0 and report contact."""
+    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    """The airframe."""
+    gains: PIDGains = field(default_factory=PIDGains)
+    """The velocity PID."""
+
+    def __post_init__(self) -> None:
+        for name in ("ctrl_hz", "physics_hz"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ConfigError(f"SimConfig.{name}={value!r} must be a positive integer, Hz")
+            check_positive(f"SimConfig.{name}", value)
+        if self.physics_hz % self.ctrl_hz != 0:
+            raise ConfigError(
+                f"SimConfig.physics_hz={self.physics_hz} is not a multiple of ctrl_hz={self.ctrl_hz}; "
+                f"allowed physics rates are k * {self.ctrl_hz} Hz for an integer k >= 1"
+            )
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> SimConfig:
+        """Build from a mapping (``params``/``gains`` may be mappings too); unknown keys raise ConfigError."""
+        check_known_keys(cls, values)
+        values = dict(values)
+        if isinstance(values.get("params"), Mapping):
+            values["params"] = QuadrotorParams.from_dict(values["params"])
+        if isinstance(values.get("gains"), Mapping):
+            check_known_keys(PIDGains, values["gains"])
+            values["gains"] = PIDGains(**values["gains"])
+        return cls(**values)
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return self.physics_hz // self.ctrl_hz
+
+    @property
+    def ctrl_dt(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.ctrl_hz
+
+    @property
+    def physics_dt(self) -> float:
+        """Physics period, s."""
+        return 1.0 / self.physics_hz
+
+
+class Simulator:
+    """Steps batched :class:`SimState` objects by one control step."""
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config or SimConfig()
+
+    def hover_state(self, pos: np.ndarray, **kwargs: Any) -> SimState:
+        """A state at ``pos`` (N, 3) with the motors at hover RPM (other fields as :meth:`SimState.create`)."""
+        return SimState.create(pos, rpm=self.config.params.hover_rpm, **kwargs)
+
+    def step(
+        self,
+        state: SimState,
+        action: np.ndarray,
+        *,
+        on_nonfinite: Literal["raise", "flag"] = "raise",
+    ) -> np.ndarray:
+        """Advance ``state`` in place by one control step under velocity ``action`` (N, 4).
+
+        Args:
+            state: the drones to step (modified in place).
+            action: [pitch, roll, thrust, gain] per drone; not clipped.
+            on_nonfinite: ``"raise"`` rejects a NaN/inf action with :class:`ConfigError`; ``"flag"`` leaves
+                those drones' state untouched and reports them, as does a state that turns non-finite
+                (a blow-up), so one faulty drone never affects the others.
+
+        Returns:
+            (N,) bool fault mask: drones whose action or resulting state was not finite.
+        """
+        if on_nonfinite not in ("raise", "flag"):
+            raise ConfigError(f"on_nonfinite={on_nonfinite!r}; allowed: 'raise', 'flag'")
+        action = check_array("action", action, (state.n, 4), finite=on_nonfinite == "raise")
+        bad_action = ~np.all(np.isfinite(action), axis=1)
+        cfg = self.config
+        before = state.copy() if on_nonfinite == "flag" else None
+        if np.any(bad_action):
+            action = np.where(bad_action[:, None], 0.0, action)
+        with np.errstate(all="ignore"):
+            target = velocity_target(action, cfg.params)
+            rpm = velocity_pid(state, target, cfg.params, cfg.gains, cfg.ctrl_dt)
+            state.rpm[:] = rpm
+            wrench = motor_wrench(rpm, cfg.params)
+            state.contact[:] = False
+            for _ in range(cfg.substeps):
+                substep(state, wrench, cfg.params, cfg.physics_dt, damping=cfg.damping, ground=cfg.ground)
+        fault = bad_action | ~state.finite()
+        if np.any(fault):
+            if before is None:
+                raise FloatingPointError(f"simulation became non-finite for drones {np.flatnonzero(fault)[:8]}")
+            state.reset(fault, before)
+        return fault
+
+    def step_rpm(self, state: SimState, rpm: np.ndarray) -> None:
+        """Advance ``state`` by one control step with the motors held at ``rpm`` (N, 4) (no PID)."""
+        rpm = check_array("rpm", rpm, (state.n, 4))
+        cfg = self.config
+        state.rpm[:] = rpm
+        wrench = motor_wrench(rpm, cfg.params)
+        state.contact[:] = False
+        for _ in range(cfg.substeps):
+            substep(state, wrench, cfg.params, cfg.physics_dt, damping=cfg.damping, ground=cfg.ground)
