@@ -14,12 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from asgard.sim.params import QuadrotorParams
-from asgard.sim.rotations import cross, integrate_quat, quat_to_rot
 from asgard.sim.state import SimState
 
-DAMPING_LINEAR = 0.04
+# PyBullet's defaults are the single-precision literal 0.04f (0.03999999910593033 as a double): measured with
+# the PyBullet parity test, one step of a body moving at 1 m/s loses exactly dt * 0.04f * (1 + 1) m/s. Using the
+# double 0.04 instead left a 2e-8 relative error per step (about 5e-8 m after 2 s), harmless but not exact.
+DAMPING_LINEAR = float(np.float32(0.04))
 """PyBullet's default multibody linear damping coefficient (both the constant and the |v| term), 1/s."""
-DAMPING_ANGULAR = 0.04
+DAMPING_ANGULAR = float(np.float32(0.04))
 """PyBullet's default multibody angular damping coefficient (both terms), 1/s."""
 
 
@@ -60,24 +62,192 @@ def substep(
     ground: bool = True,
 ) -> None:
     """Advance ``state`` in place by one physics step of ``dt`` seconds under a constant motor wrench."""
-    R = quat_to_rot(state.quat)
-    acc = R[:, :, 2] * (wrench.thrust / params.mass)[:, None]  # (N, 3), m/s^2
-    acc[:, 2] -= params.gravity
-    inertia = params.inertia
-    w = state.ang_vel  # (N, 3) body frame
-    ang_acc = (wrench.torque - cross(w, w * inertia)) / inertia  # Euler's equations, rad/s^2
-    if damping:
-        v = state.vel
-        acc -= (DAMPING_LINEAR + DAMPING_LINEAR * np.sqrt(np.sum(v * v, axis=1)))[:, None] * v
-        ang_acc -= (DAMPING_ANGULAR + DAMPING_ANGULAR * np.sqrt(np.sum(w * w, axis=1)))[:, None] * w
-    state.vel += dt * acc
-    state.ang_vel += dt * ang_acc
-    state.pos += dt * state.vel
-    state.quat[:] = integrate_quat(state.quat, state.ang_vel, dt)
-    if ground:
-        floor = 0.5 * params.collision_height
-        below = state.pos[:, 2] < floor
-        if np.any(below):
-            state.pos[below, 2] = floor
-            state.vel[below, 2] = np.maximum(state.vel[below, 2], 0.0)
-            state.contact |= below
+    integrate(state, wrench, params, dt, 1, damping=damping, ground=ground)
+
+
+def integrate(
+    state: SimState,
+    wrench: MotorWrench,
+    params: QuadrotorParams,
+    dt: float,
+    steps: int,
+    *,
+    damping: bool = True,
+    ground: bool = True,
+) -> None:
+    """Advance ``state`` in place by ``steps`` physics steps of ``dt`` seconds under a constant motor wrench.
+
+    Bit for bit the same as calling :func:`substep` ``steps`` times, but the state is converted to the
+    component-first working layout only once.
+    """
+    _Integrator(state, wrench, params, dt, damping=damping, ground=ground).run(steps)
+
+
+class _Integrator:
+    """Working copy of a state in a component-first layout, advanced by preallocated in-place operations.
+
+    Speed notes (none changes a result bit; tests/test_pybullet_parity.py checks PyBullet parity, and the
+    operation order below is that of the plain formulas in the comments):
+
+    * components are contiguous rows of (3, N) arrays, so every operation is one ufunc call on contiguous
+      memory with ``out=`` buffers (no temporaries); only body z (the third column of R) is computed;
+    * vectors whose cross products are needed are stored as 5 rows (x, y, z, x, y), so the cyclic shifts
+      (y, z, x) and (z, x, y) are the views [1:4] and [2:5];
+    * sums over components are written out left to right, which is the order numpy's ``sum(axis=1)`` of
+      the former code used (checked bitwise);
+    * multiplying by 2 is exact, so 2 (x z + w y) is computed as (2x) z + (2y) w.
+    Everything stays elementwise: a drone's result never depends on the batch it is in.
+    """
+
+    def __init__(
+        self,
+        state: SimState,
+        wrench: MotorWrench,
+        params: QuadrotorParams,
+        dt: float,
+        *,
+        damping: bool,
+        ground: bool,
+    ) -> None:
+        n = state.n
+        self.state = state
+        self.params = params
+        self.dt = float(dt)
+        self.damping = damping
+        self.ground = ground
+        self.pos = state.pos.T.copy()  # (3, N)
+        self.vel = state.vel.T.copy()  # (3, N)
+        self.w5 = np.empty((5, n))  # body rates, rows (x, y, z, x, y)
+        self.w5[:3] = state.ang_vel.T
+        self.w5[3:] = self.w5[:2]
+        self.qv5 = np.empty((5, n))  # quaternion vector part, rows (x, y, z, x, y)
+        self.qv5[:3] = state.quat[:, :3].T
+        self.qv5[3:] = self.qv5[:2]
+        self.qw = state.quat[:, 3].copy()  # (N,) scalar part
+        self.thrust_per_mass = wrench.thrust / params.mass  # (N,)
+        self.torque = wrench.torque.T.copy()  # (3, N)
+        inertia = params.inertia
+        self.inertia3 = inertia[:, None].copy()  # (3, 1)
+        self.inertia5 = inertia[[0, 1, 2, 0, 1], None].copy()  # (5, 1)
+        # scratch buffers
+        self.acc = np.empty((3, n))
+        self.ang_acc = np.empty((3, n))
+        self.iw5 = np.empty((5, n))
+        self.bv5 = np.empty((5, n))
+        self.t3 = np.empty((3, n))
+        self.nv = np.empty((3, n))
+        self.nw = np.empty(n)
+        self.s = np.empty(n)
+        self.s2 = np.empty(n)
+        self.x2 = np.empty(n)
+        self.y2 = np.empty(n)
+
+    def run(self, steps: int) -> None:
+        """Do ``steps`` substeps, then write the result back into the state (in place)."""
+        for _ in range(steps):
+            self._step()
+        st = self.state
+        st.pos[:] = self.pos.T
+        st.vel[:] = self.vel.T
+        st.ang_vel[:] = self.w5[:3].T
+        st.quat[:, :3] = self.qv5[:3].T
+        st.quat[:, 3] = self.qw
+
+    def _step(self) -> None:
+        mul, add, sub, sqrt = np.multiply, np.add, np.subtract, np.sqrt
+        dt = self.dt
+        prm = self.params
+        acc, ang_acc, t3, s, s2 = self.acc, self.ang_acc, self.t3, self.s, self.s2
+        pos, vel, w5, qv5, qw = self.pos, self.vel, self.w5, self.qv5, self.qw
+        w3 = w5[:3]
+        qx, qy, qz = qv5[0], qv5[1], qv5[2]
+        x2, y2 = self.x2, self.y2
+        # linear acceleration: R e_z thrust / m - g e_z, with R e_z = (2(xz + wy), 2(yz - wx), 1 - 2(xx + yy))
+        add(qx, qx, out=x2)
+        add(qy, qy, out=y2)
+        mul(x2, qz, out=acc[0])
+        mul(y2, qw, out=s)
+        acc[0] += s
+        mul(y2, qz, out=acc[1])
+        mul(x2, qw, out=s)
+        acc[1] -= s
+        mul(x2, qx, out=acc[2])
+        mul(y2, qy, out=s)
+        acc[2] += s
+        sub(1.0, acc[2], out=acc[2])
+        acc *= self.thrust_per_mass
+        acc[2] -= prm.gravity
+        # Euler's equations: (tau - w x (J w)) / J, body frame
+        iw5 = self.iw5
+        mul(w5, self.inertia5, out=iw5)
+        mul(w5[1:4], iw5[2:5], out=t3)
+        mul(w5[2:5], iw5[1:4], out=ang_acc)
+        sub(t3, ang_acc, out=t3)  # w x (J w)
+        sub(self.torque, t3, out=ang_acc)
+        ang_acc /= self.inertia3
+        if self.damping:
+            # a -= (k + k |v|) v, the same for the body rates
+            for vec, out, k in ((vel, acc, DAMPING_LINEAR), (w3, ang_acc, DAMPING_ANGULAR)):
+                mul(vec, vec, out=t3)
+                add(t3[0], t3[1], out=s)
+                s += t3[2]
+                sqrt(s, out=s)
+                s *= k
+                s += k
+                mul(vec, s, out=t3)
+                out -= t3
+        # semi-implicit Euler: velocities first, then the position from the new velocity
+        acc *= dt
+        vel += acc
+        ang_acc *= dt
+        w3 += ang_acc
+        w5[3:] = w5[:2]
+        mul(vel, dt, out=t3)
+        pos += t3
+        # orientation: q <- q * exp(w dt / 2) with the new body rate (rotations.integrate_quat, inlined)
+        mul(w3, w3, out=t3)
+        add(t3[0], t3[1], out=s)
+        s += t3[2]
+        speed = sqrt(s, out=s)
+        half = 0.5 * dt
+        mul(speed, half, out=s2)  # half angle
+        bw = np.cos(s2)
+        sin_half = np.sin(s2, out=s2)
+        small = speed < 1e-3
+        if small.any():
+            scale = np.where(small, half - (dt**3 / 48.0) * speed * speed, sin_half / np.where(small, 1.0, speed))
+        else:
+            scale = np.divide(sin_half, speed, out=s2)
+        bv5 = self.bv5
+        mul(w5, scale, out=bv5)
+        # Hamilton product (a = q, b = dq): v = a_w b_v + b_w a_v + a_v x b_v, w = a_w b_w - a_v . b_v
+        nv, nw = self.nv, self.nw
+        mul(bv5[:3], qw, out=nv)
+        mul(qv5[:3], bw, out=t3)
+        nv += t3
+        mul(qv5[1:4], bv5[2:5], out=t3)
+        nv += t3
+        mul(qv5[2:5], bv5[1:4], out=t3)
+        nv -= t3
+        mul(qw, bw, out=nw)
+        mul(qv5[:3], bv5[:3], out=t3)
+        nw -= t3[0]
+        nw -= t3[1]
+        nw -= t3[2]
+        # renormalise
+        mul(nv, nv, out=t3)
+        add(t3[0], t3[1], out=s)
+        s += t3[2]
+        mul(nw, nw, out=s2)
+        s += s2
+        sqrt(s, out=s)
+        np.divide(nv, s, out=qv5[:3])
+        np.divide(nw, s, out=qw)
+        qv5[3:] = qv5[:2]
+        if self.ground:
+            floor = 0.5 * prm.collision_height
+            below = pos[2] < floor
+            if below.any():
+                pos[2, below] = floor
+                vel[2, below] = np.maximum(vel[2, below], 0.0)
+                self.state.contact |= below

@@ -1,0 +1,44 @@
+"""A scripted reference controller: a proportional velocity command toward the current target.
+
+Direction channels (pitch, roll, thrust) point at the target; the gain channel is min(1, k * distance), so the
+drone flies at the speed limit and slows down inside ``1/k`` metres. It reads the policy observation (the
+target relative to the drone sits at ``obs[:, 12:15]``), so it drives any env that a policy drives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from asgard.errors import check_positive
+
+
+@dataclass(frozen=True)
+class ScriptedControllerConfig:
+    """Scripted controller settings."""
+
+    gain_per_m: float = 2.0
+    """Gain channel = min(1, gain_per_m * distance to the target): full speed beyond 1/gain_per_m m, 1/m."""
+
+    def __post_init__(self) -> None:
+        check_positive("ScriptedControllerConfig.gain_per_m", self.gain_per_m)
+
+
+class ScriptedController:
+    """Proportional velocity command toward the target; stateless, batched."""
+
+    def __init__(self, config: ScriptedControllerConfig | None = None) -> None:
+        self.config = config or ScriptedControllerConfig()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """No memory to clear (kept for the controller interface)."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (N, 4) in [-1, 1] for observations (N, 19)."""
+        rel = np.asarray(obs[:, 12:15], dtype=np.float64)
+        dist = np.linalg.norm(rel, axis=1)
+        action = np.zeros((obs.shape[0], 4))
+        action[:, :3] = rel / np.maximum(dist, 1e-9)[:, None]
+        action[:, 3] = np.minimum(1.0, self.config.gain_per_m * dist)
+        return action

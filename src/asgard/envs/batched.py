@@ -1,0 +1,171 @@
+"""The batched waypoint env: N drones, one call per control step, masked auto-reset.
+
+Per step: policy action -> attack injector (corrupted action) -> optional filter (the monitor, or any
+defence) -> velocity PID and physics -> task (reward terms, episode ends). Where an episode ends the returned
+observation is already the next episode's first; the finished one's is in ``info["final_obs"]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from asgard.attacks import PRIVILEGED_DIM, AttackInjector, AttackSampler, BatchWindows, windows_to_batch
+from asgard.envs.config import EnvConfig
+from asgard.errors import ConfigError
+from asgard.sim.simulator import Simulator
+from asgard.sim.state import SimState
+from asgard.tasks.missions import MissionBatch, MissionGenerator
+from asgard.tasks.waypoint import OBS_DIM, REWARD_TERMS, WaypointTask
+
+ActionFilter = Callable[[np.ndarray], np.ndarray]
+"""A defence between the injector and the actuators: received action (N, 4) -> executed action (N, 4)."""
+
+
+class WaypointEnv:
+    """Batched waypoint-following env under action-space attacks (see the module docstring)."""
+
+    act_dim = 4
+    obs_dim = OBS_DIM
+    priv_dim = PRIVILEGED_DIM
+
+    def __init__(self, config: EnvConfig | None = None) -> None:
+        self.config = cfg = config or EnvConfig()
+        self.num_envs = n = cfg.num_envs
+        self.sim = Simulator(cfg.sim)
+        self.generator = MissionGenerator(cfg.mission, cfg.missions or None)
+        self.task = WaypointTask(cfg.task, n, cfg.sim.ctrl_hz)
+        self.sampler = AttackSampler(cfg.attack, cfg.sim.ctrl_hz)
+        self.injector = AttackInjector(n, cfg.sim.ctrl_hz)
+        self.rng = np.random.default_rng()
+        self.state: SimState | None = None
+        self.missions: MissionBatch | None = None
+        self._ep_return = np.zeros(n)
+        self._ep_terms = {k: np.zeros(n) for k in REWARD_TERMS}
+        self._episode_index = np.zeros(n, dtype=np.int64)
+
+    # ---- episode starts ----
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode in every env; ``seed`` reseeds the env's generator (same seed, same episodes)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        n = self.num_envs
+        everything = np.ones(n, dtype=bool)
+        self.missions = self.generator.sample(self.rng, n)
+        self.state = self.sim.hover_state(self.missions.start)
+        self._episode_index[:] = 0
+        self._start(everything)
+        obs = self.task.observe(self.state)
+        return obs, {"privileged": self._privileged(), "reference": self.task.target()}
+
+    def _start(self, mask: np.ndarray) -> None:
+        """(Re)start the episodes in ``mask``: missions and state must already be in place for them."""
+        assert self.missions is not None and self.state is not None
+        self.task.reset(mask, self.missions, self.state)
+        self.injector.reset(mask, self._windows(mask))
+        self._ep_return[mask] = 0.0
+        for v in self._ep_terms.values():
+            v[mask] = 0.0
+
+    def _windows(self, mask: np.ndarray) -> BatchWindows:
+        assert self.missions is not None
+        k = int(mask.sum())
+        if self.config.attack_window is not None:
+            return windows_to_batch([self.config.attack_window] * k, self.config.sim.ctrl_hz)
+        return self.sampler.sample(self.rng, self.missions.nominal_s[mask])
+
+    def _restart(self, mask: np.ndarray) -> None:
+        assert self.missions is not None and self.state is not None
+        k = int(mask.sum())
+        fresh = self.generator.sample(self.rng, k)
+        self.missions.set(mask, fresh)
+        self.state.reset(mask, self.sim.hover_state(fresh.start))
+        self._episode_index[mask] += 1
+        self._start(mask)
+
+    def _privileged(self) -> np.ndarray:
+        """(N, PRIVILEGED_DIM) privileged attack info x_t for the step about to be taken."""
+        return self.injector.apply(np.zeros((self.num_envs, 4)), self.task.step_count).privileged
+
+    # ---- stepping ----
+    def step(
+        self, action: np.ndarray, action_filter: ActionFilter | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Advance every env by one control step.
+
+        Args:
+            action: (N, 4) policy actions [pitch, roll, thrust, gain]. A NaN/inf row ends that episode as a
+                numerical crash; the other envs are unaffected.
+            action_filter: optional defence applied to the received (possibly corrupted) action.
+
+        Returns:
+            obs (N, 19) float32, reward (N,) float32, terminated (N,), truncated (N,), info.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (n, 4):
+            raise ConfigError(f"action has shape {action.shape}; expected ({n}, 4)")
+        bad = ~np.all(np.isfinite(action), axis=1)
+        inj = self.injector.apply(np.where(bad[:, None], 0.0, action), self.task.step_count)
+        executed = inj.corrupted
+        if action_filter is not None:
+            executed = np.asarray(action_filter(executed), dtype=np.float64)
+            if executed.shape != (n, 4):
+                raise ConfigError(f"action_filter returned shape {executed.shape}; expected ({n}, 4)")
+        info: dict[str, Any] = {}
+        if self.config.clean_next_state:
+            clean = self.state.copy()
+            self.sim.step(clean, action, on_nonfinite="flag")
+            info["clean_next_state"] = clean.kinematics().astype(np.float32)
+        fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
+        out = self.task.evaluate(self.state, action, fault)
+        self._ep_return += out.reward
+        for k, v in out.terms.items():
+            self._ep_terms[k] += v
+        obs = self.task.observe(self.state)
+        done = out.terminated | out.truncated
+        info.update(
+            policy_action=action,
+            received_action=inj.corrupted,
+            executed_action=executed,
+            attack_active=inj.active,
+            attack_bias=inj.bias_now,
+            attack_label=inj.label,
+            step_privileged=inj.privileged,
+            tracking_error=out.tracking_error,
+            crash_kind=out.crash,
+            success=out.success,
+            position=self.state.pos.copy(),
+            reference=self.task.target(),
+            reward_terms=out.terms,
+        )
+        if np.any(done):
+            info["final_obs"] = obs.copy()
+            info["final_privileged"] = self._privileged()
+            info["episode"] = {
+                "done": done,
+                "return": self._ep_return.copy(),
+                "length": self.task.step_count.copy(),
+                "success": out.success.copy(),
+                "crash_kind": out.crash.copy(),
+                "truncated": out.truncated.copy(),
+                "waypoints_reached": self.task.target_idx + out.success,
+                **{f"reward/{k}": v.copy() for k, v in self._ep_terms.items()},
+            }
+            self._restart(done)
+            obs[done] = self.task.observe(self.state)[done]
+        info["privileged"] = self._privileged()
+        return obs, out.reward, out.terminated, out.truncated, info
+
+    # ---- exact save/restore (for resumable training) ----
+    def get_rng_state(self) -> dict[str, Any]:
+        """The env generator's state (JSON-serialisable)."""
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Restore the env generator's state."""
+        self.rng.bit_generator.state = state
