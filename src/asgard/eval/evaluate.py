@@ -1,0 +1,170 @@
+"""Run controllers on batches of missions and keep one record per episode.
+
+Each of the N envs flies exactly one episode (envs that finish early keep stepping, but what follows is not
+recorded), so a call with ``episodes = N`` is one batched run. Tables are rebuilt from the records.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from asgard.envs import ActionFilter, EnvConfig, WaypointEnv
+from asgard.eval.metrics import distance_to_path
+from asgard.tasks.waypoint import CRASH_KINDS
+
+
+class Controller(Protocol):
+    """What the evaluator drives: batched, possibly recurrent, possibly with a defence after the attack point."""
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Clear the memory of the envs in ``mask`` (new episodes)."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """(N, 4) policy actions for observations (N, 19)."""
+
+    @property
+    def action_filter(self) -> ActionFilter | None:
+        """The defence applied to the received action (the monitor), or None."""
+
+
+@dataclass
+class EpisodeRecord:
+    """The outcome of one evaluated episode."""
+
+    episode: int
+    """Index of the episode in the evaluation (= env index)."""
+    seed: int
+    """Seed of the evaluation batch."""
+    mission: str
+    """Mission label."""
+    attack_label: int
+    """Attack class of the episode's window (0: none)."""
+    success: bool
+    """Final waypoint reached within the env's success radius, no crash, before the time limit."""
+    success_5m: bool
+    """Came within 5 m of the final waypoint (while it was the target) before any crash or the time limit."""
+    crash: bool
+    """The episode ended in a crash."""
+    crash_kind: str
+    """none, ground, out_of_volume, over_tilt or numerical."""
+    timeout: bool
+    """The time limit ended the episode."""
+    length_s: float
+    """Episode length, s."""
+    episode_return: float
+    """Sum of rewards."""
+    drift_attack_m: float
+    """Mean distance to the mission path over the attacked steps, m (NaN if no step was attacked)."""
+    drift_all_m: float
+    """Mean distance to the mission path over the whole episode, m."""
+    max_drift_m: float
+    """Largest distance to the mission path, m."""
+    waypoints_reached: int
+    """Waypoints reached (the final one included on success)."""
+
+
+def evaluate(
+    controller: Controller,
+    env_config: EnvConfig,
+    episodes: int,
+    seed: int = 0,
+    max_steps: int | None = None,
+) -> list[EpisodeRecord]:
+    """Fly ``episodes`` episodes in one batch and return their records.
+
+    Args:
+        controller: the controller (policy plus optional defence).
+        env_config: env settings (its ``num_envs`` is replaced by ``episodes``).
+        episodes: number of episodes (= parallel envs).
+        seed: env seed (missions and attack windows are drawn from it).
+        max_steps: optional cap on the steps simulated (default: the longest time limit).
+    """
+    env = WaypointEnv(replace(env_config, num_envs=episodes))
+    obs, _ = env.reset(seed=seed)
+    controller.reset(np.ones(episodes, dtype=bool))
+    missions = env.missions
+    assert missions is not None
+    path = np.concatenate([missions.start[:, None], missions.waypoints], axis=1)
+    count = missions.count + 1
+    names = list(missions.names)
+    final_wp = missions.waypoints[np.arange(episodes), missions.count - 1]
+    labels = env.injector.windows.label.copy()
+    live = np.ones(episodes, dtype=bool)
+    sums: dict[str, np.ndarray] = {k: np.zeros(episodes) for k in ("drift_att", "n_att", "drift_all", "n_all")}
+    max_drift = np.zeros(episodes)
+    min_final = np.full(episodes, np.inf)
+    rec: dict[str, Any] = {}
+    limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
+    for _ in range(limit):
+        obs, _, term, trunc, info = env.step(controller.act(obs), controller.action_filter)
+        d = distance_to_path(info["position"], path, count)
+        att = info["attack_active"] & live
+        sums["drift_att"] += np.where(att, d, 0.0)
+        sums["n_att"] += att
+        sums["drift_all"] += np.where(live, d, 0.0)
+        sums["n_all"] += live
+        max_drift = np.where(live, np.maximum(max_drift, d), max_drift)
+        on_last = live & (env.task.target_idx >= missions.count - 1) | (live & info["success"])
+        dist_final = np.linalg.norm(info["position"] - final_wp, axis=1)
+        min_final = np.where(on_last, np.minimum(min_final, dist_final), min_final)
+        done = (term | trunc) & live
+        if np.any(done):
+            ep = info["episode"]
+            for k in ("return", "length", "success", "crash_kind", "truncated", "waypoints_reached"):
+                rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(ep[k]).dtype))
+                rec[k][done] = ep[k][done]
+            live &= ~done
+            controller.reset(done)
+        if not live.any():
+            break
+    if live.any():  # capped by max_steps: count what is left as time-outs
+        rec.setdefault("truncated", np.zeros(episodes, dtype=bool))
+        rec["truncated"][live] = True
+    hz = env.config.sim.ctrl_hz
+    out = []
+    for i in range(episodes):
+        kind = int(rec.get("crash_kind", np.zeros(episodes, dtype=int))[i])
+        crash = kind != 0
+        out.append(
+            EpisodeRecord(
+                episode=i,
+                seed=seed,
+                mission=names[i],
+                attack_label=int(labels[i]),
+                success=bool(rec.get("success", np.zeros(episodes, bool))[i]),
+                success_5m=bool(min_final[i] <= 5.0),
+                crash=crash,
+                crash_kind=CRASH_KINDS[kind],
+                timeout=bool(rec.get("truncated", np.zeros(episodes, bool))[i]),
+                length_s=float(rec.get("length", np.zeros(episodes))[i]) / hz,
+                episode_return=float(rec.get("return", np.zeros(episodes))[i]),
+                drift_attack_m=float(sums["drift_att"][i] / sums["n_att"][i]) if sums["n_att"][i] else float("nan"),
+                drift_all_m=float(sums["drift_all"][i] / max(sums["n_all"][i], 1)),
+                max_drift_m=float(max_drift[i]),
+                waypoints_reached=int(rec.get("waypoints_reached", np.zeros(episodes, int))[i]),
+            )
+        )
+    return out
+
+
+def summarize(records: list[EpisodeRecord]) -> dict[str, float]:
+    """Success rate, crash rate (and per kind), and drift over a list of records."""
+    n = len(records)
+    rows = [asdict(r) for r in records]
+    out = {
+        "episodes": float(n),
+        "success_rate": sum(r["success"] for r in rows) / n,
+        "success_rate_5m": sum(r["success_5m"] for r in rows) / n,
+        "crash_rate": sum(r["crash"] for r in rows) / n,
+        "timeout_rate": sum(r["timeout"] for r in rows) / n,
+        "drift_all_m": float(np.mean([r["drift_all_m"] for r in rows])),
+        "mean_return": float(np.mean([r["episode_return"] for r in rows])),
+    }
+    att = [r["drift_attack_m"] for r in rows if np.isfinite(r["drift_attack_m"])]
+    out["drift_attack_m"] = float(np.mean(att)) if att else float("nan")
+    for kind in CRASH_KINDS[1:]:
+        out[f"crash_rate_{kind}"] = sum(r["crash_kind"] == kind for r in rows) / n
+    return out
