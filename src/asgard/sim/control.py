@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from asgard.sim.params import QuadrotorParams
-from asgard.sim.rotations import cross, quat_to_rot, quat_to_rpy, wrap_angle
+from asgard.sim.rotations import wrap_angle
 from asgard.sim.state import SimState
 
 CHANNELS: tuple[str, str, str, str] = ("pitch", "roll", "thrust", "gain")
@@ -85,41 +85,71 @@ def velocity_pid(
     Returns:
         (N, 4) motor speeds, rpm.
     """
-    R = quat_to_rot(state.quat)
-    rpy = quat_to_rpy(state.quat)
+    # Component-first layout: every quantity is a (3, N) block of contiguous rows, so each operation is one
+    # ufunc call. The formulas and their floating-point order are those of the straightforward (N, 3) form
+    # (rotations.quat_to_rot / quat_to_rpy / cross, R_d^T R by einsum, sums over components left to right as
+    # numpy's sum(axis=1) adds them), so the result is bit for bit that of the form this replaced, only faster.
+    n = state.n
+    x, y, z, w = state.quat.T.copy()
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    # rotation matrix R (body to world), stored by column: cols[j, k] = R[k, j]; rows 3, 4 repeat columns 0, 1
+    cols = np.empty((5, 3, n))
+    c0, c1, c2 = cols[0], cols[1], cols[2]
+    c0[0] = 1.0 - 2.0 * (yy + zz)
+    c1[0] = 2.0 * (xy - wz)
+    c2[0] = 2.0 * (xz + wy)
+    c0[1] = 2.0 * (xy + wz)
+    c1[1] = 1.0 - 2.0 * (xx + zz)
+    c2[1] = 2.0 * (yz - wx)
+    c0[2] = 2.0 * (xz - wy)
+    c1[2] = 2.0 * (yz + wx)
+    c2[2] = 1.0 - 2.0 * (xx + yy)
+    cols[3:] = cols[:2]
+    # roll, pitch, yaw as quat_to_rpy: atan2(2(wx + yz), 1 - 2(xx + yy)), asin(2(wy - zx)), atan2(2(wz + xy), ...)
+    rpy = np.empty((3, n))
+    np.arctan2(c1[2], c2[2], out=rpy[0])
+    np.arcsin(np.clip(2.0 * (wy - xz), -1.0, 1.0), out=rpy[1])
+    np.arctan2(c0[1], c0[0], out=rpy[2])
     # force loop: position error is zero in velocity mode, so only the velocity term and gravity remain
-    force = np.asarray(gains.d_force) * (target_vel - state.vel)  # (N, 3), N
-    force[:, 2] += params.weight
-    body_z = R[:, :, 2]
-    scalar_thrust = np.maximum(0.0, np.sum(force * body_z, axis=1))
+    force = np.asarray(gains.d_force)[:, None] * (target_vel.T - state.vel.T)  # (3, N), N
+    force[2] += params.weight
+    f0, f1, f2 = force
+    scalar_thrust = np.maximum(0.0, (f0 * c2[0] + f1 * c2[1]) + f2 * c2[2])  # projection on body z
     thrust_pwm = (np.sqrt(scalar_thrust / (4.0 * params.kf)) - gains.pwm2rpm_const) / gains.pwm2rpm_scale
-    # desired attitude: body z along the force, heading kept at the current yaw
-    z_d = force / np.maximum(np.sqrt(np.sum(force * force, axis=1)), 1e-12)[:, None]
-    x_c = np.zeros_like(z_d)
-    x_c[:, 0] = np.cos(rpy[:, 2])
-    x_c[:, 1] = np.sin(rpy[:, 2])
-    y_d = cross(z_d, x_c)
-    y_d /= np.maximum(np.sqrt(np.sum(y_d * y_d, axis=1)), 1e-12)[:, None]
-    x_d = cross(y_d, z_d)
-    R_d = np.stack([x_d, y_d, z_d], axis=2)  # columns x_d, y_d, z_d
-    # attitude loop: e_R = vee(R_d^T R - R^T R_d)
-    M = np.einsum("nki,nkj->nij", R_d, R)  # R_d^T R
-    e_rot = np.empty((R.shape[0], 3))
-    e_rot[:, 0] = M[:, 2, 1] - M[:, 1, 2]
-    e_rot[:, 1] = M[:, 0, 2] - M[:, 2, 0]
-    e_rot[:, 2] = M[:, 1, 0] - M[:, 0, 1]
-    rate_err = -wrap_angle(rpy - state.pid_last_rpy) / dt  # target Euler rates are zero
-    state.pid_last_rpy[:] = rpy
+    # desired attitude R_d = [x_d y_d z_d]: body z along the force, heading kept at the current yaw;
+    # dirs[i] is column i of R_d, rows 3, 4 repeat columns 0, 1
+    dirs = np.empty((5, 3, n))
+    x_d, y_d, z_d = dirs[0], dirs[1], dirs[2]
+    np.divide(force, np.maximum(np.sqrt((f0 * f0 + f1 * f1) + f2 * f2), 1e-12), out=z_d)
+    cy, sy = np.cos(rpy[2]), np.sin(rpy[2])
+    # y_d = z_d x (cos yaw, sin yaw, 0), written out as rotations.cross evaluates it
+    y_d[0] = z_d[1] * 0.0 - z_d[2] * sy
+    y_d[1] = z_d[2] * cy - z_d[0] * 0.0
+    y_d[2] = z_d[0] * sy - z_d[1] * cy
+    y_d /= np.maximum(np.sqrt((y_d[0] * y_d[0] + y_d[1] * y_d[1]) + y_d[2] * y_d[2]), 1e-12)
+    x_d[0] = y_d[1] * z_d[2] - y_d[2] * z_d[1]  # x_d = y_d x z_d
+    x_d[1] = y_d[2] * z_d[0] - y_d[0] * z_d[2]
+    x_d[2] = y_d[0] * z_d[1] - y_d[1] * z_d[0]
+    dirs[3:] = dirs[:2]
+    # attitude loop: e_R = vee(R_d^T R - R^T R_d); only the six entries (R_d^T R)_ij = d_i . c_j that vee
+    # needs are formed: e_R = (z_d.c1 - y_d.c2, x_d.c2 - z_d.c0, y_d.c0 - x_d.c1)
+    plus = dirs[2:5] * cols[1:4]  # z_d*c1, x_d*c2, y_d*c0
+    minus = dirs[1:4] * cols[2:5]  # y_d*c2, z_d*c0, x_d*c1
+    e_rot = ((plus[:, 0] + plus[:, 1]) + plus[:, 2]) - ((minus[:, 0] + minus[:, 1]) + minus[:, 2])  # (3, N)
+    rate_err = -wrap_angle(rpy - state.pid_last_rpy.T) / dt  # target Euler rates are zero
+    state.pid_last_rpy[:] = rpy.T
     integ = state.pid_int_rot
-    integ -= e_rot * dt
+    integ -= (e_rot * dt).T
     np.clip(integ, -gains.int_rot_limit, gains.int_rot_limit, out=integ)
     np.clip(integ[:, :2], -gains.int_rot_limit_xy, gains.int_rot_limit_xy, out=integ[:, :2])
-    torque = -np.asarray(gains.p_torque) * e_rot + np.asarray(gains.d_torque) * rate_err
-    torque += np.asarray(gains.i_torque) * integ
+    torque = -np.asarray(gains.p_torque)[:, None] * e_rot + np.asarray(gains.d_torque)[:, None] * rate_err
+    torque += np.asarray(gains.i_torque)[:, None] * integ.T
     np.clip(torque, -gains.torque_limit, gains.torque_limit, out=torque)
-    mixer = np.asarray(gains.mixer)
-    pwm = thrust_pwm[:, None] + (
-        torque[:, 0:1] * mixer[:, 0] + torque[:, 1:2] * mixer[:, 1] + torque[:, 2:3] * mixer[:, 2]
-    )
+    mixer = np.asarray(gains.mixer)  # (4, 3)
+    pwm = thrust_pwm + (mixer[:, 0:1] * torque[0] + mixer[:, 1:2] * torque[1] + mixer[:, 2:3] * torque[2])  # (4, N)
     np.clip(pwm, gains.min_pwm, gains.max_pwm, out=pwm)
-    return gains.pwm2rpm_scale * pwm + gains.pwm2rpm_const
+    pwm *= gains.pwm2rpm_scale
+    pwm += gains.pwm2rpm_const
+    return pwm.T.copy()

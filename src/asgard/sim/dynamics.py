@@ -9,6 +9,7 @@ the exponential map of the new body rate. A ground plane keeps the bottom of the
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,177 +78,208 @@ def integrate(
 ) -> None:
     """Advance ``state`` in place by ``steps`` physics steps of ``dt`` seconds under a constant motor wrench.
 
-    Bit for bit the same as calling :func:`substep` ``steps`` times, but the state is converted to the
-    component-first working layout only once.
+    Bit for bit the same as calling :func:`substep` ``steps`` times; the state is moved into the working
+    layout only once, so this is the faster way to do a control step's substeps.
     """
-    _Integrator(state, wrench, params, dt, damping=damping, ground=ground).run(steps)
+    ws = _workspace(state.n)
+    ws.load(state, wrench, params)
+    for _ in range(steps):
+        ws.step(float(dt), params, damping, ground, state.contact)
+    ws.store(state)
 
 
-class _Integrator:
-    """Working copy of a state in a component-first layout, advanced by preallocated in-place operations.
+# ---- the working layout -------------------------------------------------------------------------------------
+#
+# Per physics step the math is, in this order (all body-frame rates, R = R(q), J = diag(inertia)):
+#     a     = R e_z thrust / m - g e_z  [- (k + k |v|) v]        R e_z = (2(xz + wy), 2(yz - wx), 1 - 2(xx + yy))
+#     alpha = (tau - w x (J w)) / J     [- (k + k |w|) w]
+#     v += dt a;  w += dt alpha;  p += dt v
+#     q <- normalise(q * dq),  dq = (w sin(|w| dt/2) / |w|, cos(|w| dt/2))   (Taylor form of sin(x)/x if small)
+#     ground: z >= collision_height / 2, vz >= 0 there, contact flagged.
+# It is evaluated with preallocated in-place numpy operations on a component-first layout, in the same
+# floating-point order as those formulas (so results are bit-identical to the plain (N, 3) code it replaced):
+# * every component is a contiguous row, so each operation is one ufunc call on contiguous memory, and
+#   operations that are the same for several rows (damping of v and w, the velocity updates) are one call;
+# * vectors whose cross products are needed are stored as five rows (x, y, z, x, y): the cyclic shifts
+#   (y, z, x) and (z, x, y) are then the views [1:4] and [2:5];
+# * sums over components are written out left to right (the order of numpy's sum(axis=1) used before);
+# * only the body z axis of R is formed.
+# Everything is elementwise: a drone's result never depends on the batch it is in. The scratch buffers are
+# cached per batch size and per thread (they hold nothing between calls).
 
-    Speed notes (none changes a result bit; tests/test_pybullet_parity.py checks PyBullet parity, and the
-    operation order below is that of the plain formulas in the comments):
+_CACHE = threading.local()
+_CACHE_SIZES = 4
+"""Batch sizes whose workspaces (about 450 bytes per drone) are kept per thread; more clears the cache."""
 
-    * components are contiguous rows of (3, N) arrays, so every operation is one ufunc call on contiguous
-      memory with ``out=`` buffers (no temporaries); only body z (the third column of R) is computed;
-    * vectors whose cross products are needed are stored as 5 rows (x, y, z, x, y), so the cyclic shifts
-      (y, z, x) and (z, x, y) are the views [1:4] and [2:5];
-    * sums over components are written out left to right, which is the order numpy's ``sum(axis=1)`` of
-      the former code used (checked bitwise);
-    * multiplying by 2 is exact, so 2 (x z + w y) is computed as (2x) z + (2y) w.
-    Everything stays elementwise: a drone's result never depends on the batch it is in.
-    """
 
-    def __init__(
-        self,
-        state: SimState,
-        wrench: MotorWrench,
-        params: QuadrotorParams,
-        dt: float,
-        *,
-        damping: bool,
-        ground: bool,
-    ) -> None:
-        n = state.n
-        self.state = state
-        self.params = params
-        self.dt = float(dt)
-        self.damping = damping
-        self.ground = ground
-        self.pos = state.pos.T.copy()  # (3, N)
-        self.vel = state.vel.T.copy()  # (3, N)
-        self.w5 = np.empty((5, n))  # body rates, rows (x, y, z, x, y)
-        self.w5[:3] = state.ang_vel.T
-        self.w5[3:] = self.w5[:2]
-        self.qv5 = np.empty((5, n))  # quaternion vector part, rows (x, y, z, x, y)
-        self.qv5[:3] = state.quat[:, :3].T
-        self.qv5[3:] = self.qv5[:2]
-        self.qw = state.quat[:, 3].copy()  # (N,) scalar part
-        self.thrust_per_mass = wrench.thrust / params.mass  # (N,)
-        self.torque = wrench.torque.T.copy()  # (3, N)
-        inertia = params.inertia
-        self.inertia3 = inertia[:, None].copy()  # (3, 1)
-        self.inertia5 = inertia[[0, 1, 2, 0, 1], None].copy()  # (5, 1)
-        # scratch buffers
-        self.acc = np.empty((3, n))
-        self.ang_acc = np.empty((3, n))
-        self.iw5 = np.empty((5, n))
-        self.bv5 = np.empty((5, n))
-        self.t3 = np.empty((3, n))
-        self.nv = np.empty((3, n))
-        self.nw = np.empty(n)
+def _workspace(n: int) -> _Workspace:
+    cache: dict[int, _Workspace] | None = getattr(_CACHE, "ws", None)
+    if cache is None:
+        cache = _CACHE.ws = {}
+    ws = cache.get(n)
+    if ws is None:
+        if len(cache) >= _CACHE_SIZES:
+            cache.clear()
+        ws = cache[n] = _Workspace(n)
+    return ws
+
+
+class _Workspace:
+    """Buffers and fixed views for N drones; see the comment above."""
+
+    def __init__(self, n: int) -> None:
+        # kinematics: rows p(3), v(3), w(3), w_x, w_y
+        self.kin = kin = np.empty((11, n))
+        self.pos, self.vel, self.w3, self.w5 = kin[0:3], kin[3:6], kin[6:9], kin[6:11]
+        self.vz = kin[5]
+        self.vw = kin[3:9]  # v and w, the rows damped and integrated together
+        self.vw2 = kin[3:9].reshape(2, 3, n)
+        self.w_src, self.w_dup = kin[6:8], kin[9:11]
+        # orientation: rows w, x, y, z, x, y (scalar part first, then the 5-row vector part)
+        self.q6 = q6 = np.empty((6, n))
+        self.q4, self.qw, self.qv3 = q6[0:4], q6[0], q6[1:4]
+        self.qz, self.qxy = q6[3], q6[1:3]
+        self.q_src, self.q_dup = q6[1:3], q6[4:6]
+        self.qv_cyc1, self.qv_cyc2 = q6[2:5], q6[3:6]
+        # accelerations: rows linear(3), angular(3)
+        self.acc6 = acc6 = np.empty((6, n))
+        self.acc, self.ang = acc6[0:3], acc6[3:6]
+        self.acc0, self.acc1, self.acc2, self.acc01 = acc6[0], acc6[1], acc6[2], acc6[0:2]
+        self.thrust_per_mass = np.empty(n)
+        self.torque = np.empty((3, n))
+        # scratch
+        self.iw5 = iw5 = np.empty((5, n))
+        self.iw_cyc1, self.iw_cyc2 = iw5[1:4], iw5[2:5]
+        self.w_cyc1, self.w_cyc2 = kin[7:10], kin[8:11]
+        self.bv5 = bv5 = np.empty((5, n))
+        self.bv3, self.bv_cyc1, self.bv_cyc2 = bv5[0:3], bv5[1:4], bv5[2:5]
+        self.nq4 = nq4 = np.empty((4, n))
+        self.nw, self.nv = nq4[0], nq4[1:4]
+        self.t6 = t6 = np.empty((6, n))
+        self.t3, self.t4 = t6[0:3], t6[0:4]
+        self.t6_0, self.t6_1, self.t6_2 = t6[0::3], t6[1::3], t6[2::3]  # (v_i^2, w_i^2) pairs
+        self.t3_0, self.t3_1, self.t3_2, self.t3_3 = t6[0], t6[1], t6[2], t6[3]
+        self.t6_2x3 = t6.reshape(2, 3, n)
+        self.t2 = t2 = np.empty((2, n))
+        self.t2_0, self.t2_1 = t2[0], t2[1]
+        self.s2 = np.empty((2, n))
+        self.s2_3d = self.s2[:, None, :]
         self.s = np.empty(n)
-        self.s2 = np.empty(n)
-        self.x2 = np.empty(n)
-        self.y2 = np.empty(n)
+        self.ha = np.empty(n)
+        self.bw = np.empty(n)
+        self.small = np.empty(n, dtype=bool)
+        self.below = np.empty(n, dtype=bool)
+        self.constants_key: tuple[QuadrotorParams, float, float] | None = None
+        for view, base in ((self.vw2, kin), (self.t6_2x3, t6), (self.s2_3d, self.s2)):
+            assert np.shares_memory(view, base), "workspace views must not be copies"
 
-    def run(self, steps: int) -> None:
-        """Do ``steps`` substeps, then write the result back into the state (in place)."""
-        for _ in range(steps):
-            self._step()
-        st = self.state
-        st.pos[:] = self.pos.T
-        st.vel[:] = self.vel.T
-        st.ang_vel[:] = self.w5[:3].T
-        st.quat[:, :3] = self.qv5[:3].T
-        st.quat[:, 3] = self.qw
+    def load(self, state: SimState, wrench: MotorWrench, params: QuadrotorParams) -> None:
+        """Copy the state and the wrench in; set the parameter-dependent constants."""
+        self.pos[:] = state.pos.T
+        self.vel[:] = state.vel.T
+        self.w3[:] = state.ang_vel.T
+        self.w_dup[:] = self.w_src
+        self.qv3[:] = state.quat[:, :3].T
+        self.qw[:] = state.quat[:, 3]
+        self.q_dup[:] = self.q_src
+        np.divide(wrench.thrust, params.mass, out=self.thrust_per_mass)
+        self.torque[:] = wrench.torque.T
+        key = self.constants_key
+        if key is None or key[0] is not params or key[1] != DAMPING_LINEAR or key[2] != DAMPING_ANGULAR:
+            inertia = params.inertia
+            self.inertia3 = inertia[:, None].copy()
+            self.inertia5 = inertia[[0, 1, 2, 0, 1], None].copy()
+            self.damping_k = np.array([[DAMPING_LINEAR], [DAMPING_ANGULAR]])
+            self.constants_key = (params, DAMPING_LINEAR, DAMPING_ANGULAR)
 
-    def _step(self) -> None:
-        mul, add, sub, sqrt = np.multiply, np.add, np.subtract, np.sqrt
-        dt = self.dt
-        prm = self.params
-        acc, ang_acc, t3, s, s2 = self.acc, self.ang_acc, self.t3, self.s, self.s2
-        pos, vel, w5, qv5, qw = self.pos, self.vel, self.w5, self.qv5, self.qw
-        w3 = w5[:3]
-        qx, qy, qz = qv5[0], qv5[1], qv5[2]
-        x2, y2 = self.x2, self.y2
-        # linear acceleration: R e_z thrust / m - g e_z, with R e_z = (2(xz + wy), 2(yz - wx), 1 - 2(xx + yy))
-        add(qx, qx, out=x2)
-        add(qy, qy, out=y2)
-        mul(x2, qz, out=acc[0])
-        mul(y2, qw, out=s)
-        acc[0] += s
-        mul(y2, qz, out=acc[1])
-        mul(x2, qw, out=s)
-        acc[1] -= s
-        mul(x2, qx, out=acc[2])
-        mul(y2, qy, out=s)
-        acc[2] += s
-        sub(1.0, acc[2], out=acc[2])
-        acc *= self.thrust_per_mass
-        acc[2] -= prm.gravity
-        # Euler's equations: (tau - w x (J w)) / J, body frame
-        iw5 = self.iw5
-        mul(w5, self.inertia5, out=iw5)
-        mul(w5[1:4], iw5[2:5], out=t3)
-        mul(w5[2:5], iw5[1:4], out=ang_acc)
-        sub(t3, ang_acc, out=t3)  # w x (J w)
-        sub(self.torque, t3, out=ang_acc)
-        ang_acc /= self.inertia3
-        if self.damping:
-            # a -= (k + k |v|) v, the same for the body rates
-            for vec, out, k in ((vel, acc, DAMPING_LINEAR), (w3, ang_acc, DAMPING_ANGULAR)):
-                mul(vec, vec, out=t3)
-                add(t3[0], t3[1], out=s)
-                s += t3[2]
-                sqrt(s, out=s)
-                s *= k
-                s += k
-                mul(vec, s, out=t3)
-                out -= t3
-        # semi-implicit Euler: velocities first, then the position from the new velocity
-        acc *= dt
-        vel += acc
-        ang_acc *= dt
-        w3 += ang_acc
-        w5[3:] = w5[:2]
-        mul(vel, dt, out=t3)
-        pos += t3
-        # orientation: q <- q * exp(w dt / 2) with the new body rate (rotations.integrate_quat, inlined)
-        mul(w3, w3, out=t3)
-        add(t3[0], t3[1], out=s)
-        s += t3[2]
-        speed = sqrt(s, out=s)
+    def store(self, state: SimState) -> None:
+        """Copy the result back into ``state`` (in place)."""
+        state.pos[:] = self.pos.T
+        state.vel[:] = self.vel.T
+        state.ang_vel[:] = self.w3.T
+        state.quat[:, :3] = self.qv3.T
+        state.quat[:, 3] = self.qw
+
+    def step(self, dt: float, params: QuadrotorParams, damping: bool, ground: bool, contact: np.ndarray) -> None:
+        """One physics step of the loaded drones (the formulas in the comment above)."""
+        mul, add, sub, div = np.multiply, np.add, np.subtract, np.divide
+        acc6, t2, t3, s = self.acc6, self.t2, self.t3, self.s
+        # a = R e_z thrust / m - g e_z
+        mul(self.qxy, self.qz, out=self.acc01)  # (x z, y z)
+        mul(self.qxy, self.qw, out=t2)  # (x w, y w)
+        self.acc0 += self.t2_1  # x z + w y
+        self.acc1 -= self.t2_0  # y z - w x
+        self.acc01 *= 2.0
+        mul(self.qxy, self.qxy, out=t2)  # (x x, y y)
+        add(self.t2_0, self.t2_1, out=self.acc2)
+        self.acc2 *= 2.0
+        sub(1.0, self.acc2, out=self.acc2)
+        self.acc *= self.thrust_per_mass
+        self.acc2 -= params.gravity
+        # alpha = (tau - w x (J w)) / J
+        mul(self.w5, self.inertia5, out=self.iw5)
+        mul(self.w_cyc1, self.iw_cyc2, out=t3)
+        mul(self.w_cyc2, self.iw_cyc1, out=self.ang)
+        sub(t3, self.ang, out=t3)
+        sub(self.torque, t3, out=self.ang)
+        self.ang /= self.inertia3
+        if damping:  # (a, alpha) -= (k + k |(v, w)|) (v, w), both in one go
+            mul(self.vw, self.vw, out=self.t6)
+            s2 = self.s2
+            add(self.t6_0, self.t6_1, out=s2)
+            s2 += self.t6_2
+            np.sqrt(s2, out=s2)
+            s2 *= self.damping_k
+            s2 += self.damping_k
+            mul(self.vw2, self.s2_3d, out=self.t6_2x3)
+            acc6 -= self.t6
+        # semi-implicit Euler
+        acc6 *= dt
+        self.vw += acc6
+        self.w_dup[:] = self.w_src
+        mul(self.vel, dt, out=t3)
+        self.pos += t3
+        # q <- normalise(q * dq)
+        mul(self.w3, self.w3, out=t3)
+        add(self.t3_0, self.t3_1, out=s)
+        s += self.t3_2
+        speed = np.sqrt(s, out=s)
         half = 0.5 * dt
-        mul(speed, half, out=s2)  # half angle
-        bw = np.cos(s2)
-        sin_half = np.sin(s2, out=s2)
-        small = speed < 1e-3
+        ha = mul(speed, half, out=self.ha)
+        bw = np.cos(ha, out=self.bw)
+        np.sin(ha, out=ha)
+        small = np.less(speed, 1e-3, out=self.small)
         if small.any():
-            scale = np.where(small, half - (dt**3 / 48.0) * speed * speed, sin_half / np.where(small, 1.0, speed))
+            scale = np.where(small, half - (dt**3 / 48.0) * speed * speed, ha / np.where(small, 1.0, speed))
         else:
-            scale = np.divide(sin_half, speed, out=s2)
-        bv5 = self.bv5
-        mul(w5, scale, out=bv5)
-        # Hamilton product (a = q, b = dq): v = a_w b_v + b_w a_v + a_v x b_v, w = a_w b_w - a_v . b_v
-        nv, nw = self.nv, self.nw
-        mul(bv5[:3], qw, out=nv)
-        mul(qv5[:3], bw, out=t3)
-        nv += t3
-        mul(qv5[1:4], bv5[2:5], out=t3)
-        nv += t3
-        mul(qv5[2:5], bv5[1:4], out=t3)
-        nv -= t3
+            scale = div(ha, speed, out=ha)
+        mul(self.w5, scale, out=self.bv5)
+        qw, nv, nw = self.qw, self.nv, self.nw
+        mul(self.bv3, qw, out=nv)  # a_w b_v
+        mul(self.qv3, bw, out=t3)
+        nv += t3  # + b_w a_v
+        mul(self.qv_cyc1, self.bv_cyc2, out=t3)
+        nv += t3  # + (a_y b_z, a_z b_x, a_x b_y)
+        mul(self.qv_cyc2, self.bv_cyc1, out=t3)
+        nv -= t3  # - (a_z b_y, a_x b_z, a_y b_x)
         mul(qw, bw, out=nw)
-        mul(qv5[:3], bv5[:3], out=t3)
-        nw -= t3[0]
-        nw -= t3[1]
-        nw -= t3[2]
-        # renormalise
-        mul(nv, nv, out=t3)
-        add(t3[0], t3[1], out=s)
-        s += t3[2]
-        mul(nw, nw, out=s2)
-        s += s2
-        sqrt(s, out=s)
-        np.divide(nv, s, out=qv5[:3])
-        np.divide(nw, s, out=qw)
-        qv5[3:] = qv5[:2]
-        if self.ground:
-            floor = 0.5 * prm.collision_height
-            below = pos[2] < floor
+        mul(self.qv3, self.bv3, out=t3)
+        nw -= self.t3_0
+        nw -= self.t3_1
+        nw -= self.t3_2
+        t4 = self.t4
+        mul(self.nq4, self.nq4, out=t4)  # rows w^2, x^2, y^2, z^2
+        add(self.t3_1, self.t3_2, out=s)
+        s += self.t3_3
+        s += self.t3_0  # ((x^2 + y^2) + z^2) + w^2
+        np.sqrt(s, out=s)
+        div(self.nq4, s, out=self.q4)
+        self.q_dup[:] = self.q_src
+        if ground:
+            floor = 0.5 * params.collision_height
+            below = np.less(self.pos[2], floor, out=self.below)
             if below.any():
-                pos[2, below] = floor
-                vel[2, below] = np.maximum(vel[2, below], 0.0)
-                self.state.contact |= below
+                self.pos[2, below] = floor
+                vz = self.vz
+                vz[below] = np.maximum(vz[below], 0.0)
+                contact |= below

@@ -89,5 +89,16 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def wrap_angle(x: np.ndarray) -> np.ndarray:
-    """Wrap angles to [-pi, pi), rad."""
-    return (x + np.pi) % (2.0 * np.pi) - np.pi
+    """Wrap angles to [-pi, pi), rad: ``(x + pi) % (2 pi) - pi``.
+
+    The modulo is only evaluated where ``x + pi`` lies outside [0, 2 pi); inside, it is the identity, so the
+    result is bit for bit that of the formula, at a fraction of the cost of numpy's float remainder.
+    """
+    a = np.add(x, np.pi)
+    outside = (a < 0.0) | (a >= 2.0 * np.pi)
+    if np.ndim(a) == 0:
+        return np.remainder(a, 2.0 * np.pi) - np.pi if outside else a - np.pi
+    out = a - np.pi
+    if outside.any():
+        out[outside] = np.remainder(a[outside], 2.0 * np.pi) - np.pi
+    return out

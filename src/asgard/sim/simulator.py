@@ -14,7 +14,7 @@ import numpy as np
 
 from asgard.errors import ConfigError, check_array, check_known_keys, check_positive
 from asgard.sim.control import PIDGains, velocity_pid, velocity_target
-from asgard.sim.dynamics import motor_wrench, substep
+from asgard.sim.dynamics import integrate, motor_wrench
 from asgard.sim.params import QuadrotorParams
 from asgard.sim.state import SimState
 
@@ -116,11 +116,7 @@ class Simulator:
         with np.errstate(all="ignore"):
             target = velocity_target(action, cfg.params)
             rpm = velocity_pid(state, target, cfg.params, cfg.gains, cfg.ctrl_dt)
-            state.rpm[:] = rpm
-            wrench = motor_wrench(rpm, cfg.params)
-            state.contact[:] = False
-            for _ in range(cfg.substeps):
-                substep(state, wrench, cfg.params, cfg.physics_dt, damping=cfg.damping, ground=cfg.ground)
+            self._substeps(state, rpm)
         fault = bad_action | ~state.finite()
         if np.any(fault):
             if before is None:
@@ -131,9 +127,12 @@ class Simulator:
     def step_rpm(self, state: SimState, rpm: np.ndarray) -> None:
         """Advance ``state`` by one control step with the motors held at ``rpm`` (N, 4) (no PID)."""
         rpm = check_array("rpm", rpm, (state.n, 4))
+        self._substeps(state, rpm)
+
+    def _substeps(self, state: SimState, rpm: np.ndarray) -> None:
+        """Hold ``rpm`` over the control step's physics substeps; contact is reported for this step only."""
         cfg = self.config
         state.rpm[:] = rpm
-        wrench = motor_wrench(rpm, cfg.params)
         state.contact[:] = False
-        for _ in range(cfg.substeps):
-            substep(state, wrench, cfg.params, cfg.physics_dt, damping=cfg.damping, ground=cfg.ground)
+        integrate(state, motor_wrench(rpm, cfg.params), cfg.params, cfg.physics_dt, cfg.substeps,
+                  damping=cfg.damping, ground=cfg.ground)
