@@ -274,7 +274,8 @@ def test_privileged_and_labels_step_by_step() -> None:
             assert x[5] == pytest.approx(elapsed, abs=1e-6), f"env {i} step {step}: elapsed {x[5]} != {elapsed}"
             duration = length[i] / HZ if active else 0.0  # nothing about a window leaks before it starts
             assert x[6] == pytest.approx(duration, abs=1e-6), f"env {i} step {step}: duration {x[6]}"
-            assert np.array_equal(x[7:11], np.asarray(mask[i]) * float(active)), f"env {i} step {step}: target channels {x[7:11]}"
+            want_mask = np.asarray(mask[i]) * float(active)
+            assert np.array_equal(x[7:11], want_mask), f"env {i} step {step}: target channels {x[7:11]}"
             want_label = label[i] if active else 0
             assert res.label[i] == want_label, f"env {i} step {step}: label {res.label[i]} != {want_label}"
 
