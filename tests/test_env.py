@@ -237,3 +237,22 @@ def test_bad_inputs_are_config_errors():
     env = WaypointEnv(EnvConfig(num_envs=2, mission=short, attack=AttackSamplerConfig(p_attack=1.0, presets=("gain",))))
     with pytest.raises(ConfigError, match="duration"):
         env.reset(seed=0)
+
+
+def test_state_dict_round_trip_continues_identically():
+    cfg = EnvConfig(num_envs=4, attack=AttackSamplerConfig(p_attack=1.0, presets=("pitch", "roll-ramp")))
+    a, b = WaypointEnv(cfg), WaypointEnv(cfg)
+    a.reset(seed=1)
+    b.reset(seed=99)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a.step(rng.uniform(-1, 1, (4, 4)))
+    b.load_state_dict(a.state_dict())
+    for t in range(300):
+        act = rng.uniform(-1, 1, (4, 4))
+        oa, ra, ta, _, ia = a.step(act)
+        ob, rb, tb, _, ib = b.step(act)
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb), f"step {t}: restored env diverged"
+        assert np.array_equal(ia["privileged"], ib["privileged"]), f"step {t}: attack state diverged"
+    with pytest.raises(ConfigError, match="envs"):
+        WaypointEnv(EnvConfig(num_envs=2)).load_state_dict(a.state_dict())

@@ -333,3 +333,18 @@ def test_ppo_config_rejects_unknown_keys_and_indivisible_minibatches() -> None:
         PPO(ActorCritic(2, 0, 1), PPOConfig(n_steps=5, num_minibatches=4), num_envs=3)
     with pytest.raises(ConfigError, match="activation"):
         ActorCriticConfig(activation="sigmoid")
+
+
+def test_reward_scaler_divides_by_the_std_of_discounted_returns() -> None:
+    from asgard.algos.normalizer import RewardScaler
+
+    gamma = 0.9
+    scaler = RewardScaler(num_envs=2, gamma=gamma)
+    rewards = torch.tensor([[1.0, 2.0], [3.0, -1.0], [0.5, 0.0]])
+    dones = torch.tensor([[False, False], [False, True], [False, False]])
+    outs = [scaler(r, d) for r, d in zip(rewards, dones, strict=True)]
+    # discounted returns by hand: env0 1, 3.9, 4.01; env1 2, 0.8, then reset -> 0.0
+    seen = np.array([1.0, 2.0, 1 * 0.9 + 3, 2 * 0.9 - 1, 3.9 * 0.9 + 0.5, 0.0])
+    std = np.sqrt(seen.var() + 1e-8)
+    assert np.allclose(outs[-1].numpy(), np.array([0.5, 0.0]) / std, rtol=1e-5), "last step scaled by the return std"
+    assert scaler.returns.tolist() == pytest.approx([4.01, 0.0]), "returns reset where an episode ended"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -25,6 +26,65 @@ def demo(
     from asgard.demo import run_demo
 
     run_demo(out, drones=drones, seconds=seconds)
+
+
+@app.command()
+def train(
+    method: str = typer.Argument(..., help="Method to train: baseline-rl."),
+    scenario: str = typer.Option("nominal", help="Training attacks: nominal, attack-mix, pitch-only, gain-only."),
+    seed: int = typer.Option(0, help="Seed of the run."),
+    timesteps: int = typer.Option(1_000_000, min=1, help="Training budget, env steps over all envs."),
+    out: Path = typer.Option(Path("runs"), help="Parent folder of run directories."),
+    num_envs: int = typer.Option(64, min=1, help="Parallel envs."),
+    p_attack: float = typer.Option(0.5, help="Probability that a training episode is attacked."),
+    privileged_critic: bool = typer.Option(False, help="Give the critic the privileged attack info x_t."),
+    resume: bool = typer.Option(False, help="Continue the run from its latest checkpoint."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Train one run; its directory holds the config, metrics, tensorboard logs and checkpoints."""
+    from asgard.methods import baseline_rl
+    from asgard.methods import train as run_training
+
+    presets = {"baseline-rl": baseline_rl}
+    if method not in presets:
+        raise typer.BadParameter(f"unknown method {method!r}; allowed: {list(presets)}", param_hint="METHOD")
+    cfg = presets[method](scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
+                          resume=resume, progress=progress, privileged_critic=privileged_critic)
+    cfg = replace(cfg, p_attack=p_attack)
+    run_dir = run_training(cfg)
+    typer.echo(f"run directory: {run_dir}")
+
+
+@app.command("eval")
+def evaluate_run(
+    run: Path = typer.Argument(..., help="Run directory (from `asgard train`)."),
+    missions: int = typer.Option(100, min=1, help="Random missions to fly (one batch)."),
+    seed: int = typer.Option(12345, help="Seed of the evaluation missions (and attack windows)."),
+    attack: str = typer.Option("none", help="Attack preset during evaluation, or none."),
+    out: Path | None = typer.Option(None, help="Write the per-episode records (CSV) and summary (JSON) here."),
+) -> None:
+    """Evaluate a run's latest policy: success, crash and drift over random missions."""
+    import json
+
+    from asgard.attacks import AttackSamplerConfig
+    from asgard.eval import evaluate, summarize, write_records
+    from asgard.methods.policy import load_policy
+
+    controller, cfg = load_policy(run)
+    env = replace(cfg.env, attack=AttackSamplerConfig(p_attack=0.0, presets=()))
+    if attack != "none":
+        env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
+    records = evaluate(controller, env, episodes=missions, seed=seed)
+    summary = summarize(records)
+    for k in ("success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"):
+        typer.echo(f"{k:>16}: {summary[k]:.3f}")
+    kinds = {k[11:]: v for k, v in summary.items() if k.startswith("crash_rate_") and v > 0}
+    if kinds:
+        typer.echo(f"{'crash kinds':>16}: {kinds}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_records(records, out / "records.csv")
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
 def main() -> None:

@@ -75,3 +75,27 @@ class RunningNormalizer(nn.Module):
 
     def extra_repr(self) -> str:
         return f"dim={self.dim}, clip={self.clip}, enabled={self.enabled}"
+
+
+class RewardScaler(nn.Module):
+    """Divides rewards by the running std of each env's discounted return (as SB3's VecNormalize does).
+
+    Keeps value targets of order one whatever the reward's scale, so the critic's gradients do not swamp the
+    policy's in the jointly clipped update. Its buffers are saved with the model, so a resumed run continues
+    exactly.
+    """
+
+    def __init__(self, num_envs: int, gamma: float, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.gamma = float(gamma)
+        self.eps = float(eps)
+        self.stats = RunningNormalizer(1, clip=None)
+        self.register_buffer("returns", torch.zeros(num_envs, dtype=torch.float64))
+
+    def forward(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """Update the statistics with this step's rewards (N,) and return them scaled; ``done`` resets returns."""
+        self.returns.mul_(self.gamma).add_(reward.to(torch.float64))
+        self.stats.update(self.returns[:, None])
+        scaled = reward.to(torch.float64) / torch.sqrt(self.stats.var[0] + self.eps)
+        self.returns.masked_fill_(done.to(torch.bool), 0.0)
+        return scaled.to(reward.dtype)

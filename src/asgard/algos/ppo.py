@@ -29,6 +29,7 @@ from torch import nn
 
 from asgard.algos.hooks import ActionFilter, AuxLoss, StepContext
 from asgard.algos.losses import clipped_surrogate, value_loss
+from asgard.algos.normalizer import RewardScaler
 from asgard.algos.state import (
     load_module_tensors,
     load_optimizer_tensors,
@@ -85,6 +86,8 @@ class PPOConfig:
     """Stop the epochs when a minibatch's approximate KL exceeds 1.5 * target_kl, nats (None: never)."""
     adam_eps: float = 1e-5
     """Adam epsilon."""
+    normalize_reward: bool = False
+    """Scale rewards by the running std of the discounted return before storing them (value targets ~ 1)."""
 
     def __post_init__(self) -> None:
         check_choice("PPOConfig.lr_schedule", self.lr_schedule, [m.value for m in LrSchedule])
@@ -161,6 +164,9 @@ class PPO:
             )
         self.aux_losses = list(aux_losses)
         self.extra_modules = nn.ModuleDict(dict(extra_modules or {}))
+        self.reward_scaler = RewardScaler(self.num_envs, self.cfg.gamma) if self.cfg.normalize_reward else None
+        if self.reward_scaler is not None:  # saved and restored with the extra modules (it has no parameters)
+            self.extra_modules["reward_scaler"] = self.reward_scaler
         self.action_filter = action_filter
         self.storage = RolloutStorage(
             self.cfg.n_steps, self.num_envs, self.ac.obs_dim, self.ac.priv_dim, self.ac.act_dim, extras
@@ -255,6 +261,9 @@ class PPO:
         """
         term = _as_tensor(terminated).to(torch.bool)
         trunc = _as_tensor(truncated).to(torch.bool)
+        reward = _as_tensor(reward)
+        if self.reward_scaler is not None and self._training:
+            reward = self.reward_scaler(reward.float(), term | trunc)
         bootstrap = None
         time_out = trunc & ~term
         if bool(time_out.any()):
@@ -275,7 +284,7 @@ class PPO:
                 )
             self.storage.add_extra(name, _as_tensor(info[name]).float())
         self._pending_extras = set()
-        self.storage.add_env_step(_as_tensor(reward), term, trunc, bootstrap)
+        self.storage.add_env_step(reward, term, trunc, bootstrap)
 
     @torch.no_grad()
     def compute_returns(self, last_obs: torch.Tensor, last_privileged: torch.Tensor | None = None) -> None:

@@ -7,6 +7,7 @@ observation is already the next episode's first; the finished one's is in ``info
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -18,7 +19,10 @@ from asgard.errors import ConfigError
 from asgard.sim.simulator import Simulator
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch, MissionGenerator
-from asgard.tasks.waypoint import OBS_DIM, REWARD_TERMS, WaypointTask
+from asgard.tasks.waypoint import CRASH_KINDS, OBS_DIM, REWARD_TERMS, WaypointTask
+
+_TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action")
+_MISSION_ARRAYS = ("start", "waypoints", "count", "volume_low", "volume_high", "nominal_s")
 
 ActionFilter = Callable[[np.ndarray], np.ndarray]
 """A defence between the injector and the actuators: received action (N, 4) -> executed action (N, 4)."""
@@ -30,6 +34,11 @@ class WaypointEnv:
     act_dim = 4
     obs_dim = OBS_DIM
     priv_dim = PRIVILEGED_DIM
+    episode_keys: tuple[str, ...] = (
+        "done", "return", "length", "success", "crash", "truncated", "waypoints_reached", "attacked",
+        *(f"crash/{k}" for k in CRASH_KINDS[1:]), *(f"reward/{k}" for k in REWARD_TERMS), "crash_kind",
+    )
+    """Keys of ``info["episode"]`` (arrays (N,), valid where ``done``)."""
 
     def __init__(self, config: EnvConfig | None = None) -> None:
         self.config = cfg = config or EnvConfig()
@@ -151,10 +160,13 @@ class WaypointEnv:
                 "return": self._ep_return.copy(),
                 "length": self.task.step_count.copy(),
                 "success": out.success.copy(),
-                "crash_kind": out.crash.copy(),
+                "crash": out.crash != 0,
                 "truncated": out.truncated.copy(),
                 "waypoints_reached": self.task.target_idx + out.success,
+                "attacked": self.injector.windows.attacked.copy(),
+                **{f"crash/{k}": out.crash == code for code, k in enumerate(CRASH_KINDS) if code},
                 **{f"reward/{k}": v.copy() for k, v in self._ep_terms.items()},
+                "crash_kind": out.crash.copy(),
             }
             self._restart(done)
             obs[done] = self.task.observe(self.state)[done]
@@ -162,6 +174,44 @@ class WaypointEnv:
         return obs, out.reward, out.terminated, out.truncated, info
 
     # ---- exact save/restore (for resumable training) ----
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that determines the future of the env: arrays and JSON values only (no pickle)."""
+        if self.state is None or self.missions is None:
+            raise RuntimeError("call reset() before state_dict()")
+        w = self.injector.windows
+        return {
+            "sim": {f.name: getattr(self.state, f.name).copy() for f in dataclasses.fields(self.state)},
+            "task": {k: getattr(self.task, k).copy() for k in _TASK_ARRAYS},
+            "missions": {**{k: getattr(self.missions, k).copy() for k in _MISSION_ARRAYS},
+                         "names": list(self.missions.names)},
+            "windows": {f.name: np.array(getattr(w, f.name)) for f in dataclasses.fields(w) if f.name != "ctrl_hz"},
+            "episode": {"return": self._ep_return.copy(), "index": self._episode_index.copy(),
+                        **{f"term/{k}": v.copy() for k, v in self._ep_terms.items()}},
+            "rng": self.get_rng_state(),
+            "generator_next": self.generator._next,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output (shapes must match this env's ``num_envs``)."""
+        n = self.num_envs
+        if np.asarray(state["sim"]["pos"]).shape != (n, 3):
+            raise ConfigError(f"env state holds {np.asarray(state['sim']['pos']).shape[0]} envs; this env has {n}")
+        self.state = SimState(**{k: np.array(v) for k, v in state["sim"].items()})
+        for k in _TASK_ARRAYS:
+            getattr(self.task, k)[:] = state["task"][k]
+        m = state["missions"]
+        self.missions = MissionBatch(**{k: np.array(m[k]) for k in _MISSION_ARRAYS}, names=list(m["names"]))
+        self.task.missions = self.missions
+        self.injector.windows = BatchWindows(ctrl_hz=self.config.sim.ctrl_hz,
+                                             **{k: np.array(v) for k, v in state["windows"].items()})
+        ep = state["episode"]
+        self._ep_return[:] = ep["return"]
+        self._episode_index[:] = ep["index"]
+        for k, v in self._ep_terms.items():
+            v[:] = ep[f"term/{k}"]
+        self.set_rng_state(state["rng"])
+        self.generator._next = int(state["generator_next"])
+
     def get_rng_state(self) -> dict[str, Any]:
         """The env generator's state (JSON-serialisable)."""
         return self.rng.bit_generator.state

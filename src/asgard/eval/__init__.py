@@ -1,6 +1,6 @@
 """Evaluation: metrics (success, crash, drift) and the batched episode runner producing records."""
 
-from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, summarize
+from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, read_records, summarize, write_records
 from asgard.eval.metrics import distance_to_path
 
-__all__ = ["Controller", "EpisodeRecord", "distance_to_path", "evaluate", "summarize"]
+__all__ = ["Controller", "EpisodeRecord", "distance_to_path", "evaluate", "read_records", "summarize", "write_records"]

@@ -6,7 +6,9 @@ recorded), so a call with ``episodes = N`` is one batched run. Tables are rebuil
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+import csv
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -147,6 +149,30 @@ def evaluate(
                 waypoints_reached=int(rec.get("waypoints_reached", np.zeros(episodes, int))[i]),
             )
         )
+    return out
+
+
+def write_records(records: list[EpisodeRecord], path: Path) -> None:
+    """Write records as CSV (one row per episode)."""
+    rows = [asdict(r) for r in records]
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def read_records(path: Path) -> list[EpisodeRecord]:
+    """Read records written by :func:`write_records`."""
+    kinds = {f.name: f.type for f in fields(EpisodeRecord)}
+    out = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            vals = {}
+            for k, v in row.items():
+                t = kinds[k]
+                vals[k] = (v == "True") if t in ("bool", bool) else int(v) if t in ("int", int) else \
+                    float(v) if t in ("float", float) else v
+            out.append(EpisodeRecord(**vals))
     return out
 
 

@@ -82,6 +82,10 @@ class ActorCriticConfig:
     """What the critic reads; OBS_PRIVILEGED is the "privileged to the critic only" setting."""
     init_log_std: float = 0.0
     """Initial log standard deviation of the Gaussian, log of action units (0 gives std 1)."""
+    init_action_mean: tuple[float, ...] | None = None
+    """Initial action mean (the actor's output bias), one value per action dimension (None: zeros). For the
+    velocity action the gain channel enters as abs(a3), so a mean of 0 is a saddle where PPO gets no gradient
+    toward moving; starting it at 0.5 puts the policy in the monotone region."""
     ortho_init: bool = True
     """Orthogonal weight init (gain sqrt(2) hidden, 0.01 actor output, 1 critic output), zero biases."""
     normalize_obs: bool = True
@@ -101,6 +105,10 @@ class ActorCriticConfig:
         for name in ("actor_hidden", "critic_hidden"):
             if any(h <= 0 for h in getattr(self, name)):
                 raise ConfigError(f"ActorCriticConfig.{name}={getattr(self, name)} must hold positive widths")
+        if self.init_action_mean is not None:
+            object.__setattr__(self, "init_action_mean", tuple(float(v) for v in self.init_action_mean))
+            if not all(math.isfinite(v) for v in self.init_action_mean):
+                raise ConfigError(f"ActorCriticConfig.init_action_mean={self.init_action_mean} must be finite")
         if not math.isfinite(self.init_log_std):
             raise ConfigError(f"ActorCriticConfig.init_log_std={self.init_log_std} must be finite")
         if self.normalizer_clip is not None and not self.normalizer_clip > 0:
@@ -230,6 +238,14 @@ class ActorCritic(nn.Module):
         if cfg.ortho_init:
             _ortho_init(self.actor, 0.01)
             _ortho_init(self.critic, 1.0)
+        if cfg.init_action_mean is not None:
+            if len(cfg.init_action_mean) != act_dim:
+                raise ConfigError(
+                    f"ActorCriticConfig.init_action_mean has {len(cfg.init_action_mean)} values; "
+                    f"expected act_dim={act_dim}"
+                )
+            with torch.no_grad():
+                self.actor[-1].bias.copy_(torch.tensor(cfg.init_action_mean, dtype=torch.float32))
 
     def _features(self, head: str, group: InputGroup, module: nn.Module | None) -> nn.Module:
         if (group is InputGroup.CUSTOM) != (module is not None):

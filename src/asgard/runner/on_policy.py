@@ -197,7 +197,8 @@ class OnPolicyRunner:
         env, alg = self.env, self.alg
         returns: list[np.ndarray] = []
         lengths: list[np.ndarray] = []
-        extra: dict[str, list[np.ndarray]] = {}
+        # an env may declare its episode keys up front, so the metrics columns exist from the first row
+        extra: dict[str, list[np.ndarray]] = {k: [] for k in getattr(env, "episode_keys", ()) if k not in _EPISODE_CORE}
         with torch.no_grad():
             for _ in range(alg.num_steps):
                 action = alg.act(self._obs, self._priv)

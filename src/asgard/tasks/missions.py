@@ -60,13 +60,13 @@ FIXED_MISSIONS: dict[str, Mission] = {
 class MissionConfig:
     """Random mission generator settings."""
 
-    num_waypoints: int = 4
+    num_waypoints: int = 10
     """Waypoints per mission."""
-    leg_length_m: tuple[float, float] = (10.0, 16.0)
+    leg_length_m: tuple[float, float] = (3.0, 6.0)
     """Range of the horizontal distance between consecutive waypoints, m."""
-    altitude_m: tuple[float, float] = (1.0, 4.0)
+    altitude_m: tuple[float, float] = (1.0, 3.0)
     """Range of the waypoints' altitude (also the start altitude is the lower bound), m."""
-    max_turn_deg: float = 120.0
+    max_turn_deg: float = 90.0
     """Largest heading change between consecutive legs, deg."""
     volume_margin_m: float = 5.0
     """The flight volume is the path's bounding box grown by this margin (and z in (0, top + margin]), m."""

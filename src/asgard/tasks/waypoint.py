@@ -51,13 +51,13 @@ class RewardWeights:
 
     goal: float = 1.0
     """R_goal: per-step reward at zero distance to the target, reward units."""
-    goal_sharpness: float = 0.2
+    goal_sharpness: float = 0.25
     """lambda: decay of the goal term with distance, 1/m."""
-    position_change: float = 1.0
+    position_change: float = 0.01
     """alpha: penalty per metre moved in one control step, reward units/m."""
-    tilt: float = 0.1
+    tilt: float = 0.01
     """beta: penalty per radian of tilt (angle between body z and world z), reward units/rad."""
-    action_change: float = 0.01
+    action_change: float = 0.001
     """gamma: penalty on the squared change of the policy action between steps, reward units."""
     waypoint: float = 100.0
     """Bonus for reaching each intermediate waypoint, reward units (ours: without it, reaching a waypoint

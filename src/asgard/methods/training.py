@@ -1,0 +1,109 @@
+"""One typed training config for every method, and the function that runs it.
+
+A method is a preset: a :class:`TrainConfig` with a few fields changed (``dataclasses.replace``). Every method
+shares the env, PPO, runner and checkpoint code paths.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from asgard.algos import PPO, PPOConfig
+from asgard.envs import EnvConfig, WaypointEnv
+from asgard.errors import ConfigError
+from asgard.methods.scenarios import SCENARIOS, scenario_attacks
+from asgard.nets import ActorCritic, ActorCriticConfig
+from asgard.runner import OnPolicyRunner, RunConfig
+from asgard.utils.config import from_plain, to_plain
+
+METHODS: tuple[str, ...] = ("baseline-rl",)
+"""Trainable methods (later issues add the ASGARD and ARMOR teachers and students)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines one training run."""
+
+    method: str = "baseline-rl"
+    """Which method (see ``METHODS``)."""
+    scenario: str = "nominal"
+    """Training attacks (see ``asgard.methods.scenarios.SCENARIOS``)."""
+    p_attack: float = 0.5
+    """Probability that a training episode is attacked (not used by ``nominal``)."""
+    privileged_critic: bool = False
+    """Give the critic the privileged attack information x_t (the actor never sees it)."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """The env (its ``attack`` is set from the scenario)."""
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(n_steps=256, n_epochs=5, num_minibatches=8,
+                                                             gamma=0.995, normalize_reward=True))
+    """PPO hyperparameters."""
+    model: ActorCriticConfig = field(
+        default_factory=lambda: ActorCriticConfig(init_log_std=-0.5, init_action_mean=(0.0, 0.0, 0.0, 0.5))
+    )
+    """Actor-critic."""
+    run: RunConfig = field(default_factory=RunConfig)
+    """Budget, seed, output folder."""
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f"TrainConfig.method={self.method!r} is unknown; allowed: {list(METHODS)}")
+        if self.scenario not in SCENARIOS:
+            raise ConfigError(f"TrainConfig.scenario={self.scenario!r} is unknown; allowed: {list(SCENARIOS)}")
+        if self.env.num_envs != self.run.num_envs:
+            raise ConfigError(f"env.num_envs={self.env.num_envs} differs from run.num_envs={self.run.num_envs}")
+
+    def resolved(self) -> TrainConfig:
+        """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
+        env = replace(self.env, attack=scenario_attacks(self.scenario, self.p_attack))
+        critic = "obs+privileged" if self.privileged_critic else "obs"
+        model = replace(self.model, critic_input=critic)
+        run = self.run
+        if run.run_name in (None, f"{run.experiment}_seed{run.seed}"):  # not chosen by the user: derive it
+            tag = "_privcritic" if self.privileged_critic else ""
+            run = replace(run, run_name=f"{self.method}_{self.scenario}{tag}_seed{run.seed}")
+        run = replace(run, experiment=self.method)
+        return replace(self, env=env, model=model, run=run)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (inverse: :func:`train_config_from_dict`)."""
+        return to_plain(self)
+
+
+def baseline_rl(scenario: str = "nominal", seed: int = 0, timesteps: int = 1_000_000, out_dir: str = "runs",
+                privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
+    """The paper's Baseline-RL: PPO on (state, target), no encoder, no monitor."""
+    run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, **run_fields)
+    return TrainConfig(method="baseline-rl", scenario=scenario, privileged_critic=privileged_critic,
+                       env=EnvConfig(num_envs=run.num_envs), run=run)
+
+
+def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
+    """Assemble env, algorithm and runner of a resolved config."""
+    env = WaypointEnv(cfg.env)
+    ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
+    alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
+    runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": cfg.to_dict()})
+    return env, alg, runner
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Train (or resume) one run; returns its run directory."""
+    cfg = cfg.resolved()
+    _, _, runner = build(cfg)
+    runner.learn()
+    return Path(cfg.run.run_dir)
+
+
+def load_train_config(run_dir: Path) -> TrainConfig:
+    """The resolved :class:`TrainConfig` saved in a run directory."""
+    data = json.loads((Path(run_dir) / "config.json").read_text())
+    return train_config_from_dict(data.get("train", data))
+
+
+def train_config_from_dict(d: Mapping[str, Any]) -> TrainConfig:
+    """Inverse of :meth:`TrainConfig.to_dict`."""
+    return from_plain(TrainConfig, dict(d))

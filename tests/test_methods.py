@@ -1,0 +1,76 @@
+"""Method presets, config round trip, and the train/eval command line."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from asgard.cli import app
+from asgard.errors import ConfigError
+from asgard.methods import TrainConfig, baseline_rl
+from asgard.methods.training import train_config_from_dict
+from asgard.utils.config import from_plain, to_plain
+
+
+def test_train_config_json_round_trip_is_exact():
+    cfg = baseline_rl("attack-mix", seed=3, privileged_critic=True).resolved()
+    back = train_config_from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert back == cfg, "a saved config must rebuild the same config"
+    assert back.env.attack.p_attack == 0.5 and back.env.attack.presets == ("pitch", "roll", "thrust", "gain", "all")
+    assert back.model.critic_input.value == "obs+privileged", "privileged critic setting survives"
+    assert back.run.run_name == "baseline-rl_attack-mix_privcritic_seed3"
+
+
+def test_unknown_config_keys_are_rejected():
+    data = to_plain(baseline_rl())
+    data["ppo"]["learning_rate"] = 1e-3
+    with pytest.raises(ConfigError, match="learning_rate"):
+        from_plain(TrainConfig, data)
+    with pytest.raises(ConfigError, match="scenario"):
+        baseline_rl("everything")
+
+
+def test_scenarios_set_the_training_attacks():
+    assert baseline_rl("nominal").resolved().env.attack.p_attack == 0.0
+    assert baseline_rl("pitch-only").resolved().env.attack.presets == ("pitch",)
+    assert baseline_rl("gain-only").resolved().env.attack.presets == ("gain",)
+
+
+def test_cli_train_then_eval(tmp_path: Path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["train", "baseline-rl", "--timesteps", "4096", "--num-envs", "8", "--out",
+                              str(tmp_path), "--no-progress", "--seed", "1"])
+    assert res.exit_code == 0, res.output
+    run_dir = tmp_path / "baseline-rl_nominal_seed1"
+    assert (run_dir / "metrics.csv").exists() and any((run_dir / "checkpoints").glob("*.safetensors"))
+    res = runner.invoke(app, ["eval", str(run_dir), "--missions", "3", "--out", str(tmp_path / "ev")])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["episodes"] == 3.0 and 0.0 <= summary["success_rate"] <= 1.0
+    assert "success_rate" in res.output and "crash_rate" in res.output
+    res = runner.invoke(app, ["train", "nonsense"])
+    assert res.exit_code != 0 and "unknown method" in res.output
+
+
+def test_eval_of_a_folder_without_a_run_is_a_clear_error(tmp_path: Path):
+    res = CliRunner().invoke(app, ["eval", str(tmp_path)])
+    assert res.exit_code != 0
+    assert isinstance(res.exception, ConfigError) and "not a run directory" in str(res.exception)
+
+
+def test_gain_prior_starts_the_policy_moving():
+    from asgard.nets import ActorCritic
+
+    cfg = baseline_rl().model
+    ac = ActorCritic(19, 11, 4, cfg)
+    import torch
+
+    a = ac.act_inference(torch.zeros(5, 19))
+    assert np.allclose(a[:, 3].numpy(), 0.5, atol=0.05), f"initial gain channel {a[:, 3]}"
+    with pytest.raises(ConfigError, match="init_action_mean"):
+        ActorCritic(19, 11, 4, replace(cfg, init_action_mean=(0.0, 0.5)))
