@@ -1,0 +1,124 @@
+"""Training curves across seeds: mean episodic return against timesteps, with the spread over seeds.
+
+Each run's ``metrics.csv`` has one row per PPO iteration; iterations where no episode ended have no return.
+A seed's curve is the mean return of the episodes that ended, smoothed over a window of iterations, then put
+on a common timestep grid by linear interpolation so seeds can be averaged.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from asgard.errors import ConfigError
+
+
+@dataclass
+class Curve:
+    """A learning curve over seeds."""
+
+    label: str
+    """Legend label."""
+    timesteps: np.ndarray
+    """(T,) grid, env steps."""
+    per_seed: np.ndarray
+    """(S, T) smoothed mean episodic return of each seed."""
+    runs: list[str]
+    """Run directories it came from."""
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(T,) mean over seeds."""
+        return self.per_seed.mean(axis=0)
+
+    @property
+    def std(self) -> np.ndarray:
+        """(T,) standard deviation over seeds."""
+        return self.per_seed.std(axis=0)
+
+
+def _read_run(run_dir: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+    path = Path(run_dir) / "metrics.csv"
+    if not path.exists():
+        raise ConfigError(f"{run_dir} has no metrics.csv; is it a run directory?")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or column not in rows[0]:
+        raise ConfigError(f"{path} has no column {column!r}")
+    t = np.array([float(r["timesteps"]) for r in rows])
+    y = np.array([float(r[column]) if r[column] not in ("", "nan") else np.nan for r in rows])
+    return t, y
+
+
+def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Trailing mean over the last ``window`` iterations that have a value."""
+    ok = np.isfinite(y)
+    t, y = t[ok], y[ok]
+    if y.size == 0:
+        raise ConfigError("the run has no finished episode yet")
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    k = np.minimum(np.arange(1, y.size + 1), window)
+    return t, (c[1:] - c[np.arange(y.size) + 1 - k]) / k
+
+
+def load_curve(label: str, run_dirs: Sequence[Path], points: int = 200, window: int = 10,
+               column: str = "train/episode_return") -> Curve:
+    """Curve of ``column`` over the runs (seeds), on ``points`` timesteps shared by all of them."""
+    if not run_dirs:
+        raise ConfigError(f"curve {label!r}: no run directories given")
+    series = [_smooth(*_read_run(d, column), window) for d in run_dirs]
+    start = max(s[0][0] for s in series)
+    end = min(s[0][-1] for s in series)
+    grid = np.linspace(start, end, points)
+    per_seed = np.stack([np.interp(grid, t, y) for t, y in series])
+    return Curve(label, grid, per_seed, [str(d) for d in run_dirs])
+
+
+def timesteps_to_fraction(curve: Curve, fraction: float = 0.9, tail: float = 0.1) -> float:
+    """First timestep where the mean curve reaches ``fraction`` of its plateau (mean of the last ``tail``)."""
+    level, _ = plateau(curve, tail)
+    hit = np.flatnonzero(curve.mean >= fraction * level)
+    return float(curve.timesteps[hit[0]]) if hit.size else float("nan")
+
+
+def plateau(curve: Curve, tail: float = 0.1) -> tuple[float, float]:
+    """Mean and std over seeds of the final ``tail`` of each seed's curve."""
+    n_tail = max(1, round(tail * curve.timesteps.size))
+    per_seed = curve.per_seed[:, -n_tail:].mean(axis=1)
+    return float(per_seed.mean()), float(per_seed.std())
+
+
+def write_curve_csv(curves: Sequence[Curve], path: Path) -> None:
+    """One row per (curve, timestep): label, timesteps, mean, std, then each seed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        seeds = max(c.per_seed.shape[0] for c in curves)
+        w.writerow(["label", "timesteps", "mean", "std", *[f"seed{i}" for i in range(seeds)]])
+        for c in curves:
+            for j, t in enumerate(c.timesteps):
+                w.writerow([c.label, int(t), f"{c.mean[j]:.4f}", f"{c.std[j]:.4f}",
+                            *[f"{v:.4f}" for v in c.per_seed[:, j]]])
+
+
+def plot_curves(curves: Sequence[Curve], path: Path, title: str, ylabel: str = "mean episodic return") -> None:
+    """Mean curves with a shaded band of one std over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for c in curves:
+        ax.plot(c.timesteps, c.mean, label=f"{c.label} ({c.per_seed.shape[0]} seeds)")
+        ax.fill_between(c.timesteps, c.mean - c.std, c.mean + c.std, alpha=0.25)
+    ax.set(xlabel="timesteps", ylabel=ylabel, title=title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
