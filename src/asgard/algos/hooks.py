@@ -2,7 +2,8 @@
 
 - **Auxiliary losses** (:class:`AuxLoss`): callables ``aux_loss(batch) -> {name: scalar tensor}``. Every term is
   added (unweighted: weight inside the callable) to the PPO loss of each minibatch and logged as
-  ``loss/<name>``. Parameters they train live either in the actor-critic (e.g. an encoder used as its features
+  ``loss/<name>``; a name starting with ``diag/`` is a diagnostic, logged under that name and not optimised.
+  Parameters they train live either in the actor-critic (e.g. an encoder used as its features
   module) or in ``extra_modules`` given to :class:`~asgard.algos.ppo.PPO`, which adds them to the optimiser and
   to the checkpoint.
 - **Action filter** (:class:`ActionFilter`): a callable between the policy and the env,
@@ -11,6 +12,9 @@
   the policy's; the executed action is stored separately (``Batch.executed_actions``). A filter may also
   record per-step tensors for its own loss by writing ``ctx.store[name] = tensor (N, dim)`` for a name
   registered as an extra of the PPO storage.
+- **Env-side filter**: an algorithm may expose ``env_filter`` (received action (N, 4) numpy -> executed action);
+  the runner passes it to ``env.step(action, env_filter)``, so it acts *after* the env's attack injector (the
+  ASGARD monitor). PPO's own ``action_filter`` acts before the env, i.e. before any attack.
 - **Features module**: see :mod:`asgard.nets.actor_critic` (the actor's input may be an encoder's output).
 """
 

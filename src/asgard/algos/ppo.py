@@ -328,6 +328,9 @@ class PPO:
                 loss = pg_loss + cfg.value_coef * v_loss - cfg.entropy_coef * entropy
                 for aux in self.aux_losses:
                     for name, term in aux(batch).items():
+                        if name.startswith("diag/"):  # a diagnostic: logged, never optimised
+                            sums[name] = sums.get(name, 0.0) + float(term.detach())
+                            continue
                         loss = loss + term
                         key = f"loss/{name}"
                         sums[key] = sums.get(key, 0.0) + float(term.detach())

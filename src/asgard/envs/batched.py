@@ -127,8 +127,9 @@ class WaypointEnv:
                 raise ConfigError(f"action_filter returned shape {executed.shape}; expected ({n}, 4)")
         info: dict[str, Any] = {}
         if self.config.clean_next_state:
+            info["state_before"] = self.state.kinematics().astype(np.float32)
             clean = self.state.copy()
-            self.sim.step(clean, action, on_nonfinite="flag")
+            self.sim.step(clean, np.where(bad[:, None], 0.0, action), on_nonfinite="flag")
             info["clean_next_state"] = clean.kinematics().astype(np.float32)
         fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
         out = self.task.evaluate(self.state, action, fault)

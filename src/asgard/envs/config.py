@@ -31,7 +31,8 @@ class EnvConfig:
     """If set, every episode gets exactly this attack (overrides ``attack``)."""
     clean_next_state: bool = False
     """Also step a copy of the state with the policy's own action and report it as ``info["clean_next_state"]``
-    (the target of the expected-state loss); doubles the simulation cost."""
+    (the target of the expected-state loss), with the state it started from as ``info["state_before"]`` (both
+    the 12-d physical state); doubles the simulation cost."""
 
     def __post_init__(self) -> None:
         if isinstance(self.num_envs, bool) or not isinstance(self.num_envs, int) or self.num_envs < 1:

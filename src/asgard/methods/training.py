@@ -39,7 +39,7 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     """The env (its ``attack`` is set from the scenario)."""
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(n_steps=256, n_epochs=5, num_minibatches=8,
-                                                             gamma=0.995, normalize_reward=True))
+                                                             gamma=0.99, normalize_reward=True))
     """PPO hyperparameters."""
     model: ActorCriticConfig = field(
         default_factory=lambda: ActorCriticConfig(init_log_std=-0.5, init_action_mean=(0.0, 0.0, 0.0, 0.5))

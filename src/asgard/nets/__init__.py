@@ -1,4 +1,5 @@
-"""Neural networks: the actor-critic (later: VAE encoder, LSTM student encoder, expected-state head, monitor)."""
+"""Neural networks: the actor-critic, the teacher VAE encoder, the expected-state head and the monitor (later: LSTM
+student encoder)."""
 
 from asgard.nets.actor_critic import (
     ACTION_BOUND,
@@ -13,17 +14,48 @@ from asgard.nets.actor_critic import (
     gaussian_log_prob,
     mlp,
 )
+from asgard.nets.encoder import TeacherEncoder, VAEEncoderConfig, VAELosses, VAEOutput, gaussian_kl, vae_losses
+from asgard.nets.monitor import (
+    STATE_DIM,
+    ExpectedStateConfig,
+    ExpectedStateHead,
+    Monitor,
+    MonitorConfig,
+    mean_correction,
+    monitor_diagnostics,
+    monitor_loss,
+    passthrough_error,
+    restoration_error,
+    wrap_angle,
+)
 
 __all__ = [
     "ACTION_BOUND",
+    "STATE_DIM",
     "Activation",
     "ActorCritic",
     "ActorCriticConfig",
+    "ExpectedStateConfig",
+    "ExpectedStateHead",
     "FeatureModule",
     "InputGroup",
+    "Monitor",
+    "MonitorConfig",
     "ObsFeatures",
     "ObsPrivilegedFeatures",
+    "TeacherEncoder",
+    "VAEEncoderConfig",
+    "VAELosses",
+    "VAEOutput",
     "gaussian_entropy",
+    "gaussian_kl",
     "gaussian_log_prob",
+    "mean_correction",
     "mlp",
+    "monitor_diagnostics",
+    "monitor_loss",
+    "passthrough_error",
+    "restoration_error",
+    "vae_losses",
+    "wrap_angle",
 ]

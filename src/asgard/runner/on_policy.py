@@ -202,7 +202,11 @@ class OnPolicyRunner:
         with torch.no_grad():
             for _ in range(alg.num_steps):
                 action = alg.act(self._obs, self._priv)
-                obs, reward, terminated, truncated, info = env.step(action.numpy())
+                env_filter = getattr(alg, "env_filter", None)  # a defence after the env's attack point
+                if env_filter is None:
+                    obs, reward, terminated, truncated, info = env.step(action.numpy())
+                else:
+                    obs, reward, terminated, truncated, info = env.step(action.numpy(), env_filter)
                 alg.process_env_step(reward, terminated, truncated, info)
                 self._set_obs(obs, info)
                 ep = info.get("episode")

@@ -84,9 +84,9 @@ class TaskConfig:
     """An intermediate waypoint counts as reached within this distance, m."""
     max_tilt_deg: float = 60.0
     """A tilt beyond this is a crash (over-tilt), deg."""
-    time_limit_factor: float = 1.5
+    time_limit_factor: float = 2.0
     """Time limit = factor * nominal flight time + margin."""
-    time_limit_margin_s: float = 20.0
+    time_limit_margin_s: float = 30.0
     """Extra time added to the time limit, s."""
     reward: RewardWeights = field(default_factory=RewardWeights)
     """Reward weights."""
