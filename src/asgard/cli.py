@@ -30,7 +30,7 @@ def demo(
 
 @app.command()
 def train(
-    method: str = typer.Argument(..., help="Method to train: baseline-rl."),
+    method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher."),
     scenario: str = typer.Option("nominal", help="Training attacks: nominal, attack-mix, pitch-only, gain-only."),
     seed: int = typer.Option(0, help="Seed of the run."),
     timesteps: int = typer.Option(1_000_000, min=1, help="Training budget, env steps over all envs."),
@@ -42,14 +42,13 @@ def train(
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
     """Train one run; its directory holds the config, metrics, tensorboard logs and checkpoints."""
-    from asgard.methods import baseline_rl
+    from asgard.methods import METHODS, preset
     from asgard.methods import train as run_training
 
-    presets = {"baseline-rl": baseline_rl}
-    if method not in presets:
-        raise typer.BadParameter(f"unknown method {method!r}; allowed: {list(presets)}", param_hint="METHOD")
-    cfg = presets[method](scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
-                          resume=resume, progress=progress, privileged_critic=privileged_critic)
+    if method not in METHODS:
+        raise typer.BadParameter(f"unknown method {method!r}; allowed: {list(METHODS)}", param_hint="METHOD")
+    cfg = preset(method, scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
+                 resume=resume, progress=progress, privileged_critic=privileged_critic)
     cfg = replace(cfg, p_attack=p_attack)
     run_dir = run_training(cfg)
     typer.echo(f"run directory: {run_dir}")

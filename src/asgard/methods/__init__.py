@@ -1,7 +1,18 @@
-"""Methods as presets of one training config: Baseline-RL (later: ASGARD and ARMOR teachers and students)."""
+"""Methods as presets of one training config: Baseline-RL and the ASGARD and ARMOR teachers."""
 
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
-from asgard.methods.training import METHODS, TrainConfig, baseline_rl, build, load_train_config, train
+from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig
+from asgard.methods.training import (
+    METHODS,
+    TrainConfig,
+    armor_teacher,
+    asgard_teacher,
+    baseline_rl,
+    build,
+    load_train_config,
+    preset,
+    train,
+)
 
-__all__ = ["METHODS", "SCENARIOS", "TrainConfig", "baseline_rl", "build", "load_train_config", "scenario_attacks",
-           "train"]
+__all__ = ["METHODS", "SCENARIOS", "TEACHER_METHODS", "TeacherConfig", "TrainConfig", "armor_teacher",
+           "asgard_teacher", "baseline_rl", "build", "load_train_config", "preset", "scenario_attacks", "train"]

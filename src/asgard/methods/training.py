@@ -16,12 +16,13 @@ from asgard.algos import PPO, PPOConfig
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
+from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
 from asgard.runner import OnPolicyRunner, RunConfig
 from asgard.utils.config import from_plain, to_plain
 
-METHODS: tuple[str, ...] = ("baseline-rl",)
-"""Trainable methods (later issues add the ASGARD and ARMOR teachers and students)."""
+METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
+"""Trainable methods (the students come with the student phase)."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,8 @@ class TrainConfig:
     """Actor-critic."""
     run: RunConfig = field(default_factory=RunConfig)
     """Budget, seed, output folder."""
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    """Encoder, expected-state head, monitor and their loss weights (teacher methods only)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -58,9 +61,12 @@ class TrainConfig:
 
     def resolved(self) -> TrainConfig:
         """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
-        env = replace(self.env, attack=scenario_attacks(self.scenario, self.p_attack))
-        critic = "obs+privileged" if self.privileged_critic else "obs"
-        model = replace(self.model, critic_input=critic)
+        teacher = self.method in TEACHER_METHODS
+        env = replace(self.env, attack=scenario_attacks(self.scenario, self.p_attack),
+                      clean_next_state=self.method == "asgard-teacher")
+        privileged = teacher or self.privileged_critic  # teachers' critics read x_t too
+        model = replace(self.model, actor_input="custom" if teacher else "obs",
+                        critic_input="obs+privileged" if privileged else "obs", normalize_privileged=privileged)
         run = self.run
         if run.run_name in (None, f"{run.experiment}_seed{run.seed}"):  # not chosen by the user: derive it
             tag = "_privcritic" if self.privileged_critic else ""
@@ -73,19 +79,41 @@ class TrainConfig:
         return to_plain(self)
 
 
-def baseline_rl(scenario: str = "nominal", seed: int = 0, timesteps: int = 1_000_000, out_dir: str = "runs",
-                privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
-    """The paper's Baseline-RL: PPO on (state, target), no encoder, no monitor."""
+def preset(method: str, scenario: str = "nominal", seed: int = 0, timesteps: int = 1_000_000,
+           out_dir: str = "runs", privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
+    """The default config of ``method`` (see ``METHODS``) trained under ``scenario``."""
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, **run_fields)
-    return TrainConfig(method="baseline-rl", scenario=scenario, privileged_critic=privileged_critic,
+    return TrainConfig(method=method, scenario=scenario, privileged_critic=privileged_critic,
                        env=EnvConfig(num_envs=run.num_envs), run=run)
+
+
+def baseline_rl(scenario: str = "nominal", **kwargs: Any) -> TrainConfig:
+    """The paper's Baseline-RL: PPO on (state, target), no encoder, no monitor."""
+    return preset("baseline-rl", scenario, **kwargs)
+
+
+def asgard_teacher(scenario: str = "attack-mix", **kwargs: Any) -> TrainConfig:
+    """The ASGARD teacher: VAE encoder with x_t, policy on the latent, expected-state head, monitor in the loop."""
+    return preset("asgard-teacher", scenario, **kwargs)
+
+
+def armor_teacher(scenario: str = "attack-mix", **kwargs: Any) -> TrainConfig:
+    """The ARMOR teacher: the same encoder and PPO under the same attacks, no expected-state head, no monitor."""
+    return preset("armor-teacher", scenario, **kwargs)
 
 
 def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     """Assemble env, algorithm and runner of a resolved config."""
     env = WaypointEnv(cfg.env)
-    ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
-    alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
+    if cfg.method in TEACHER_METHODS:
+        parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher)
+        ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, actor_features=parts["encoder"])
+        alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts["aux_losses"],
+                  extra_modules=parts["extra_modules"], action_filter=parts["action_filter"], extras=parts["extras"])
+        alg.env_filter = parts["env_filter"]  # the monitor, after the env's attack point (None for ARMOR)
+    else:
+        ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
+        alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": cfg.to_dict()})
     return env, alg, runner
 

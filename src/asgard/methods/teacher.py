@@ -1,0 +1,143 @@
+"""The teacher phase: the ASGARD teacher and the ARMOR teacher, assembled from the shared PPO.
+
+Both teachers: a VAE encoder E(o_t, x_t) gives the 15-d latent; the actor acts on the latent (the critic reads
+the observation and x_t); the VAE losses (reconstruction, KL, attack classification) are auxiliary losses of
+the same PPO update. The ASGARD teacher adds the expected-state head F(latent) (regressed on the clean next
+state the env returns) and the monitor M(latent, received action, F(latent)) (regressed on the policy's own
+action); the monitor is the env-side filter during rollouts, so its output is what the drone executes. ARMOR
+has neither: the corrupted action reaches the actuators.
+
+What each loss updates (``detach_inputs`` of the heads):
+- PPO loss: actor, critic and encoder (the policy gradient flows into the latent, as in ARMOR).
+- VAE reconstruction + KL + attack classification: encoder (and its decoder/classifier heads).
+- expected-state loss: F only (its input latent is detached), so F cannot bend the policy's latent.
+- monitor loss: M only (latent, received action and F's output enter detached): the monitor adapts to the
+  policy, never the reverse.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from asgard.algos.hooks import StepContext
+from asgard.algos.storage import Batch
+from asgard.errors import check_positive
+from asgard.nets import (
+    ExpectedStateConfig,
+    ExpectedStateHead,
+    Monitor,
+    MonitorConfig,
+    TeacherEncoder,
+    VAEEncoderConfig,
+    monitor_diagnostics,
+    monitor_loss,
+    vae_losses,
+)
+
+TEACHER_METHODS: tuple[str, ...] = ("asgard-teacher", "armor-teacher")
+"""Methods built by this module."""
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """Networks and loss weights of the teacher phase."""
+
+    encoder: VAEEncoderConfig = field(default_factory=VAEEncoderConfig)
+    """The VAE encoder (15-d latent, attack-class head)."""
+    expected_state: ExpectedStateConfig = field(default_factory=ExpectedStateConfig)
+    """F: latent -> clean next state (ASGARD only)."""
+    monitor: MonitorConfig = field(default_factory=MonitorConfig)
+    """M: (latent, received action, expected state) -> corrected action (ASGARD only)."""
+    state_weight: float = 1.0
+    """Weight of the expected-state loss."""
+    monitor_weight: float = 1.0
+    """Weight of the monitor loss."""
+
+    def __post_init__(self) -> None:
+        check_positive("TeacherConfig.state_weight", self.state_weight, allow_zero=True)
+        check_positive("TeacherConfig.monitor_weight", self.monitor_weight, allow_zero=True)
+
+
+class TeacherLosses:
+    """The auxiliary losses of a teacher, on one PPO minibatch."""
+
+    def __init__(self, encoder: TeacherEncoder, cfg: TeacherConfig, head: ExpectedStateHead | None = None,
+                 monitor: Monitor | None = None) -> None:
+        self.encoder, self.cfg, self.head, self.monitor = encoder, cfg, head, monitor
+
+    def __call__(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """Named loss terms, plus ``diag/...`` diagnostics (logged, not optimised)."""
+        labels = batch.extras["attack_label"].squeeze(-1).long()
+        out = self.encoder.encode(batch.obs, batch.privileged)
+        vae = vae_losses(out, self.encoder.encoder_input(batch.obs, batch.privileged), labels, self.encoder.cfg)
+        terms: dict[str, torch.Tensor] = dict(vae.losses)
+        terms.update({f"diag/{k}": v for k, v in vae.diagnostics.items()})
+        if self.head is None or self.monitor is None:
+            return terms
+        latent = out.mu
+        pred_state = self.head(latent)
+        target = self.head.target(batch.extras["state_before"], batch.extras["clean_next_state"])
+        terms["expected_state"] = self.cfg.state_weight * self.head.loss(pred_state, target)
+        received = batch.extras["received_action"]
+        clean = batch.executed_actions  # the policy's own action (clipped sample) before the attack point
+        corrected = self.monitor(latent, received, pred_state)
+        terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean)
+        attacked = torch.any(received != clean, dim=-1)
+        terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
+        terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
+        return terms
+
+
+class MonitorInTheLoop:
+    """Puts the monitor between the env's attack point and the actuators during rollouts.
+
+    As PPO's (pre-env) action filter it only remembers the latent and expected state of this step and passes
+    the action on unchanged; as the env-side filter it corrects whatever action the env received.
+    """
+
+    def __init__(self, encoder: TeacherEncoder, head: ExpectedStateHead, monitor: Monitor) -> None:
+        self.encoder, self.head, self.monitor = encoder, head, monitor
+        self._latent: torch.Tensor | None = None
+        self._expected: torch.Tensor | None = None
+
+    @torch.no_grad()
+    def __call__(self, action: torch.Tensor, ctx: StepContext) -> torch.Tensor:
+        """PPO hook: cache this step's latent and expected state; the action goes on unchanged."""
+        self._latent = self.encoder(ctx.obs_normalized, ctx.privileged_normalized)
+        self._expected = self.head(self._latent)
+        return action
+
+    @torch.no_grad()
+    def env_filter(self, received: np.ndarray) -> np.ndarray:
+        """Env hook: the corrected action for the received (possibly attacked) one."""
+        if self._latent is None or self._expected is None:
+            raise RuntimeError("MonitorInTheLoop.env_filter called before the policy acted this step")
+        rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
+        return self.monitor(self._latent, rec, self._expected).numpy().astype(np.float64)
+
+
+def teacher_parts(method: str, obs_dim: int, priv_dim: int, cfg: TeacherConfig) -> dict[str, Any]:
+    """The networks, auxiliary losses, rollout extras and filters of a teacher method."""
+    encoder = TeacherEncoder(obs_dim, priv_dim, cfg.encoder)
+    parts: dict[str, Any] = {"encoder": encoder, "extras": {"attack_label": 1}, "extra_modules": {},
+                             "action_filter": None, "env_filter": None}
+    if method == "armor-teacher":
+        parts["aux_losses"] = [TeacherLosses(encoder, cfg)]
+        return parts
+    head = ExpectedStateHead(encoder.out_dim, cfg.expected_state)
+    monitor = Monitor(encoder.out_dim, cfg=cfg.monitor)
+    loop = MonitorInTheLoop(encoder, head, monitor)
+    parts.update(
+        extras={"attack_label": 1, "received_action": 4, "clean_next_state": 12, "state_before": 12},
+        extra_modules={"expected_state": head, "monitor": monitor},
+        aux_losses=[TeacherLosses(encoder, cfg, head, monitor)],
+        action_filter=loop,
+        env_filter=loop.env_filter,
+        head=head,
+        monitor=monitor,
+    )
+    return parts

@@ -1,0 +1,118 @@
+"""The ASGARD and ARMOR teachers assembled from the shared PPO: loss routing and the monitor in the loop."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from asgard.attacks import AttackWindow
+from asgard.methods import armor_teacher, asgard_teacher, build
+from asgard.tasks import MissionConfig
+
+torch.set_num_threads(1)
+
+
+def small(cfg, tmp_path, window=None, n_steps=32):
+    env = replace(cfg.env, num_envs=4, mission=MissionConfig(fixed=("straight-then-right",)), attack_window=window)
+    run = replace(cfg.run, num_envs=4, out_dir=str(tmp_path), progress=False, tensorboard=False, total_timesteps=128)
+    cfg = replace(cfg, env=env, run=run, ppo=replace(cfg.ppo, n_steps=n_steps, num_minibatches=2)).resolved()
+    # the scenario's sampler is replaced by the explicit window (resolved() sets the sampler from the scenario)
+    return build(replace(cfg, env=replace(cfg.env, attack_window=window)))
+
+
+def collect(env, alg, steps):
+    obs, info = env.reset(seed=0)
+    obs_t, priv_t = torch.from_numpy(obs), torch.from_numpy(info["privileged"])
+    infos = []
+    for _ in range(steps):
+        with torch.no_grad():
+            action = alg.act(obs_t, priv_t)
+        env_filter = getattr(alg, "env_filter", None)
+        obs, r, term, trunc, info = env.step(action.numpy(), env_filter)
+        alg.process_env_step(r, term, trunc, info)
+        obs_t, priv_t = torch.from_numpy(obs), torch.from_numpy(info["privileged"])
+        infos.append(info)
+    return infos
+
+
+PITCH = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.2, duration_s=5.0)
+
+
+def test_armor_executes_the_corrupted_action(tmp_path):
+    env, alg, _ = small(armor_teacher(), tmp_path, PITCH)
+    assert alg.env_filter is None, "ARMOR has no monitor"
+    infos = collect(env, alg, 20)
+    for t, info in enumerate(infos):
+        assert np.array_equal(info["executed_action"], info["received_action"]), f"step {t}: ARMOR changed the action"
+    assert infos[-1]["attack_active"].all(), "the attack must be on"
+
+
+def test_monitor_is_in_the_rollout_path(tmp_path):
+    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH, n_steps=60)
+    monitor = alg.extra_modules["monitor"]
+    monitor.forward = lambda latent, received, expected: torch.zeros_like(received)  # a monitor that says "stop"
+    infos = collect(env, alg, 60)
+    assert all(np.all(i["executed_action"] == 0.0) for i in infos), "the monitor's output must be what executes"
+    speed = np.linalg.norm(env.state.vel, axis=1)
+    assert np.all(speed < 0.02), f"a zero action must make the drone hover, speed {speed}"
+    assert not np.all(infos[-1]["received_action"] == 0.0), "the received (attacked) action was not zero"
+
+
+def test_untrained_monitor_passes_the_received_action(tmp_path):
+    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH)
+    infos = collect(env, alg, 15)
+    for info in infos:
+        assert np.allclose(info["executed_action"], info["received_action"], atol=1e-6), "residual zero init"
+
+
+def test_expected_state_target_is_the_clean_next_state(tmp_path):
+    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH)
+    infos = collect(env, alg, 30)
+    st = alg.storage
+    clean = st.extras["clean_next_state"][:30].numpy()
+    before = st.extras["state_before"][:30].numpy()
+    assert np.allclose(before[1:], np.stack([i["state_before"] for i in infos[1:]])), "stored state at t"
+    reached = before[1:]  # the state actually reached after step t is the state before step t + 1
+    attacked = np.array([i["attack_active"] for i in infos[:-1]])
+    gap = np.abs(clean[:-1] - reached)[attacked].max()
+    assert gap > 1e-5, f"under attack the clean next state must differ from the reached one (gap {gap})"
+    assert np.allclose(clean[:5], before[1:6], atol=1e-6), "before the attack the clean next state is the reached one"
+
+
+def test_monitor_and_state_losses_leave_the_policy_alone(tmp_path):
+    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH, n_steps=32)
+    collect(env, alg, 32)
+    alg.compute_returns(torch.zeros(4, 19), torch.zeros(4, 11))
+    batch = next(iter(alg.storage.minibatches(1)))
+    for name in ("monitor", "expected_state"):
+        alg.optimizer.zero_grad(set_to_none=True)
+        terms = alg.aux_losses[0](batch)
+        terms[name].backward()
+        touched = [n for n, p in alg.ac.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0]
+        assert not touched, f"the {name} loss changed policy/encoder parameters {touched[:3]}"
+    own = alg.extra_modules["monitor"]
+    alg.optimizer.zero_grad(set_to_none=True)
+    terms = alg.aux_losses[0](batch)
+    terms["monitor"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in own.parameters()), "monitor loss trains M"
+    alg.optimizer.zero_grad(set_to_none=True)
+    terms = alg.aux_losses[0](batch)
+    terms["vae_recon"].backward()
+    enc = alg.ac.actor_features
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in enc.parameters()), "VAE loss trains E"
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in alg.ac.actor.parameters()), "VAE loss spares pi"
+
+
+@pytest.mark.parametrize("factory", [asgard_teacher, armor_teacher])
+def test_teacher_trains_and_logs_every_term(factory, tmp_path):
+    env, alg, runner = small(factory(), tmp_path, PITCH)
+    row = runner.learn()
+    want = ["loss/vae_recon", "loss/vae_kl", "loss/attack_ce", "diag/attack_acc"]
+    if factory is asgard_teacher:
+        want += ["loss/expected_state", "loss/monitor", "diag/monitor_restore_ratio", "diag/monitor_passthrough_err",
+                 "diag/monitor_clean_correction_gain"]
+    missing = [k for k in want if k not in row]
+    assert not missing, f"{factory.__name__}: metrics missing {missing}"
