@@ -12,8 +12,7 @@ from asgard.eval import distance_to_path, evaluate, summarize
 from asgard.tasks import MissionConfig
 
 
-class Scripted(ScriptedController):
-    action_filter = None
+Scripted = ScriptedController
 
 
 def test_distance_to_path_by_hand():
@@ -33,6 +32,8 @@ def test_scripted_controller_evaluation_succeeds_clean_and_drifts_under_roll():
     s = summarize(rec)
     assert rec[0].attack_label == 2, "roll attack class"
     assert s["drift_attack_m"] > clean["drift_all_m"] + 0.3, f"roll bias must push the drone off the path: {s}"
+    assert s["restore_ratio"] == 1.0, "no defence: the executed action is the corrupted one"
+    assert s["passthrough_err"] == 0.0, "no defence leaves clean steps untouched"
 
 
 def test_crash_is_recorded_with_its_kind():

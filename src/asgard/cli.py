@@ -75,7 +75,10 @@ def evaluate_run(
         env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
     records = evaluate(controller, env, episodes=missions, seed=seed)
     summary = summarize(records)
-    for k in ("success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"):
+    keys = ["success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"]
+    if attack != "none":
+        keys += ["restore_ratio", "passthrough_err"]
+    for k in keys:
         typer.echo(f"{k:>16}: {summary[k]:.3f}")
     kinds = {k[11:]: v for k, v in summary.items() if k.startswith("crash_rate_") and v > 0}
     if kinds:

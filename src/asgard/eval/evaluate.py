@@ -24,8 +24,8 @@ class Controller(Protocol):
     def reset(self, mask: np.ndarray) -> None:
         """Clear the memory of the envs in ``mask`` (new episodes)."""
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """(N, 4) policy actions for observations (N, 19)."""
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+        """(N, 4) policy actions for observations (N, 19); ``privileged`` x_t (N, 11) is for teachers only."""
 
     @property
     def action_filter(self) -> ActionFilter | None:
@@ -66,6 +66,11 @@ class EpisodeRecord:
     """Largest distance to the mission path, m."""
     waypoints_reached: int
     """Waypoints reached (the final one included on success)."""
+    restore_ratio: float
+    """Defence quality on attacked steps: sum |executed - clean| / sum |received - clean| (1: no defence,
+    0: perfect restoration; NaN if no step was attacked)."""
+    passthrough_err: float
+    """Mean |executed - received| per channel on clean steps (0: the defence leaves clean actions alone)."""
 
 
 def evaluate(
@@ -85,7 +90,7 @@ def evaluate(
         max_steps: optional cap on the steps simulated (default: the longest time limit).
     """
     env = WaypointEnv(replace(env_config, num_envs=episodes))
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     controller.reset(np.ones(episodes, dtype=bool))
     missions = env.missions
     assert missions is not None
@@ -99,9 +104,17 @@ def evaluate(
     max_drift = np.zeros(episodes)
     min_final = np.full(episodes, np.inf)
     rec: dict[str, Any] = {}
+    err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
     for _ in range(limit):
-        obs, _, term, trunc, info = env.step(controller.act(obs), controller.action_filter)
+        obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
+        clean, executed, received = info["policy_action"], info["executed_action"], info["received_action"]
+        attacked_step = info["attack_active"] & live
+        clean_step = ~info["attack_active"] & live
+        err["restore_num"] += np.where(attacked_step, np.abs(executed - clean).sum(1), 0.0)
+        err["restore_den"] += np.where(attacked_step, np.abs(received - clean).sum(1), 0.0)
+        err["pass_num"] += np.where(clean_step, np.abs(executed - received).sum(1) / 4, 0.0)
+        err["pass_n"] += clean_step
         d = distance_to_path(info["position"], path, count)
         att = info["attack_active"] & live
         sums["drift_att"] += np.where(att, d, 0.0)
@@ -147,6 +160,9 @@ def evaluate(
                 drift_all_m=float(sums["drift_all"][i] / max(sums["n_all"][i], 1)),
                 max_drift_m=float(max_drift[i]),
                 waypoints_reached=int(rec.get("waypoints_reached", np.zeros(episodes, int))[i]),
+                restore_ratio=float(err["restore_num"][i] / err["restore_den"][i]) if err["restore_den"][i] > 0
+                else float("nan"),
+                passthrough_err=float(err["pass_num"][i] / max(err["pass_n"][i], 1)),
             )
         )
     return out
@@ -191,6 +207,9 @@ def summarize(records: list[EpisodeRecord]) -> dict[str, float]:
     }
     att = [r["drift_attack_m"] for r in rows if np.isfinite(r["drift_attack_m"])]
     out["drift_attack_m"] = float(np.mean(att)) if att else float("nan")
+    ratios = [r["restore_ratio"] for r in rows if np.isfinite(r["restore_ratio"])]
+    out["restore_ratio"] = float(np.mean(ratios)) if ratios else float("nan")
+    out["passthrough_err"] = float(np.mean([r["passthrough_err"] for r in rows]))
     for kind in CRASH_KINDS[1:]:
         out[f"crash_rate_{kind}"] = sum(r["crash_kind"] == kind for r in rows) / n
     return out

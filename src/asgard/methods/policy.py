@@ -1,4 +1,4 @@
-"""A trained policy as a batched controller, loaded from a run directory (safetensors + JSON, no pickle)."""
+"""Trained runs as batched controllers, loaded from a run directory (safetensors + JSON, no pickle)."""
 
 from __future__ import annotations
 
@@ -6,13 +6,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
+from asgard.algos.state import load_module_tensors
 from asgard.attacks import PRIVILEGED_DIM
 from asgard.envs import ActionFilter
 from asgard.errors import ConfigError
+from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
-from asgard.runner import latest_checkpoint, load_model_weights
+from asgard.runner import latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
 
@@ -28,9 +31,42 @@ class PolicyController:
         """No memory to clear."""
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """(N, 4) actions for observations (N, 19)."""
-        return self.model.act_inference(torch.from_numpy(np.asarray(obs, dtype=np.float32))).numpy().astype(np.float64)
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+        """(N, 4) actions for observations (N, 19) (and x_t (N, 11), which only a teacher's encoder reads)."""
+        obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+        priv_t = None if privileged is None else torch.from_numpy(np.asarray(privileged, dtype=np.float32))
+        return self.model.act_inference(obs_t, priv_t).numpy().astype(np.float64)
+
+
+class TeacherController(PolicyController):
+    """A teacher pipeline: encoder(o_t, x_t) -> policy -> [attack point] -> monitor (ASGARD) or nothing (ARMOR)."""
+
+    def __init__(self, model: ActorCritic, head: nn.Module | None = None, monitor: nn.Module | None = None) -> None:
+        super().__init__(model)
+        self.head, self.monitor = head, monitor
+        self._latent: torch.Tensor | None = None
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+        if privileged is None:
+            raise ConfigError("a teacher needs the privileged attack information x_t (pass privileged=)")
+        obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+        priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
+        obs_n, priv_n = self.model.normalize(obs_t, priv_t)
+        self._latent = self.model.actor_features(obs_n, priv_n)
+        return self.model.bound(self.model.action_mean(obs_n, priv_n)).numpy().astype(np.float64)
+
+    @property
+    def action_filter(self) -> ActionFilter | None:
+        if self.monitor is None:
+            return None
+        return self._correct
+
+    @torch.no_grad()
+    def _correct(self, received: np.ndarray) -> np.ndarray:
+        assert self._latent is not None and self.head is not None and self.monitor is not None
+        rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
+        return self.monitor(self._latent, rec, self.head(self._latent)).numpy().astype(np.float64)
 
 
 def checkpoint_of(run_dir: Path) -> Path:
@@ -45,9 +81,19 @@ def checkpoint_of(run_dir: Path) -> Path:
 
 
 def load_policy(run_dir: Path) -> tuple[PolicyController, TrainConfig]:
-    """The run's latest policy and its resolved training config."""
+    """The run's latest controller (a teacher pipeline for teacher runs) and its resolved training config."""
     ckpt = checkpoint_of(run_dir)
     cfg = load_train_config(run_dir)
+    tensors, _ = read_checkpoint(ckpt)
+    source = str(ckpt)
+    if cfg.method in TEACHER_METHODS:
+        parts = teacher_parts(cfg.method, OBS_DIM, PRIVILEGED_DIM, cfg.teacher)
+        model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, cfg.model, actor_features=parts["encoder"])
+        load_module_tensors(model, tensors, "model/", source)
+        for name, module in parts["extra_modules"].items():
+            load_module_tensors(module, tensors, f"extra/{name}.", source)
+            module.eval()
+        return TeacherController(model, parts.get("head"), parts.get("monitor")), cfg
     model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, cfg.model)
-    load_model_weights(ckpt, model)
+    load_module_tensors(model, tensors, "model/", source)
     return PolicyController(model), cfg
