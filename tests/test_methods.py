@@ -74,3 +74,25 @@ def test_gain_prior_starts_the_policy_moving():
     assert np.allclose(a[:, 3].numpy(), 0.5, atol=0.05), f"initial gain channel {a[:, 3]}"
     with pytest.raises(ConfigError, match="init_action_mean"):
         ActorCritic(19, 11, 4, replace(cfg, init_action_mean=(0.0, 0.5)))
+
+
+def test_curves_command_from_fixture_runs(tmp_path: Path):
+    # two hand-written "seeds": returns rise linearly to a plateau of 100 at 50k steps
+    dirs = []
+    for s, noise in ((0, 0.0), (1, 4.0)):
+        d = tmp_path / f"run{s}"
+        d.mkdir()
+        rows = ["timesteps,train/episode_return"]
+        for i in range(1, 101):
+            t = i * 1000
+            rows.append(f"{t},{min(100.0, 2.0 * t / 1000) + (noise if i % 2 else -noise)}")
+        (d / "metrics.csv").write_text("\n".join(rows))
+        dirs.append(str(d))
+    out = tmp_path / "fig" / "curve"
+    res = CliRunner().invoke(app, ["curves", "--group", f"toy={','.join(dirs)}", "--out", str(out), "--title", "t"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(out.with_suffix(".json").read_text())["toy"]
+    assert summary["seeds"] == 2 and abs(summary["plateau_mean"] - 100.0) < 2.0, summary
+    # smoothed over 10 iterations, 90 % of 100 is reached ~5 iterations after the raw curve crosses 90 at 45k
+    assert 45_000 <= summary["timesteps_to_90pct_plateau"] <= 52_000, summary
+    assert out.with_suffix(".png").stat().st_size > 1000 and out.with_suffix(".csv").exists()

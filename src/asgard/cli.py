@@ -89,6 +89,37 @@ def evaluate_run(
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
+@app.command()
+def curves(
+    group: list[str] = typer.Option(..., help="LABEL=RUN_DIR[,RUN_DIR...] (seeds of one curve); repeat per curve."),
+    out: Path = typer.Option(..., help="Output prefix: writes PREFIX.csv, PREFIX.png and PREFIX.json."),
+    title: str = typer.Option("training curves", help="Plot title."),
+    column: str = typer.Option("train/episode_return", help="metrics.csv column to plot."),
+) -> None:
+    """Learning curves over seeds (mean and spread), plateaus, and timesteps to 90 % of the plateau."""
+    import json
+
+    from asgard.report import load_curve, plateau, plot_curves, timesteps_to_fraction, write_curve_csv
+
+    built = []
+    for g in group:
+        if "=" not in g:
+            raise typer.BadParameter(f"{g!r} is not LABEL=RUN_DIR[,RUN_DIR...]", param_hint="--group")
+        label, dirs = g.split("=", 1)
+        built.append(load_curve(label, [Path(d) for d in dirs.split(",") if d], column=column))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_curve_csv(built, out.with_suffix(".csv"))
+    plot_curves(built, out.with_suffix(".png"), title)
+    summary = {}
+    for c in built:
+        mean, std = plateau(c)
+        summary[c.label] = {"seeds": len(c.runs), "plateau_mean": mean, "plateau_std": std,
+                            "timesteps_to_90pct_plateau": timesteps_to_fraction(c, 0.9), "runs": c.runs}
+        typer.echo(f"{c.label}: plateau {mean:.1f} +- {std:.1f} over {len(c.runs)} seeds; "
+                   f"90 % of it at {summary[c.label]['timesteps_to_90pct_plateau']:.3g} timesteps")
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+
+
 def main() -> None:
     """Entry point."""
     app()

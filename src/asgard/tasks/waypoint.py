@@ -80,7 +80,7 @@ class TaskConfig:
 
     success_radius_m: float = 0.5
     """The mission succeeds when the drone is this close to the final waypoint, m (the paper uses 5 m)."""
-    waypoint_radius_m: float = 0.5
+    waypoint_radius_m: float = 1.0
     """An intermediate waypoint counts as reached within this distance, m."""
     max_tilt_deg: float = 60.0
     """A tilt beyond this is a crash (over-tilt), deg."""
