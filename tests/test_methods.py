@@ -71,7 +71,7 @@ def test_gain_prior_starts_the_policy_moving():
     import torch
 
     a = ac.act_inference(torch.zeros(5, 19))
-    assert np.allclose(a[:, 3].numpy(), 0.5, atol=0.05), f"initial gain channel {a[:, 3]}"
+    assert np.allclose(a[:, 3].numpy(), 1.0, atol=0.05), f"initial gain channel {a[:, 3]}"
     with pytest.raises(ConfigError, match="init_action_mean"):
         ActorCritic(19, 11, 4, replace(cfg, init_action_mean=(0.0, 0.5)))
 

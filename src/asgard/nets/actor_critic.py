@@ -85,7 +85,7 @@ class ActorCriticConfig:
     init_action_mean: tuple[float, ...] | None = None
     """Initial action mean (the actor's output bias), one value per action dimension (None: zeros). For the
     velocity action the gain channel enters as abs(a3), so a mean of 0 is a saddle where PPO gets no gradient
-    toward moving; starting it at 0.5 puts the policy in the monotone region."""
+    toward moving; the Baseline-RL preset starts it at 1 (full speed), which measured faster than 0.5."""
     ortho_init: bool = True
     """Orthogonal weight init (gain sqrt(2) hidden, 0.01 actor output, 1 critic output), zero biases."""
     normalize_obs: bool = True
