@@ -43,7 +43,7 @@ class TrainConfig:
                                                              gamma=0.99, normalize_reward=True))
     """PPO hyperparameters."""
     model: ActorCriticConfig = field(
-        default_factory=lambda: ActorCriticConfig(init_log_std=-0.5, init_action_mean=(0.0, 0.0, 0.0, 1.0))
+        default_factory=lambda: ActorCriticConfig(init_log_std=-1.5, init_action_mean=(0.0, 0.0, 0.0, 1.0))
     )
     """Actor-critic."""
     run: RunConfig = field(default_factory=RunConfig)

@@ -51,7 +51,7 @@ class RewardWeights:
 
     goal: float = 1.0
     """R_goal: per-step reward at zero distance to the target, reward units."""
-    goal_sharpness: float = 0.25
+    goal_sharpness: float = 0.5
     """lambda: decay of the goal term with distance, 1/m."""
     position_change: float = 0.01
     """alpha: penalty per metre moved in one control step, reward units/m."""
