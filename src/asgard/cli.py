@@ -30,8 +30,10 @@ def demo(
 
 @app.command()
 def train(
-    method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher."),
-    scenario: str = typer.Option("nominal", help="Training attacks: nominal, attack-mix, pitch-only, gain-only."),
+    method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher, "
+                                           "asgard-student, armor-student."),
+    scenario: str | None = typer.Option(None, help="Training attacks: nominal, attack-mix, pitch-only, gain-only "
+                                                   "(default: nominal; students: the teacher's)."),
     seed: int = typer.Option(0, help="Seed of the run."),
     timesteps: int = typer.Option(1_000_000, min=1, help="Training budget, env steps over all envs."),
     out: Path = typer.Option(Path("runs"), help="Parent folder of run directories."),
@@ -40,13 +42,27 @@ def train(
     privileged_critic: bool = typer.Option(False, help="Give the critic the privileged attack info x_t."),
     resume: bool = typer.Option(False, help="Continue the run from its latest checkpoint."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    teacher: Path | None = typer.Option(None, help="Teacher run directory (students only: asgard-student needs an "
+                                                   "asgard-teacher run, armor-student an armor-teacher run)."),
 ) -> None:
     """Train one run; its directory holds the config, metrics, tensorboard logs and checkpoints."""
     from asgard.methods import METHODS, preset
     from asgard.methods import train as run_training
+    from asgard.methods.student import STUDENT_METHODS, student_preset, train_student
 
+    if method in STUDENT_METHODS:
+        if teacher is None:
+            raise typer.BadParameter(f"{method} distils from a teacher run; pass --teacher RUN", param_hint="--teacher")
+        scfg = student_preset(method, teacher, seed=seed, timesteps=timesteps, out_dir=str(out), scenario=scenario,
+                              p_attack=p_attack, num_envs=num_envs, resume=resume, progress=progress)
+        typer.echo(f"run directory: {train_student(scfg)}")
+        return
     if method not in METHODS:
-        raise typer.BadParameter(f"unknown method {method!r}; allowed: {list(METHODS)}", param_hint="METHOD")
+        allowed = [*METHODS, *STUDENT_METHODS]
+        raise typer.BadParameter(f"unknown method {method!r}; allowed: {allowed}", param_hint="METHOD")
+    if teacher is not None:
+        raise typer.BadParameter(f"--teacher is for student methods {list(STUDENT_METHODS)}", param_hint="--teacher")
+    scenario = scenario or "nominal"
     cfg = preset(method, scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
                  resume=resume, progress=progress, privileged_critic=privileged_critic)
     cfg = replace(cfg, p_attack=p_attack)
@@ -118,6 +134,46 @@ def curves(
         typer.echo(f"{c.label}: plateau {mean:.1f} +- {std:.1f} over {len(c.runs)} seeds; "
                    f"90 % of it at {summary[c.label]['timesteps_to_90pct_plateau']:.3g} timesteps")
     out.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+
+
+@app.command()
+def export(
+    run: Path = typer.Argument(..., help="Student run directory, or an onboard artifact folder."),
+    onnx: Path | None = typer.Option(None, help="Write the onboard step as ONNX (opset 17) to this file."),
+    artifact: Path | None = typer.Option(None, help="Write the onboard artifact (onboard.safetensors + .json) here."),
+) -> None:
+    """Export the deployed onboard pipeline (student encoder -> policy -> student monitor)."""
+    from asgard.deploy import export_onnx, load_onboard
+
+    if onnx is None and artifact is None:
+        raise typer.BadParameter("give --onnx FILE and/or --artifact DIR", param_hint="--onnx")
+    controller = load_onboard(run)
+    typer.echo(f"{controller.spec.method}: {controller.num_parameters} parameters, {controller.weight_bytes} bytes")
+    if artifact is not None:
+        typer.echo(f"artifact: {controller.save(artifact)}")
+    if onnx is not None:
+        typer.echo(f"onnx: {export_onnx(controller, onnx)}")
+
+
+@app.command()
+def fly(
+    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline) or onboard artifact."),
+    mission: str = typer.Option("straight-then-right", help="Mission name (asgard.tasks.FIXED_MISSIONS)."),
+    attack: str = typer.Option("none", help="Attack preset (e.g. pitch, roll, thrust, gain, all), or none."),
+    seed: int = typer.Option(0, help="Seed of the attack window."),
+    plot: Path | None = typer.Option(None, help="Draw the 3-D path against the mission path into this PNG."),
+    seconds: float | None = typer.Option(None, min=0.1, help="Cap the flight time, s (default: the time limit)."),
+) -> None:
+    """Fly one mission with the deployed pipeline, print the outcome, and optionally plot it."""
+    from asgard.deploy.fly import fly_mission, load_controller, plot_flight
+
+    controller, env, label = load_controller(run)
+    flight = fly_mission(controller, env, mission, attack, seed=seed, max_s=seconds)
+    typer.echo(f"{label}: {mission} under {attack}")
+    for k, v in flight.summary().items():
+        typer.echo(f"{k:>18}: {v:.3f}" if isinstance(v, float) else f"{k:>18}: {v}")
+    if plot is not None:
+        typer.echo(f"plot: {plot_flight(flight, plot, title=None)}")
 
 
 def main() -> None:

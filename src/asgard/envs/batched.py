@@ -21,7 +21,7 @@ from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch, MissionGenerator
 from asgard.tasks.waypoint import CRASH_KINDS, OBS_DIM, REWARD_TERMS, WaypointTask
 
-_TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action")
+_TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action", "remaining", "prev_togo")
 _MISSION_ARRAYS = ("start", "waypoints", "count", "volume_low", "volume_high", "nominal_s")
 
 ActionFilter = Callable[[np.ndarray], np.ndarray]
@@ -199,7 +199,7 @@ class WaypointEnv:
             raise ConfigError(f"env state holds {np.asarray(state['sim']['pos']).shape[0]} envs; this env has {n}")
         self.state = SimState(**{k: np.array(v) for k, v in state["sim"].items()})
         for k in _TASK_ARRAYS:
-            getattr(self.task, k)[:] = state["task"][k]
+            setattr(self.task, k, np.array(state["task"][k]))
         m = state["missions"]
         self.missions = MissionBatch(**{k: np.array(m[k]) for k in _MISSION_ARRAYS}, names=list(m["names"]))
         self.task.missions = self.missions

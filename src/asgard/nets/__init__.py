@@ -1,5 +1,5 @@
-"""Neural networks: the actor-critic, the teacher VAE encoder, the expected-state head and the monitor (later: LSTM
-student encoder)."""
+"""Neural networks: the actor-critic, the teacher VAE encoder, the expected-state head, the monitor and the LSTM
+student encoder."""
 
 from asgard.nets.actor_critic import (
     ACTION_BOUND,
@@ -28,21 +28,38 @@ from asgard.nets.monitor import (
     restoration_error,
     wrap_angle,
 )
+from asgard.nets.student import (
+    CURRENT_DIM,
+    HISTORY_LEN,
+    STEP_DIM,
+    HistoryBuffer,
+    StudentEncoder,
+    StudentEncoderConfig,
+    StudentOutput,
+    push_history,
+)
 
 __all__ = [
     "ACTION_BOUND",
+    "CURRENT_DIM",
+    "HISTORY_LEN",
     "STATE_DIM",
+    "STEP_DIM",
     "Activation",
     "ActorCritic",
     "ActorCriticConfig",
     "ExpectedStateConfig",
     "ExpectedStateHead",
     "FeatureModule",
+    "HistoryBuffer",
     "InputGroup",
     "Monitor",
     "MonitorConfig",
     "ObsFeatures",
     "ObsPrivilegedFeatures",
+    "StudentEncoder",
+    "StudentEncoderConfig",
+    "StudentOutput",
     "TeacherEncoder",
     "VAEEncoderConfig",
     "VAELosses",
@@ -55,6 +72,7 @@ __all__ = [
     "monitor_diagnostics",
     "monitor_loss",
     "passthrough_error",
+    "push_history",
     "restoration_error",
     "vae_losses",
     "wrap_angle",

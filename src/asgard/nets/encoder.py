@@ -99,7 +99,7 @@ class VAEEncoderConfig:
 
     latent_dim: int = 15
     """Size of the latent l_bar_t (the paper's 15), units."""
-    hidden: tuple[int, ...] = (128, 128)
+    hidden: tuple[int, ...] = (64, 64)
     """Hidden widths of the encoder MLP (input -> hidden... -> mu, logvar), units."""
     decoder_hidden: tuple[int, ...] | None = None
     """Hidden widths of the decoder MLP (z -> hidden... -> reconstruction); None mirrors ``hidden``."""

@@ -8,7 +8,8 @@ penalises action changes, so the previous action belongs to the Markov state).
 Reward (the paper's Design-section equation, each term named, weighted and logged):
 ``goal = R_goal exp(-lambda |p - g|)``, ``position_change = -alpha |p_t - p_{t-1}|``, ``tilt = -beta tilt``,
 ``action_change = -gamma |a_t - a_{t-1}|^2``, ``terminal = w * remaining steps`` on completing the mission,
-and ``waypoint`` (a bonus per intermediate waypoint reached; ours, see docs/paper-mapping.md).
+and two of ours (see docs/paper-mapping.md): ``waypoint`` (a bonus per intermediate waypoint reached) and
+``progress`` (potential-based shaping on the distance to go along the path).
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ class RewardWeights:
     """beta: penalty per radian of tilt (angle between body z and world z), reward units/rad."""
     action_change: float = 0.001
     """gamma: penalty on the squared change of the policy action between steps, reward units."""
+    progress: float = 10.0
+    """Potential-based shaping: weight times the decrease of the distance to go along the path (to the current
+    waypoint, then along the remaining legs) in this step, reward units/m (ours: it telescopes, so it leaves the
+    optimal policy unchanged, but gives an immediate signal for moving on instead of hovering near a waypoint)."""
     waypoint: float = 100.0
     """Bonus for reaching each intermediate waypoint, reward units (ours: without it, reaching a waypoint
     lowers the goal term, since the next target is far, and PPO learns to hover short of waypoints)."""
@@ -70,7 +75,9 @@ class RewardWeights:
             check_positive(f"RewardWeights.{f.name}", getattr(self, f.name), allow_zero=True)
 
 
-REWARD_TERMS: tuple[str, ...] = ("goal", "position_change", "tilt", "action_change", "waypoint", "terminal")
+REWARD_TERMS: tuple[str, ...] = (
+    "goal", "position_change", "tilt", "action_change", "progress", "waypoint", "terminal",
+)
 """Names of the reward terms (their sum is the reward)."""
 
 
@@ -134,6 +141,8 @@ class WaypointTask:
         self.time_limit = np.ones(num_envs, dtype=np.int64)
         self.prev_pos = np.zeros((num_envs, 3))
         self.prev_action = np.zeros((num_envs, 4))
+        self.remaining = np.zeros((num_envs, 1))  # (N, W) path length after each waypoint, m
+        self.prev_togo = np.zeros(num_envs)  # distance to go along the path at the previous step, m
         self.cos_max_tilt = np.cos(np.deg2rad(config.max_tilt_deg))
 
     def reset(self, mask: np.ndarray, missions: MissionBatch, state: SimState) -> None:
@@ -145,6 +154,17 @@ class WaypointTask:
         self.time_limit[mask] = np.ceil(limit_s * self.ctrl_hz).astype(np.int64)
         self.prev_pos[mask] = state.pos[mask]
         self.prev_action[mask] = 0.0
+        legs = np.linalg.norm(np.diff(missions.waypoints, axis=1), axis=2)  # (N, W - 1); padding adds 0
+        remaining = np.concatenate([np.cumsum(legs[:, ::-1], axis=1)[:, ::-1], np.zeros((self.n, 1))], axis=1)
+        if self.remaining.shape != remaining.shape:
+            self.remaining = np.zeros_like(remaining)
+        self.remaining[mask] = remaining[mask]
+        self.prev_togo[mask] = self.distance_to_go(state.pos)[mask]
+
+    def distance_to_go(self, pos: np.ndarray) -> np.ndarray:
+        """(N,) distance to the current waypoint plus the length of the legs after it, m."""
+        near = np.linalg.norm(self.target() - pos, axis=1)
+        return near + self.remaining[np.arange(self.n), self.target_idx]
 
     def target(self) -> np.ndarray:
         """(N, 3) current target waypoint g_t, m."""
@@ -186,11 +206,15 @@ class WaypointTask:
         crash[fault] = CrashKind.NUMERICAL
         success &= crash == CrashKind.NONE
         remaining = np.maximum(self.time_limit - self.step_count, 0)
+        togo = self.distance_to_go(pos)
+        progress = np.where(fault, 0.0, self.prev_togo - togo)
+        self.prev_togo = np.where(fault, self.prev_togo, togo)
         terms = {
             "goal": w.goal * np.exp(-w.goal_sharpness * dist),
             "position_change": -w.position_change * np.linalg.norm(pos - self.prev_pos, axis=1),
             "tilt": -w.tilt * tilt,
             "action_change": -w.action_change * np.sum((policy_action - self.prev_action) ** 2, axis=1),
+            "progress": w.progress * progress,
             "waypoint": w.waypoint * advanced,
             "terminal": w.terminal * remaining * success,
         }

@@ -1,0 +1,436 @@
+"""On-policy distillation of the student encoder (and the ASGARD student monitor) from a frozen teacher.
+
+DAgger / RMA style (paper, Student Phase; Lee et al. 2020): the *student's own* pipeline drives the simulator,
+student encoder -> frozen policy -> [the env's attack point] -> student monitor (ASGARD) or nothing (ARMOR),
+while the frozen teacher labels every visited state from the privileged observation it alone may read.
+Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) the rollout stores
+
+* the student's input: its 80-step window, the window's valid length, the current input;
+* the teacher's labels: its latent ``l_bar = E_t(o_t, x_t)`` and its policy's mean action ``pi(l_bar)``;
+* the attack class y_t of the step;
+* (ASGARD) the action the student's monitor received, ``a'_s = pi(l) + b_t``, and the teacher monitor's output
+  on the *same* attack, ``M_t(l_bar, a'_t, F(l_bar))`` with ``a'_t = clip(pi(l_bar)) + b_t`` (``b_t`` the bias
+  the injector applied this step, ``info["attack_bias"]``).
+
+:meth:`Distillation.update` then runs a few epochs of minibatch updates over the collected windows (truncated
+BPTT: every sample is one 80-step window, run from a zero LSTM state) on
+
+    L = w_feat ||l - l_bar||^2 + w_act ||pi(l) - pi(l_bar)||^2 + w_attack CE(y_hat, y) + w_kl KL(q(l) || N(0, I))
+        [+ w_monitor ||M_s(l, a'_s, F(l)) - M_t(l_bar, a'_t, F(l_bar))||^2]
+
+(squared errors are means over rows and dims). What each term trains: L_feat, L_act, L_attack and KL the
+student encoder (L_act through the frozen policy); L_monitor the student monitor only (its latent and F's
+output enter detached). Frozen and never in the optimiser: the teacher encoder, the policy (actor), the
+teacher's observation normaliser, the expected-state head F (reused on the student latent) and the teacher
+monitor; they run in eval mode with ``requires_grad`` off, so their weights stay bit-identical.
+
+A :class:`Distillation` refuses to exist without a teacher (``ConfigError``). It implements the
+:class:`~asgard.algos.protocol.OnPolicyAlgorithm` protocol, so the shared
+:class:`~asgard.runner.OnPolicyRunner` gives it the run directory, metrics, checkpoints and exact resume.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812 (the usual alias)
+from torch import nn
+
+from asgard.algos.state import (
+    load_module_tensors,
+    load_optimizer_tensors,
+    module_tensors,
+    optimizer_tensors,
+)
+from asgard.errors import ConfigError, check_known_keys
+from asgard.nets.encoder import check_positive_int, check_weight, gaussian_kl
+from asgard.nets.student import CURRENT_DIM, STATE_DIM, STEP_DIM, HistoryBuffer, StudentEncoder
+from asgard.utils.config import to_plain
+
+if TYPE_CHECKING:
+    from asgard.nets import ActorCritic, ExpectedStateHead, Monitor
+
+__all__ = ["DistillConfig", "DistillData", "Distillation", "FrozenTeacher", "teacher_fingerprint"]
+
+DistillData = dict[str, torch.Tensor]
+"""A flat distillation dataset: name -> ``(M, ...)`` tensor, one row per (step, env) sample."""
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """Hyper-parameters of :class:`Distillation`."""
+
+    n_steps: int = 64
+    """Rollout length per env between updates, control steps."""
+    n_epochs: int = 4
+    """Passes over each rollout's windows."""
+    num_minibatches: int = 4
+    """Minibatches per epoch (the rollout's ``n_steps * num_envs`` windows split evenly)."""
+    lr: float = 1e-3
+    """Adam learning rate of the student encoder and the student monitor."""
+    adam_eps: float = 1e-8
+    """Adam epsilon."""
+    max_grad_norm: float | None = 1.0
+    """Gradient-norm clip per module (encoder; monitor), or None."""
+    feat_weight: float = 1.0
+    """Weight of L_feat = MSE(l, l_bar) (latent units squared)."""
+    act_weight: float = 1.0
+    """Weight of L_act = MSE(pi(l), pi(l_bar)), the policy's mean actions (action units squared)."""
+    attack_weight: float = 0.1
+    """Weight of L_attack, cross-entropy of the attack class (nats; log 6 = 1.79 at chance). Its gradient
+    reaches the latent through the linear attack head, and at weight 1 it outweighs L_feat, whose scale is the
+    teacher latent's (measured: with a barely trained teacher, latent variance 0.02, L_feat on a fixed dataset
+    *rose* 10x at weight 1 and fell 44 % at 0.1); the teacher latent already carries the attack class linearly,
+    so matching it is the main route to the class."""
+    kl_weight: float = 1e-3
+    """Weight of the temporal VAE's KL(N(mu, exp(logvar)) || N(0, I)) (nats; small, as the teacher's)."""
+    monitor_weight: float = 1.0
+    """Weight of the student-monitor loss (ASGARD only; action units squared)."""
+
+    def __post_init__(self) -> None:
+        for name in ("n_steps", "n_epochs", "num_minibatches"):
+            object.__setattr__(self, name, check_positive_int(f"DistillConfig.{name}", getattr(self, name)))
+        for name in ("lr", "adam_eps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"DistillConfig.{name}={v!r} must be a finite number > 0")
+        g = self.max_grad_norm
+        if g is not None and (isinstance(g, bool) or not isinstance(g, int | float) or not g > 0):
+            raise ConfigError(f"DistillConfig.max_grad_norm={g!r} must be a number > 0 or None")
+        for name in ("feat_weight", "act_weight", "attack_weight", "kl_weight", "monitor_weight"):
+            object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> DistillConfig:
+        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
+        check_known_keys(cls, values)
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return to_plain(self)
+
+
+@dataclass
+class FrozenTeacher:
+    """The parts of a trained teacher that distillation reads; frozen by :class:`Distillation`."""
+
+    model: ActorCritic
+    """The teacher's actor-critic: its ``actor_features`` is the teacher encoder, ``actor`` the policy pi,
+    ``obs_normalizer``/``priv_normalizer`` the input statistics."""
+    head: ExpectedStateHead | None = None
+    """The expected-state head F (ASGARD teachers)."""
+    monitor: Monitor | None = None
+    """The teacher monitor M_t (ASGARD teachers)."""
+
+    def modules(self) -> dict[str, nn.Module]:
+        """The present modules by name."""
+        out: dict[str, nn.Module] = {"model": self.model}
+        if self.head is not None:
+            out["head"] = self.head
+        if self.monitor is not None:
+            out["monitor"] = self.monitor
+        return out
+
+
+def teacher_fingerprint(teacher: FrozenTeacher) -> str:
+    """SHA-256 over every tensor of the teacher (names, dtypes, shapes, bytes): changes iff a weight changes."""
+    h = hashlib.sha256()
+    for name, module in teacher.modules().items():
+        for key, t in sorted(module.state_dict().items()):
+            arr = t.detach().cpu().contiguous().numpy()
+            h.update(f"{name}.{key}:{arr.dtype}:{arr.shape}".encode())
+            h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _as_tensor(x: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    if isinstance(x, torch.Tensor):
+        return x.to(dtype)
+    return torch.from_numpy(np.ascontiguousarray(x)).to(dtype)
+
+
+class DistillStorage:
+    """Preallocated ``(T, N, ...)`` rollout tensors of the student's inputs and the teacher's labels."""
+
+    def __init__(self, n_steps: int, num_envs: int, history_len: int, latent_dim: int, monitor: bool) -> None:
+        t, n = n_steps, num_envs
+        self.n_steps, self.num_envs = t, n
+        self.data: DistillData = {
+            "history": torch.zeros(t, n, history_len, STEP_DIM),  # raw window entries
+            "length": torch.zeros(t, n, dtype=torch.int64),  # valid entries per window
+            "current": torch.zeros(t, n, CURRENT_DIM),  # raw [target - position, previous action]
+            "teacher_latent": torch.zeros(t, n, latent_dim),  # l_bar
+            "teacher_mean": torch.zeros(t, n, 4),  # pi(l_bar), unclipped mean
+            "student_action": torch.zeros(t, n, 4),  # clip(pi(l)) the student executed (before the attack)
+            "label": torch.zeros(t, n, dtype=torch.int64),  # y_t
+        }
+        if monitor:
+            self.data["received"] = torch.zeros(t, n, 4)  # a'_s: the student's action after the attack
+            self.data["monitor_target"] = torch.zeros(t, n, 4)  # M_t(l_bar, a'_t, F(l_bar))
+        self.step = 0
+
+    def write(self, **values: torch.Tensor) -> None:
+        """Write the given fields of the current step."""
+        if self.step >= self.n_steps:
+            raise RuntimeError(f"DistillStorage is full ({self.n_steps} steps); call update() first")
+        for k, v in values.items():
+            self.data[k][self.step] = v
+
+    def advance(self) -> None:
+        """Close the current step."""
+        self.step += 1
+
+    def flat(self) -> DistillData:
+        """The filled steps as one flat dataset ``(steps * N, ...)`` (copies)."""
+        return {k: v[: self.step].reshape(-1, *v.shape[2:]).clone() for k, v in self.data.items()}
+
+    def clear(self) -> None:
+        """Forget the rollout."""
+        self.step = 0
+
+
+class Distillation:
+    """On-policy student distillation (see the module docstring); an :class:`OnPolicyAlgorithm`.
+
+    Args:
+        teacher: the frozen teacher (required: distillation without a teacher is refused).
+        student: the student encoder to train (its input statistics already set).
+        cfg: hyper-parameters.
+        num_envs: parallel envs N of the rollout.
+        student_monitor: the ASGARD student monitor to train (None for ARMOR); needs a teacher with F and M_t.
+    """
+
+    def __init__(
+        self,
+        teacher: FrozenTeacher | None,
+        student: StudentEncoder,
+        cfg: DistillConfig | None = None,
+        *,
+        num_envs: int,
+        student_monitor: Monitor | None = None,
+    ) -> None:
+        if teacher is None or getattr(teacher, "model", None) is None:
+            raise ConfigError("Distillation needs a trained teacher to label the student's states; none was given "
+                              "(load one with asgard.methods.student.load_teacher)")
+        if student_monitor is not None and (teacher.head is None or teacher.monitor is None):
+            raise ConfigError("Distillation: a student monitor is distilled from the teacher monitor, but this "
+                              "teacher has no expected-state head / monitor (an ARMOR teacher?)")
+        latent = teacher.model.actor_features.out_dim
+        if student.out_dim != latent:
+            raise ConfigError(f"Distillation: the student latent has {student.out_dim} dims but the teacher's has "
+                              f"{latent}; set StudentEncoderConfig.latent_dim={latent}")
+        self.cfg = cfg or DistillConfig()
+        self.teacher, self.student, self.student_monitor = teacher, student, student_monitor
+        self.num_envs = check_positive_int("Distillation.num_envs", num_envs)
+        for module in teacher.modules().values():
+            module.requires_grad_(False)
+            module.eval()
+        self.fingerprint = teacher_fingerprint(teacher)
+        self.buffer = HistoryBuffer(self.num_envs, student.history_len)
+        self.storage = DistillStorage(self.cfg.n_steps, self.num_envs, student.history_len, latent,
+                                      monitor=student_monitor is not None)
+        self._groups: list[list[nn.Parameter]] = [list(student.parameters())]
+        if student_monitor is not None:
+            self._groups.append(list(student_monitor.parameters()))
+        self.optimizer = torch.optim.Adam([p for g in self._groups for p in g], lr=self.cfg.lr, eps=self.cfg.adam_eps)
+        self.env_filter = self._monitor_filter if student_monitor is not None else None
+        """The student monitor after the env's attack point (None for ARMOR: the received action executes)."""
+        self.progress = 0.0
+        self.n_updates = 0
+        self._training = True
+        self._cache: dict[str, torch.Tensor] = {}
+
+    # ---- protocol basics ----
+    @property
+    def num_steps(self) -> int:
+        """Rollout length per env, steps."""
+        return self.cfg.n_steps
+
+    def set_progress(self, progress: float) -> None:
+        """Fraction of training done (the learning rate is constant; kept for the protocol and the log)."""
+        if not 0.0 <= progress <= 1.0:
+            raise ConfigError(f"Distillation.set_progress: progress={progress} must lie in [0, 1]")
+        self.progress = float(progress)
+
+    def train_mode(self) -> None:
+        """Student modules in train mode (the teacher stays in eval mode)."""
+        self._training = True
+        self.student.train()
+        if self.student_monitor is not None:
+            self.student_monitor.train()
+
+    def eval_mode(self) -> None:
+        """Student modules in eval mode."""
+        self._training = False
+        self.student.eval()
+        if self.student_monitor is not None:
+            self.student_monitor.eval()
+
+    # ---- collection ----
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
+        """The student's action ``(N, 4)`` for raw ``obs (N, 19)``; the teacher labels the state from ``x_t``."""
+        obs = _as_tensor(obs)
+        priv = _as_tensor(privileged)
+        self.buffer.push(obs[:, :STATE_DIM])
+        current = obs[:, STATE_DIM:]
+        out = self.student.forward_window(self.buffer.history, current, self.buffer.length)
+        model = self.teacher.model
+        action = model.bound(model.actor(out.mu))  # (N, 4) deterministic student action
+        obs_n, priv_n = model.normalize(obs, priv)  # statistics frozen (no update)
+        l_bar = model.actor_features(obs_n, priv_n)  # (N, D)
+        t_mean = model.actor(l_bar)  # (N, 4)
+        self.storage.write(history=self.buffer.history, length=self.buffer.length, current=current,
+                           teacher_latent=l_bar, teacher_mean=t_mean, student_action=action)
+        self._cache = {"latent": out.mu, "teacher_latent": l_bar, "teacher_action": model.bound(t_mean)}
+        return action
+
+    @torch.no_grad()
+    def _monitor_filter(self, received: np.ndarray) -> np.ndarray:
+        """Env-side filter: the student monitor's correction of the received (possibly attacked) action."""
+        assert self.student_monitor is not None and self.teacher.head is not None
+        if "latent" not in self._cache:
+            raise RuntimeError("Distillation.env_filter called before act() this step")
+        latent = self._cache["latent"]
+        rec = _as_tensor(received)
+        return self.student_monitor(latent, rec, self.teacher.head(latent)).numpy().astype(np.float64)
+
+    @torch.no_grad()
+    def process_env_step(self, reward: Any, terminated: Any, truncated: Any, info: dict[str, Any]) -> None:
+        """Store the step's attack label (and monitor targets); advance the windows; reset finished envs."""
+        if not self._cache:
+            raise RuntimeError("Distillation.process_env_step called before act()")
+        values = {"label": _as_tensor(info["attack_label"], torch.int64)}
+        if self.student_monitor is not None:
+            assert self.teacher.head is not None and self.teacher.monitor is not None
+            l_bar = self._cache["teacher_latent"]
+            t_received = self._cache["teacher_action"] + _as_tensor(info["attack_bias"])  # the same attack
+            values["received"] = _as_tensor(info["received_action"])
+            values["monitor_target"] = self.teacher.monitor(l_bar, t_received, self.teacher.head(l_bar))
+        self.storage.write(**values)
+        self.storage.advance()
+        self.buffer.record_executed(np.asarray(info["executed_action"]))
+        done = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+        if done.any():
+            self.buffer.reset(done)
+        self._cache = {}
+
+    def compute_returns(self, last_obs: torch.Tensor, last_privileged: torch.Tensor) -> None:
+        """Nothing to bootstrap: distillation is supervised."""
+
+    # ---- optimisation ----
+    def loss_terms(self, batch: DistillData) -> dict[str, torch.Tensor]:
+        """Unweighted loss terms (``feat``, ``act``, ``attack_ce``, ``kl`` [, ``monitor``]) and ``diag/`` terms."""
+        out = self.student.forward_window(batch["history"], batch["current"], batch["length"])
+        actor = self.teacher.model.actor
+        terms = {
+            "feat": F.mse_loss(out.mu, batch["teacher_latent"]),
+            "act": F.mse_loss(actor(out.mu), batch["teacher_mean"]),
+            "attack_ce": F.cross_entropy(out.class_logits, batch["label"]),
+            "kl": gaussian_kl(out.mu, out.logvar).mean(),
+        }
+        if self.student_monitor is not None:
+            assert self.teacher.head is not None
+            latent = out.mu.detach()  # the monitor loss trains the monitor only
+            pred = self.student_monitor(latent, batch["received"], self.teacher.head(latent))
+            terms["monitor"] = F.mse_loss(pred, batch["monitor_target"])
+        with torch.no_grad():
+            terms["diag/attack_acc"] = (out.class_logits.argmax(-1) == batch["label"]).float().mean()
+            terms["diag/latent_std"] = torch.exp(0.5 * out.logvar).mean()
+        return terms
+
+    def _weighted(self, terms: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        c = self.cfg
+        w = {"feat": c.feat_weight, "act": c.act_weight, "attack_ce": c.attack_weight, "kl": c.kl_weight,
+             "monitor": c.monitor_weight}
+        return sum((w[k] * v for k, v in terms.items() if k in w), torch.zeros(()))
+
+    @torch.no_grad()
+    def evaluate(self, data: DistillData) -> dict[str, float]:
+        """The loss terms on ``data`` without updating anything (unweighted, plus ``total``)."""
+        terms = self.loss_terms(data)
+        out = {k: float(v) for k, v in terms.items()}
+        out["total"] = float(self._weighted(terms))
+        return out
+
+    def fit(self, data: DistillData) -> dict[str, float]:
+        """``n_epochs`` passes of minibatch updates over ``data``; returns the averaged metrics.
+
+        Metric names: ``loss/<term>`` unweighted means, ``loss/total`` the weighted sum that was optimised,
+        ``diag/...`` diagnostics, ``train/...`` bookkeeping.
+        """
+        cfg = self.cfg
+        m = int(data["length"].shape[0])
+        sums: dict[str, float] = {}
+        steps = 0
+        if m > 0:
+            size = math.ceil(m / cfg.num_minibatches)
+            for _ in range(cfg.n_epochs):
+                for idx in torch.randperm(m).split(size):
+                    terms = self.loss_terms({k: v[idx] for k, v in data.items()})
+                    loss = self._weighted(terms)
+                    self.optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    if cfg.max_grad_norm is not None:
+                        for params in self._groups:
+                            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+                    self.optimizer.step()
+                    steps += 1
+                    for k, v in terms.items():
+                        key = k if k.startswith("diag/") else f"loss/{k}"
+                        sums[key] = sums.get(key, 0.0) + float(v.detach())
+                    sums["loss/total"] = sums.get("loss/total", 0.0) + float(loss.detach())
+        metrics = {k: v / max(steps, 1) for k, v in sums.items()}
+        if m > 0:
+            with torch.no_grad():
+                gap = (data["student_action"] - self.teacher.model.bound(data["teacher_mean"])).abs().mean()
+                metrics["diag/rollout_action_gap"] = float(gap)
+                metrics["diag/attacked_fraction"] = float((data["label"] > 0).float().mean())
+        metrics.update({"train/lr": cfg.lr, "train/grad_steps": float(steps), "train/samples": float(m)})
+        return metrics
+
+    def update(self) -> dict[str, float]:
+        """Fit on the collected rollout, then clear it."""
+        metrics = self.fit(self.storage.flat())
+        self.storage.clear()
+        self.n_updates += 1
+        return metrics
+
+    # ---- state ----
+    def save(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """Student weights (``student/``, ``monitor/``), optimiser, rollout windows (``buffer/``) and, so a
+        run can be deployed without its teacher, the frozen policy and F (``frozen/``)."""
+        tensors = module_tensors(self.student, "student/")
+        if self.student_monitor is not None:
+            tensors.update(module_tensors(self.student_monitor, "monitor/"))
+        tensors.update(module_tensors(self.teacher.model.actor, "frozen/actor/"))
+        if self.teacher.head is not None:
+            tensors.update(module_tensors(self.teacher.head, "frozen/head/"))
+        tensors.update(self.buffer.tensors("buffer/"))
+        opt_tensors, opt_meta = optimizer_tensors(self.optimizer, "optim/")
+        tensors.update(opt_tensors)
+        meta = {"optimizer": opt_meta, "n_updates": self.n_updates, "progress": self.progress,
+                "teacher_sha256": self.fingerprint}
+        return tensors, meta
+
+    def load(self, tensors: Mapping[str, torch.Tensor], meta: Mapping[str, Any], source: str = "checkpoint") -> None:
+        """Restore :meth:`save` output; refuses a checkpoint distilled from other teacher weights."""
+        if meta.get("teacher_sha256") != self.fingerprint:
+            raise ConfigError(f"{source}: the student was distilled from a teacher whose weights differ from the "
+                              "loaded teacher's (teacher run changed since?)")
+        load_module_tensors(self.student, tensors, "student/", source)
+        if self.student_monitor is not None:
+            load_module_tensors(self.student_monitor, tensors, "monitor/", source)
+        self.buffer.load(tensors, "buffer/", source)
+        if "optimizer" not in meta:
+            raise ConfigError(f"{source}: metadata has no 'optimizer' entry")
+        load_optimizer_tensors(self.optimizer, tensors, meta["optimizer"], "optim/", source)
+        self.n_updates = int(meta.get("n_updates", 0))
+        self.progress = float(meta.get("progress", 0.0))

@@ -1,0 +1,125 @@
+"""ONNX export of one onboard control step, and an onnxruntime runner with the controller's step API.
+
+The graph is :meth:`~asgard.deploy.onboard.OnboardPipeline.forward` (opset >= 17, batch dimension dynamic):
+
+==================  ===============  ================================================================
+input               shape / dtype    meaning
+==================  ===============  ================================================================
+``state``           (B, 12) float32  o_t [x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz] (SI units)
+``target_rel``      (B, 3) float32   target waypoint minus position, m
+``attack_bias``     (B, 4) float32   bias added at the attack point (zeros: no attack)
+``history``         (B, H, 16)       recurrent state: the window, oldest first, valid entries first
+``length``          (B,) int64       recurrent state: valid entries of the window (0 at an episode start)
+``prev_action``     (B, 4) float32   recurrent state: the policy's previous action
+``prev_executed``   (B, 4) float32   recurrent state: the previous executed action
+==================  ===============  ================================================================
+
+Outputs: ``executed_action`` and ``policy_action`` (B, 4), and the new recurrent state ``history_out``,
+``length_out``, ``prev_action_out``, ``prev_executed_out``, to feed back as the next step's state inputs.
+A new episode starts from all-zero state tensors.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from asgard.deploy.onboard import OnboardController, load_onboard
+from asgard.errors import ConfigError, check_array
+
+__all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx"]
+
+ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "attack_bias", "history", "length", "prev_action",
+                                "prev_executed")
+"""Input names of the exported graph, in order."""
+ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "policy_action", "history_out", "length_out", "prev_action_out",
+                                 "prev_executed_out")
+"""Output names of the exported graph, in order."""
+ONNX_STATE: tuple[tuple[str, str], ...] = (("history", "history_out"), ("length", "length_out"),
+                                           ("prev_action", "prev_action_out"), ("prev_executed", "prev_executed_out"))
+"""(state input, the output that feeds it on the next step)."""
+
+
+def _example_inputs(history_len: int, batch: int = 1) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(0)
+    return (
+        torch.randn(batch, 12, generator=g),
+        torch.randn(batch, 3, generator=g),
+        torch.zeros(batch, 4),
+        torch.randn(batch, history_len, 16, generator=g),
+        torch.full((batch,), history_len // 2, dtype=torch.int64),
+        torch.zeros(batch, 4),
+        torch.zeros(batch, 4),
+    )
+
+
+def export_onnx(source: OnboardController | Path | str, path: Path | str, *, opset: int = 17) -> Path:
+    """Write the onboard step of ``source`` (a controller, an artifact or a student run) as ONNX to ``path``.
+
+    Args:
+        source: an :class:`OnboardController`, an onboard artifact (folder or file), or a student run directory.
+        path: the ``.onnx`` file to write.
+        opset: ONNX opset, >= 17.
+    """
+    if opset < 17:
+        raise ConfigError(f"export_onnx: opset={opset} must be >= 17")
+    controller = source if isinstance(source, OnboardController) else load_onboard(source)
+    pipeline = controller.pipeline.eval()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    args = _example_inputs(pipeline.history_len)
+    dynamic = {name: {0: "batch"} for name in (*ONNX_INPUTS, *ONNX_OUTPUTS)}
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notices
+        torch.onnx.export(pipeline, args, str(path), opset_version=opset, dynamo=False,
+                          input_names=list(ONNX_INPUTS), output_names=list(ONNX_OUTPUTS), dynamic_axes=dynamic)
+    return path
+
+
+class OnnxOnboard:
+    """An exported onboard step run by onnxruntime, with :class:`OnboardController`'s ``reset``/``step`` API.
+
+    Args:
+        path: the ``.onnx`` file.
+        threads: onnxruntime intra-op threads (1: the onboard setting).
+    """
+
+    def __init__(self, path: Path | str, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        shape = self.session.get_inputs()[ONNX_INPUTS.index("history")].shape
+        self.history_len = int(shape[1])
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero recurrent state (a new episode)."""
+        self.state = {
+            "history": np.zeros((1, self.history_len, 16), np.float32),
+            "length": np.zeros((1,), np.int64),
+            "prev_action": np.zeros((1, 4), np.float32),
+            "prev_executed": np.zeros((1, 4), np.float32),
+        }
+
+    def run(self, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """One raw graph call: every input by name -> every output by name."""
+        return dict(zip(ONNX_OUTPUTS, self.session.run(list(ONNX_OUTPUTS), feeds), strict=True))
+
+    def step(self, state: np.ndarray, target_rel: np.ndarray, *, bias: np.ndarray | None = None) -> np.ndarray:
+        """The executed action ``(4,)`` (inputs as :meth:`OnboardController.step`)."""
+        feeds = {
+            "state": check_array("state", state, (12,)).astype(np.float32)[None],
+            "target_rel": check_array("target_rel", target_rel, (3,)).astype(np.float32)[None],
+            "attack_bias": (np.zeros(4) if bias is None else check_array("bias", bias, (4,))).astype(np.float32)[None],
+            **self.state,
+        }
+        out = self.run(feeds)
+        self.state = {name: out[out_name] for name, out_name in ONNX_STATE}
+        return out["executed_action"][0].astype(np.float64)

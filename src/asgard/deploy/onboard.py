@@ -1,0 +1,417 @@
+"""The onboard pipeline: student encoder -> policy -> [attack point] -> student monitor, as one deployable object.
+
+Per control step of one drone (:meth:`OnboardController.step`):
+
+1. the new history entry ``[o_t, a^exec_{t-1}]`` is appended to the controller's own 80-step window (the
+   executed action is the one this controller output on the previous step; 0 after :meth:`reset`);
+2. the student encoder reads the window and ``[g_t - p_t, a_{t-1}]`` (target relative to the drone, the
+   policy's previous action) and gives the latent l_t;
+3. the policy gives its deterministic action ``a_t = clip(pi(l_t), -1, 1)``;
+4. the attack point: by default nothing (``a'_t = a_t``); ``bias=`` adds a bias, ``attack=`` calls any
+   function ``a_t -> a'_t`` (to test the defence);
+5. ASGARD: the student monitor outputs the executed action ``M_s(l_t, a'_t, F(l_t))``; ARMOR: ``a'_t`` executes.
+
+Inputs of :meth:`OnboardController.step`, matching the env's observation layout
+(:mod:`asgard.tasks.waypoint`): ``state`` is the 12-d physical state o_t ``[x, y, z, roll, pitch, yaw, vx, vy,
+vz, wx, wy, wz]`` (world frame; m, rad, m/s, rad/s) and ``target_rel`` the current target waypoint minus the
+drone's position ``g_t - p_t`` (m); :meth:`OnboardController.step_towards` takes the target position instead.
+The previous action and the executed-action history are kept inside.
+
+:class:`OnboardBatchController` is the same pipeline for N drones behind the evaluator's
+:class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs, privileged=None)``,
+``action_filter``); ``asgard.eval.evaluate`` then evaluates "ASGARD" and "ARMOR" as deployed. The env's attack
+point sits between ``act`` and the ``action_filter``, so the filter sees the received action, returns the
+executed one (the monitor's output; ARMOR: the received action unchanged) and records it as the next history
+entry's action: the history holds exactly what the env executed.
+
+One artifact, no pickle: ``onboard.safetensors`` (student encoder with its input statistics, actor, F,
+student monitor) + ``onboard.json`` (the :class:`OnboardSpec`, its source, a SHA-256 of the tensors);
+:meth:`OnboardController.save` / :meth:`OnboardController.load`; :meth:`OnboardController.from_run` builds it
+from a student run's latest checkpoint (which carries the frozen policy and F, so the teacher is not needed).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from asgard.algos.state import load_module_tensors, module_tensors
+from asgard.envs import ActionFilter
+from asgard.errors import ConfigError, check_array
+from asgard.nets import (
+    ACTION_BOUND,
+    Activation,
+    ExpectedStateConfig,
+    ExpectedStateHead,
+    HistoryBuffer,
+    Monitor,
+    MonitorConfig,
+    StudentEncoder,
+    StudentEncoderConfig,
+    StudentOutput,
+    mlp,
+    push_history,
+)
+from asgard.nets.monitor import STATE_DIM
+from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
+from asgard.utils.config import from_plain, to_plain
+
+__all__ = [
+    "ONBOARD_KIND",
+    "OnboardBatchController",
+    "OnboardController",
+    "OnboardPipeline",
+    "OnboardSpec",
+    "StepRecord",
+    "load_onboard",
+]
+
+ONBOARD_KIND = "asgard-onboard/1"
+"""Value of the ``kind`` field of ``onboard.json``."""
+ONBOARD_STEM = "onboard"
+"""File stem of the artifact inside its folder (``onboard.safetensors`` + ``onboard.json``)."""
+ONBOARD_METHODS = ("asgard-student", "armor-student")
+"""Pipelines this module deploys (with and without the student monitor)."""
+
+
+@dataclass(frozen=True)
+class OnboardSpec:
+    """What an onboard artifact holds: enough to rebuild its modules before loading their weights."""
+
+    method: str
+    """``asgard-student`` (with monitor) or ``armor-student`` (without)."""
+    encoder: StudentEncoderConfig
+    """The student encoder."""
+    actor_hidden: tuple[int, ...]
+    """Hidden widths of the policy MLP (the teacher's ``ActorCriticConfig.actor_hidden``), units."""
+    actor_activation: Activation
+    """Nonlinearity of the policy MLP."""
+    expected_state: ExpectedStateConfig | None = None
+    """F, the expected-state head (ASGARD only)."""
+    monitor: MonitorConfig | None = None
+    """The student monitor (ASGARD only)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in ONBOARD_METHODS:
+            raise ConfigError(f"OnboardSpec.method={self.method!r}; allowed: {list(ONBOARD_METHODS)}")
+        with_monitor = self.method == "asgard-student"
+        if with_monitor != (self.monitor is not None) or with_monitor != (self.expected_state is not None):
+            raise ConfigError("OnboardSpec: asgard-student needs expected_state and monitor; armor-student neither")
+
+
+class OnboardPipeline(nn.Module):
+    """The onboard networks and one control step of them (batched; the ONNX graph is :meth:`forward`).
+
+    Recurrent state per drone: ``history (B, H, 16)``, ``length (B,)`` int64, ``prev_action (B, 4)`` (the
+    policy's previous action), ``prev_executed (B, 4)`` (the previous executed action); all zeros at an
+    episode's start.
+    """
+
+    def __init__(self, spec: OnboardSpec) -> None:
+        super().__init__()
+        self.spec = spec
+        self.encoder = StudentEncoder(spec.encoder)
+        self.actor = mlp(spec.encoder.latent_dim, spec.actor_hidden, 4, spec.actor_activation)
+        self.head = ExpectedStateHead(spec.encoder.latent_dim, spec.expected_state) if spec.expected_state else None
+        self.monitor = Monitor(spec.encoder.latent_dim, cfg=spec.monitor) if spec.monitor else None
+
+    @property
+    def history_len(self) -> int:
+        """Window length H."""
+        return self.encoder.history_len
+
+    def policy(
+        self, state: torch.Tensor, current: torch.Tensor, history: torch.Tensor, length: torch.Tensor,
+        prev_executed: torch.Tensor,
+    ) -> tuple[torch.Tensor, StudentOutput, torch.Tensor, torch.Tensor]:
+        """Steps 1-3: append the entry, encode, act.
+
+        Args:
+            state: ``(B, 12)`` o_t.
+            current: ``(B, 7)`` ``[g_t - p_t, a_{t-1}]``.
+            history, length, prev_executed: the recurrent state before this step.
+
+        Returns:
+            The policy action ``(B, 4)`` in [-1, 1], the encoder output, the new history and length.
+        """
+        entry = torch.cat((state, prev_executed), dim=-1)  # (B, 16)
+        history, length = push_history(history, length, entry)
+        out = self.encoder.forward_window(history, current, length)
+        action = self.actor(out.mu).clamp(-ACTION_BOUND, ACTION_BOUND)  # (B, 4)
+        return action, out, history, length
+
+    def defend(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
+        """Step 5: the executed action ``(B, 4)`` for the received one (ARMOR: unchanged)."""
+        if self.monitor is None or self.head is None:
+            return received
+        return self.monitor(latent, received, self.head(latent))
+
+    def forward(
+        self, state: torch.Tensor, target_rel: torch.Tensor, attack_bias: torch.Tensor, history: torch.Tensor,
+        length: torch.Tensor, prev_action: torch.Tensor, prev_executed: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack).
+
+        Returns:
+            ``executed_action, policy_action`` (each ``(B, 4)``) and the new recurrent state
+            ``history, length, prev_action, prev_executed``.
+        """
+        current = torch.cat((target_rel, prev_action), dim=-1)  # (B, 7)
+        action, out, history, length = self.policy(state, current, history, length, prev_executed)
+        executed = self.defend(out.mu, action + attack_bias)
+        return executed, action, history, length, action, executed
+
+
+class StepRecord(NamedTuple):
+    """What the onboard controller did at its last step (one drone)."""
+
+    policy_action: np.ndarray
+    """``(4,)`` the policy's action a_t."""
+    received_action: np.ndarray
+    """``(4,)`` after the attack point a'_t."""
+    executed_action: np.ndarray
+    """``(4,)`` what went to the actuators."""
+    latent: np.ndarray
+    """``(15,)`` the student latent l_t."""
+    attack_probs: np.ndarray
+    """``(6,)`` the encoder's attack-class probabilities (none, pitch, roll, thrust, gain, multi)."""
+
+
+def _frozen(pipeline: OnboardPipeline) -> OnboardPipeline:
+    pipeline.eval()
+    pipeline.requires_grad_(False)
+    return pipeline
+
+
+def _artifact_json(path: Path) -> Path:
+    path = Path(path)
+    if path.suffix in (".json", ".safetensors"):
+        return path.with_suffix(".json")
+    return path / f"{ONBOARD_STEM}.json"
+
+
+class OnboardController:
+    """The deployed pipeline for one drone, with its window and previous actions inside (see module docstring).
+
+    Args:
+        pipeline: the networks (frozen here).
+        source: where they came from (recorded in saved artifacts).
+    """
+
+    def __init__(self, pipeline: OnboardPipeline, source: str = "") -> None:
+        self.pipeline = _frozen(pipeline)
+        self.spec = pipeline.spec
+        self.source = source
+        self.last: StepRecord | None = None
+        """The last step's actions, latent and attack-class probabilities (None after :meth:`reset`)."""
+        self.reset()
+
+    # ---- control ----
+    def reset(self) -> None:
+        """Forget the episode: empty window, zero previous actions."""
+        h = self.pipeline.history_len
+        self.history = torch.zeros(1, h, 16)
+        self.length = torch.zeros(1, dtype=torch.int64)
+        self.prev_action = torch.zeros(1, 4)
+        self.prev_executed = torch.zeros(1, 4)
+        self.last = None
+
+    @torch.no_grad()
+    def step(
+        self,
+        state: np.ndarray,
+        target_rel: np.ndarray,
+        *,
+        bias: np.ndarray | None = None,
+        attack: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """The executed action ``(4,)`` [pitch, roll, thrust, gain] for this control step.
+
+        Args:
+            state: ``(12,)`` physical state o_t (m, rad, m/s, rad/s).
+            target_rel: ``(3,)`` target waypoint minus position, m.
+            bias: optional ``(4,)`` attack bias added to the policy action at the attack point.
+            attack: optional function policy action ``(4,)`` -> received action ``(4,)`` (instead of ``bias``).
+        """
+        s = torch.from_numpy(check_array("OnboardController.step: state", state, (STATE_DIM,))).float()[None]
+        g = torch.from_numpy(check_array("OnboardController.step: target_rel", target_rel, (3,))).float()[None]
+        if bias is not None and attack is not None:
+            raise ConfigError("OnboardController.step: give bias= or attack=, not both")
+        current = torch.cat((g, self.prev_action), dim=-1)
+        action, out, self.history, self.length = self.pipeline.policy(s, current, self.history, self.length,
+                                                                      self.prev_executed)
+        if attack is not None:
+            got = attack(action[0].numpy().astype(np.float64))
+            received = torch.from_numpy(check_array("attack(action) output", got, (4,))).float()[None]
+        elif bias is not None:
+            received = action + torch.from_numpy(check_array("OnboardController.step: bias", bias, (4,))).float()
+        else:
+            received = action
+        executed = self.pipeline.defend(out.mu, received)
+        self.prev_action, self.prev_executed = action, executed
+        self.last = StepRecord(
+            policy_action=action[0].numpy().astype(np.float64),
+            received_action=received[0].numpy().astype(np.float64),
+            executed_action=executed[0].numpy().astype(np.float64),
+            latent=out.mu[0].numpy().copy(),
+            attack_probs=torch.softmax(out.class_logits[0], -1).numpy(),
+        )
+        return self.last.executed_action.copy()
+
+    def step_towards(self, state: np.ndarray, target: np.ndarray, **kwargs: Any) -> np.ndarray:
+        """:meth:`step` with the target *position* ``(3,)`` (m, world frame) instead of the relative target."""
+        s = check_array("OnboardController.step_towards: state", state, (STATE_DIM,))
+        return self.step(s, check_array("OnboardController.step_towards: target", target, (3,)) - s[:3], **kwargs)
+
+    def batched(self) -> OnboardBatchController:
+        """The same networks behind the evaluator's batched Controller protocol."""
+        return OnboardBatchController(self.pipeline)
+
+    # ---- size ----
+    @property
+    def num_parameters(self) -> int:
+        """Learned parameters of the onboard networks."""
+        return sum(p.numel() for p in self.pipeline.parameters())
+
+    @property
+    def weight_bytes(self) -> int:
+        """Bytes of every saved tensor (parameters and input statistics)."""
+        return sum(t.numel() * t.element_size() for t in self.pipeline.state_dict().values())
+
+    # ---- artifact ----
+    def save(self, path: Path | str) -> Path:
+        """Write the artifact into the folder ``path`` (``onboard.safetensors`` + ``onboard.json``); returns the
+        JSON's path."""
+        stem = _artifact_json(Path(path)).with_suffix("")
+        meta = {
+            "kind": ONBOARD_KIND,
+            "spec": to_plain(self.spec),
+            "source": self.source,
+            "num_parameters": self.num_parameters,
+            "weight_bytes": self.weight_bytes,
+            "inputs": {"state": "(12,) o_t: x, y, z (m), roll, pitch, yaw (rad), vx, vy, vz (m/s), wx, wy, wz "
+                                "(rad/s)", "target_rel": "(3,) target waypoint - position, m"},
+            "output": "(4,) executed action [pitch, roll, thrust, gain]",
+        }
+        return write_checkpoint(stem, module_tensors(self.pipeline, ""), meta)
+
+    @classmethod
+    def load(cls, path: Path | str) -> OnboardController:
+        """Load an artifact written by :meth:`save` (its folder, or either file's path)."""
+        json_path = _artifact_json(Path(path))
+        tensors, meta = read_checkpoint(json_path)
+        if meta.get("kind") != ONBOARD_KIND:
+            raise ConfigError(f"{json_path} is not an onboard artifact (kind {meta.get('kind')!r}, expected "
+                              f"{ONBOARD_KIND!r})")
+        spec = from_plain(OnboardSpec, meta["spec"])
+        pipeline = OnboardPipeline(spec)
+        load_module_tensors(pipeline, tensors, "", str(json_path))
+        return cls(pipeline, source=str(meta.get("source", "")))
+
+    @classmethod
+    def from_run(cls, run_dir: Path | str) -> OnboardController:
+        """The deployed pipeline of a student run's latest checkpoint."""
+        from asgard.methods.policy import checkpoint_of
+        from asgard.methods.student import load_student_config
+        from asgard.methods.training import train_config_from_dict
+
+        run_dir = Path(run_dir)
+        scfg = load_student_config(run_dir)
+        teacher = train_config_from_dict(json.loads((run_dir / "config.json").read_text())["teacher"]["train"])
+        asgard = scfg.method == "asgard-student"
+        spec = OnboardSpec(
+            method=scfg.method,
+            encoder=scfg.encoder,
+            actor_hidden=teacher.model.actor_hidden,
+            actor_activation=teacher.model.activation,
+            expected_state=teacher.teacher.expected_state if asgard else None,
+            monitor=teacher.teacher.monitor if asgard else None,
+        )
+        ckpt = checkpoint_of(run_dir)
+        tensors, _ = read_checkpoint(ckpt)
+        pipeline = OnboardPipeline(spec)
+        parts: list[tuple[nn.Module | None, str]] = [
+            (pipeline.encoder, "student/"), (pipeline.actor, "frozen/actor/"), (pipeline.head, "frozen/head/"),
+            (pipeline.monitor, "monitor/"),
+        ]
+        for module, prefix in parts:
+            if module is not None:
+                load_module_tensors(module, tensors, prefix, str(ckpt))
+        return cls(pipeline, source=str(ckpt))
+
+    def copy(self) -> OnboardController:
+        """An independent controller with the same weights and a fresh state."""
+        return OnboardController(copy.deepcopy(self.pipeline), self.source)
+
+
+class OnboardBatchController:
+    """The onboard pipeline for N drones as an evaluator :class:`~asgard.eval.evaluate.Controller`.
+
+    ``act(obs)`` reads the env observation ``(N, 19)`` (o_t = columns 0-11, ``[g_t - p_t, a_{t-1}]`` =
+    columns 12-18); ``action_filter`` (always set: the monitor for ASGARD, the identity for ARMOR) turns the
+    received action into the executed one and records it in the history. Call ``act`` then let the env call
+    the filter once, every step.
+    """
+
+    def __init__(self, pipeline: OnboardPipeline) -> None:
+        self.pipeline = _frozen(pipeline)
+        self.buffer: HistoryBuffer | None = None
+        self._latent: torch.Tensor | None = None
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Empty the windows of the envs in ``mask`` (N,) (allocates them for N envs on first use)."""
+        mask = np.asarray(mask, dtype=bool)
+        if self.buffer is None or self.buffer.num_envs != mask.shape[0]:
+            self.buffer = HistoryBuffer(mask.shape[0], self.pipeline.history_len)
+        self.buffer.reset(mask)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+        """Policy actions ``(N, 4)``; ``privileged`` is ignored (the student never reads x_t)."""
+        obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+        if self.buffer is None:
+            self.reset(np.ones(obs_t.shape[0], dtype=bool))
+        b = self.buffer
+        assert b is not None
+        if obs_t.shape != (b.num_envs, STATE_DIM + 7):
+            raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
+                              f"({b.num_envs}, {STATE_DIM + 7})")
+        action, out, b.history, b.length = self.pipeline.policy(obs_t[:, :STATE_DIM], obs_t[:, STATE_DIM:],
+                                                                b.history, b.length, b.prev_executed)
+        self._latent = out.mu
+        return action.numpy().astype(np.float64)
+
+    @property
+    def action_filter(self) -> ActionFilter:
+        """Received ``(N, 4)`` -> executed ``(N, 4)``: the student monitor (ARMOR: unchanged), recorded."""
+        return self._filter
+
+    @torch.no_grad()
+    def _filter(self, received: np.ndarray) -> np.ndarray:
+        if self._latent is None or self.buffer is None:
+            raise RuntimeError("OnboardBatchController.action_filter called before act() this step")
+        executed = self.pipeline.defend(self._latent, torch.from_numpy(np.asarray(received, dtype=np.float32)))
+        self.buffer.record_executed(executed)
+        self._latent = None
+        out = executed.numpy().astype(np.float64)
+        return out if self.pipeline.monitor is not None else np.asarray(received, dtype=np.float64).copy()
+
+
+def load_onboard(source: Path | str) -> OnboardController:
+    """An :class:`OnboardController` from an artifact (folder or file) or a student run directory."""
+    p = Path(source)
+    if _artifact_json(p).is_file():
+        return OnboardController.load(p)
+    from asgard.methods.student import is_student_run
+
+    if is_student_run(p):
+        return OnboardController.from_run(p)
+    raise ConfigError(f"{source} is neither an onboard artifact ({ONBOARD_STEM}.json) nor a student run directory")
