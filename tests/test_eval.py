@@ -11,7 +11,6 @@ from asgard.envs import EnvConfig
 from asgard.eval import distance_to_path, evaluate, summarize
 from asgard.tasks import MissionConfig
 
-
 Scripted = ScriptedController
 
 

@@ -96,3 +96,35 @@ def test_curves_command_from_fixture_runs(tmp_path: Path):
     # smoothed over 10 iterations, 90 % of 100 is reached ~5 iterations after the raw curve crosses 90 at 45k
     assert 45_000 <= summary["timesteps_to_90pct_plateau"] <= 52_000, summary
     assert out.with_suffix(".png").stat().st_size > 1000 and out.with_suffix(".csv").exists()
+
+
+def test_interrupted_and_resumed_baseline_run_is_bit_identical(tmp_path: Path):
+    import torch
+
+    from asgard.methods import build, train
+    from asgard.runner import latest_checkpoint, read_checkpoint
+
+    def cfg(out: Path, resume: bool = False) -> TrainConfig:
+        c = baseline_rl("attack-mix", seed=4, timesteps=8 * 32 * 4, out_dir=str(out), num_envs=8, progress=False,
+                        tensorboard=False, checkpoint_every=1, resume=resume)
+        return replace(c, ppo=replace(c.ppo, n_steps=32))
+
+    class KilledError(Exception):
+        pass
+
+    def kill_after_two(runner, row):
+        if runner.iteration == 2:
+            raise KilledError
+
+    full = train(cfg(tmp_path / "a"))
+    _, _, runner = build(cfg(tmp_path / "b").resolved())
+    runner.callbacks.append(kill_after_two)
+    with pytest.raises(KilledError):
+        runner.learn()
+    resumed = train(cfg(tmp_path / "b", resume=True))
+    ta, _ = read_checkpoint(latest_checkpoint(full / "checkpoints"))
+    tb, _ = read_checkpoint(latest_checkpoint(resumed / "checkpoints"))
+    keys = [k for k in ta if k.startswith(("model/", "optim/", "env/"))]
+    assert keys and set(keys) <= set(tb), "checkpoints hold model, optimiser and env state"
+    differ = [k for k in keys if not torch.equal(ta[k], tb[k])]
+    assert not differ, f"{differ} differ between the resumed and the uninterrupted run"

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from asgard.algos.distill import DistillConfig, Distillation
+from asgard.algos import OnPolicyAlgorithm
+from asgard.algos.distill import Distillation, DistillConfig
 from asgard.attacks import AttackWindow
 from asgard.errors import ConfigError
 from asgard.methods import armor_teacher, asgard_teacher, baseline_rl, train
@@ -127,7 +128,7 @@ def test_wrong_current_or_length_is_a_config_error():
     enc = random_encoder()
     with pytest.raises(ConfigError, match="current has shape"):
         enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, 6))
-    with pytest.raises(ConfigError, match="length must lie in 1..80"):
+    with pytest.raises(ConfigError, match=r"length must lie in 1\.\.80"):
         enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, 7), torch.tensor([0, 3]))
 
 
@@ -159,7 +160,8 @@ def test_distillation_lowers_the_feature_loss_on_a_fixed_dataset(teachers, tmp_p
     for _ in range(20):
         alg.fit(data)
     after = alg.evaluate(data)
-    assert after["feat"] < 0.7 * before["feat"], f"L_feat {before['feat']:.4g} -> {after['feat']:.4g}"
+    for key in ("feat", "diag/feat_mu"):  # the sampled latent's L_feat, and the deployed mean latent's
+        assert after[key] < 0.7 * before[key], f"{key}: {before[key]:.4g} -> {after[key]:.4g}"
     assert after["total"] < before["total"], f"the weighted loss must fall: {before['total']} -> {after['total']}"
 
 
@@ -168,6 +170,7 @@ def test_the_teacher_is_bit_identical_after_student_updates(teachers, tmp_path, 
     teacher_run = teachers["asgard-teacher" if method == "asgard-student" else "armor-teacher"]
     cfg = tiny_student_config(teacher_run, tmp_path, method).resolved()
     env, alg, _ = build_student(cfg)
+    assert isinstance(alg, OnPolicyAlgorithm), "distillation implements the runner's algorithm protocol"
     frozen = {f"{name}.{k}": v.clone() for name, m in alg.teacher.modules().items() for k, v in m.state_dict().items()}
     student_before = {k: v.clone() for k, v in alg.student.state_dict().items()}
     for _ in range(2):
@@ -221,7 +224,7 @@ def test_distillation_refuses_to_run_without_a_matching_teacher(teachers, tmp_pa
     with pytest.raises(ConfigError, match="does not exist"):
         asgard_student(tmp_path / "nowhere").resolved()
     (tmp_path / "empty").mkdir()
-    with pytest.raises(ConfigError, match="no config.json"):
+    with pytest.raises(ConfigError, match=r"no config\.json"):
         asgard_student(tmp_path / "empty").resolved()
     with pytest.raises(ConfigError, match="baseline-rl run, not a teacher"):
         asgard_student(teachers["baseline-rl"]).resolved()
@@ -252,9 +255,18 @@ def test_student_run_directory_metrics_and_exact_resume(teachers, tmp_path):
             "loss/kl", "loss/monitor", "loss/total"]
     missing = [k for k in want if k not in rows[0]]
     assert not missing and len(rows) == 2, f"metrics.csv misses {missing} or has {len(rows)} rows"
-    half = train_student(tiny_student_config(teacher, tmp_path / "b", iterations=1))
-    resumed = train_student(tiny_student_config(teacher, tmp_path / "b", iterations=2, resume=True))
-    assert half == resumed
+    _, _, broken = build_student(tiny_student_config(teacher, tmp_path / "b", iterations=2,
+                                                     checkpoint_every=1).resolved())
+
+    def crash(runner, row):
+        if runner.iteration == 1:
+            raise KeyboardInterrupt("simulated interruption after iteration 1")
+
+    broken.callbacks.append(crash)
+    with pytest.raises(KeyboardInterrupt):
+        broken.learn()
+    resumed = train_student(tiny_student_config(teacher, tmp_path / "b", iterations=2, checkpoint_every=1,
+                                                resume=True))
     ta, ma = read_checkpoint(latest_checkpoint(straight / "checkpoints"))
     tb, mb = read_checkpoint(latest_checkpoint(resumed / "checkpoints"))
     assert ma["iteration"] == mb["iteration"] == 2, "both runs end after two iterations"

@@ -82,11 +82,12 @@ def evaluate_run(
     import json
 
     from asgard.attacks import AttackSamplerConfig
+    from asgard.deploy.fly import load_controller
     from asgard.eval import evaluate, summarize, write_records
-    from asgard.methods.policy import load_policy
 
-    controller, cfg = load_policy(run)
-    env = replace(cfg.env, attack=AttackSamplerConfig(p_attack=0.0, presets=()))
+    controller, env_cfg, _ = load_controller(run)  # students: the deployed onboard pipeline
+    env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
+                  clean_next_state=False)
     if attack != "none":
         env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
     records = evaluate(controller, env, episodes=missions, seed=seed)

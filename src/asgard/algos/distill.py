@@ -15,10 +15,11 @@ Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) t
 :meth:`Distillation.update` then runs a few epochs of minibatch updates over the collected windows (truncated
 BPTT: every sample is one 80-step window, run from a zero LSTM state) on
 
-    L = w_feat ||l - l_bar||^2 + w_act ||pi(l) - pi(l_bar)||^2 + w_attack CE(y_hat, y) + w_kl KL(q(l) || N(0, I))
+    L = w_feat ||z - l_bar||^2 + w_act ||pi(l) - pi(l_bar)||^2 + w_attack CE(y_hat, y) + w_kl KL(q(l) || N(0, I))
         [+ w_monitor ||M_s(l, a'_s, F(l)) - M_t(l_bar, a'_t, F(l_bar))||^2]
 
-(squared errors are means over rows and dims). What each term trains: L_feat, L_act, L_attack and KL the
+(squared errors are means over rows and dims; l is the student's mean latent, the deployed one, and z its
+reparameterised sample, see ``DistillConfig.sample_latent``). What each term trains: L_feat, L_act, L_attack and KL the
 student encoder (L_act through the frozen policy); L_monitor the student monitor only (its latent and F's
 output enter detached). Frozen and never in the optimiser: the teacher encoder, the policy (actor), the
 teacher's observation normaliser, the expected-state head F (reused on the student latent) and the teacher
@@ -92,6 +93,11 @@ class DistillConfig:
     """Weight of the temporal VAE's KL(N(mu, exp(logvar)) || N(0, I)) (nats; small, as the teacher's)."""
     monitor_weight: float = 1.0
     """Weight of the student-monitor loss (ASGARD only; action units squared)."""
+    sample_latent: bool = True
+    """Compute L_feat on the reparameterised sample ``z = mu + eps exp(logvar / 2)`` (as the teacher VAE's
+    reconstruction does), so the log-variance is trained by L_feat against the KL and carries the student's
+    uncertainty; False regresses ``mu`` only (the log-variance then just follows the KL to 0). L_act, the
+    attack head and the monitor always read ``mu``, the deployed latent."""
 
     def __post_init__(self) -> None:
         for name in ("n_steps", "n_epochs", "num_minibatches"):
@@ -105,6 +111,8 @@ class DistillConfig:
             raise ConfigError(f"DistillConfig.max_grad_norm={g!r} must be a number > 0 or None")
         for name in ("feat_weight", "act_weight", "attack_weight", "kl_weight", "monitor_weight"):
             object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
+        if not isinstance(self.sample_latent, bool):
+            raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> DistillConfig:
@@ -327,11 +335,15 @@ class Distillation:
 
     # ---- optimisation ----
     def loss_terms(self, batch: DistillData) -> dict[str, torch.Tensor]:
-        """Unweighted loss terms (``feat``, ``act``, ``attack_ce``, ``kl`` [, ``monitor``]) and ``diag/`` terms."""
+        """Unweighted loss terms (``feat``, ``act``, ``attack_ce``, ``kl`` [, ``monitor``]) and ``diag/`` terms
+        (``diag/feat_mu``: L_feat of the mean latent, the one deployed)."""
         out = self.student.forward_window(batch["history"], batch["current"], batch["length"])
         actor = self.teacher.model.actor
+        z = out.mu
+        if self.cfg.sample_latent:
+            z = out.mu + torch.randn_like(out.mu) * torch.exp(0.5 * out.logvar)  # global generator (seeded)
         terms = {
-            "feat": F.mse_loss(out.mu, batch["teacher_latent"]),
+            "feat": F.mse_loss(z, batch["teacher_latent"]),
             "act": F.mse_loss(actor(out.mu), batch["teacher_mean"]),
             "attack_ce": F.cross_entropy(out.class_logits, batch["label"]),
             "kl": gaussian_kl(out.mu, out.logvar).mean(),
@@ -342,6 +354,7 @@ class Distillation:
             pred = self.student_monitor(latent, batch["received"], self.teacher.head(latent))
             terms["monitor"] = F.mse_loss(pred, batch["monitor_target"])
         with torch.no_grad():
+            terms["diag/feat_mu"] = F.mse_loss(out.mu, batch["teacher_latent"])
             terms["diag/attack_acc"] = (out.class_logits.argmax(-1) == batch["label"]).float().mean()
             terms["diag/latent_std"] = torch.exp(0.5 * out.logvar).mean()
         return terms

@@ -10,8 +10,8 @@ The attacks during distillation are the teacher run's training scenario (from it
 :class:`~asgard.methods.training.TrainConfig`) with ``StudentConfig.p_attack``. A run directory looks like a
 teacher's (the shared :class:`~asgard.runner.OnPolicyRunner` writes it)::
 
-    config.json   {"run", "algorithm" (DistillConfig), "env" (sizes), "student" (StudentConfig: method,
-                   teacher run path, ...), "teacher" (its method, checkpoint, weight hash and TrainConfig)}
+    config.json   {"run", "algorithm" (DistillConfig), "env" (sizes), "student" (StudentConfig less its run:
+                   method, teacher run path, ...), "teacher" (its method, checkpoint, weight hash, TrainConfig)}
     metrics.csv   loss/feat, loss/act, loss/attack_ce, loss/kl, loss/monitor, loss/total, diag/..., and
                   train/episode_return, episode/success ... of the student-driven episodes against timesteps
     checkpoints/iter_NNNNNN.{safetensors,json}
@@ -178,7 +178,7 @@ def load_student_config(run_dir: Path | str) -> StudentConfig:
     data = _read_run_config(Path(run_dir))
     if "student" not in data:
         raise ConfigError(f"{run_dir} is not a student run (its config.json has no 'student' section)")
-    return student_config_from_dict(data["student"])
+    return student_config_from_dict({**data["student"], "run": data["run"]})
 
 
 def load_teacher_config(teacher_run: Path | str, method: str | None = None) -> TrainConfig:
@@ -236,7 +236,9 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
                     "sha256": alg.fingerprint, "train": teacher_cfg.to_dict()}
-    runner = OnPolicyRunner(env, alg, cfg.run, configs={"student": cfg.to_dict(), "teacher": teacher_info})
+    # the run section is recorded (and checked on resume, less its volatile fields) by the runner itself
+    student = {k: v for k, v in cfg.to_dict().items() if k != "run"}
+    runner = OnPolicyRunner(env, alg, cfg.run, configs={"student": student, "teacher": teacher_info})
     return env, alg, runner
 
 

@@ -19,7 +19,9 @@ from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
 from asgard.runner import OnPolicyRunner, RunConfig
+from asgard.runner.config import VOLATILE_RUN_FIELDS
 from asgard.utils.config import from_plain, to_plain
+from asgard.utils.seeding import seed_everything
 
 METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
 """Trainable methods (the students come with the student phase)."""
@@ -103,7 +105,8 @@ def armor_teacher(scenario: str = "attack-mix", **kwargs: Any) -> TrainConfig:
 
 
 def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
-    """Assemble env, algorithm and runner of a resolved config."""
+    """Assemble env, algorithm and runner of a resolved config (network init is seeded by ``cfg.run.seed``)."""
+    seed_everything(cfg.run.seed)
     env = WaypointEnv(cfg.env)
     if cfg.method in TEACHER_METHODS:
         parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher)
@@ -114,7 +117,10 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     else:
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
-    runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": cfg.to_dict()})
+    record = cfg.to_dict()
+    for name in VOLATILE_RUN_FIELDS:  # may change on resume without changing results
+        record["run"].pop(name, None)
+    runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": record})
     return env, alg, runner
 
 

@@ -86,8 +86,9 @@ class StudentEncoderConfig:
     """Window length H, control steps (the paper's 80); a history of another length is a ConfigError."""
     lstm_hidden: int = 48
     """LSTM hidden size, units. The deployed form reruns the LSTM over all 80 entries every control step, so
-    its cost grows with hidden^2: measured in onnxruntime (one thread, whole onboard step) 69 / 85 / 111 us for
-    32 / 48 / 64 on the shared 2-core dev machine under load; 48 keeps the step under the 100 us target."""
+    its cost grows with hidden^2: the whole onboard step in onnxruntime (one thread, batch 1,
+    benchmarks/bench_onboard.py) measured 68 / 83 / 110 us for 32 / 48 / 64 on the shared 2-core dev
+    machine while two trainings ran on it; 48 keeps the step under the 100 us target (36 k parameters)."""
     lstm_layers: int = 1
     """Stacked LSTM layers."""
     head_hidden: tuple[int, ...] = (64,)

@@ -1,0 +1,131 @@
+"""Onboard inference: one control step of the deployed pipeline at batch 1, one thread, PyTorch and onnxruntime.
+
+The step is the whole onboard pipeline: append the history entry, the student LSTM over its full 80-step window
+(the worst case, and every step after the first 80), the policy, the expected-state head F and the student
+monitor (ASGARD). Timed per call, after a warm-up; the figure is the median over ``--steps`` calls:
+
+* ``onboard_step_us_torch``: ``OnboardPipeline.forward`` on tensors under ``torch.inference_mode``;
+* ``onboard_step_us_torch_controller``: ``OnboardController.step`` (NumPy in and out, checks, state kept);
+* ``onboard_step_us_onnxruntime``: the exported graph (``asgard.deploy.export_onnx``, batch fixed at 1, the
+  onboard setting) with ``InferenceSession.run``, one intra-op thread, sequential execution;
+  ``onboard_step_us_onnxruntime_dynamic_batch`` the same with a symbolic batch dimension.
+
+Also: parameters, bytes of every saved tensor (weights + input statistics) and of the ONNX file. Without
+``--run`` the pipeline has the default architecture and random weights (timing does not depend on them).
+
+Prints a table, then as its last line one JSON object: {"onboard_step_us_torch": .., "onboard_step_us_onnxruntime":
+.., "onboard_params": .., "onboard_weight_bytes": .., ...}.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx  # noqa: E402
+from asgard.deploy.onboard import load_onboard  # noqa: E402
+from asgard.nets import Activation, ExpectedStateConfig, MonitorConfig, StudentEncoderConfig  # noqa: E402
+
+
+def default_controller(method: str, lstm_hidden: int | None) -> OnboardController:
+    """The default onboard architecture (the teacher presets' actor and heads) with random weights."""
+    enc = StudentEncoderConfig() if lstm_hidden is None else StudentEncoderConfig(lstm_hidden=lstm_hidden)
+    asgard = method == "asgard-student"
+    spec = OnboardSpec(method=method, encoder=enc, actor_hidden=(64, 64), actor_activation=Activation.TANH,
+                       expected_state=ExpectedStateConfig() if asgard else None,
+                       monitor=MonitorConfig() if asgard else None)
+    torch.manual_seed(0)
+    return OnboardController(OnboardPipeline(spec), source="random weights")
+
+
+def median_us(fn, steps: int, warmup: int = 200) -> float:
+    """Median wall time of ``fn()`` in microseconds."""
+    for _ in range(warmup):
+        fn()
+    times = np.empty(steps)
+    for i in range(steps):
+        t0 = time.perf_counter()
+        fn()
+        times[i] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--run", type=Path, default=None, help="student run or onboard artifact (default: random)")
+    parser.add_argument("--method", default="asgard-student", choices=("asgard-student", "armor-student"),
+                        help="pipeline of the random-weight default (ignored with --run)")
+    parser.add_argument("--lstm-hidden", type=int, default=None, help="LSTM size of the default (ignored with --run)")
+    parser.add_argument("--steps", type=int, default=5000, help="timed calls per figure")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    ctrl = load_onboard(args.run) if args.run is not None else default_controller(args.method, args.lstm_hidden)
+    pipe = ctrl.pipeline
+    h = pipe.history_len
+    rng = np.random.default_rng(0)
+    feeds = {
+        "state": rng.normal(size=(1, 12)).astype(np.float32),
+        "target_rel": rng.normal(size=(1, 3)).astype(np.float32),
+        "attack_bias": np.zeros((1, 4), np.float32),
+        "history": rng.normal(size=(1, h, 16)).astype(np.float32),
+        "length": np.full((1,), h, np.int64),  # a full window: the LSTM runs over all H entries
+        "prev_action": np.zeros((1, 4), np.float32),
+        "prev_executed": np.zeros((1, 4), np.float32),
+    }
+    tensors = tuple(torch.from_numpy(v) for v in feeds.values())
+
+    def torch_step() -> None:
+        with torch.inference_mode():
+            pipe(*tensors)
+
+    us_torch = median_us(torch_step, args.steps)
+    for _ in range(h):  # fill the controller's window, then time full-window steps
+        ctrl.step(feeds["state"][0], feeds["target_rel"][0])
+    us_ctrl = median_us(lambda: ctrl.step(feeds["state"][0], feeds["target_rel"][0]), args.steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        us_ort = {}
+        for dynamic in (False, True):
+            onnx_path = export_onnx(ctrl, Path(tmp) / f"onboard_{dynamic}.onnx", dynamic_batch=dynamic)
+            session = OnnxOnboard(onnx_path, threads=1).session
+            us_ort[dynamic] = median_us(lambda session=session: session.run(None, feeds), args.steps)
+            if not dynamic:
+                onnx_bytes = onnx_path.stat().st_size
+                got = session.run(None, feeds)[0]
+    want = pipe(*tensors)[0].detach().numpy()
+    figures = {
+        "onboard_step_us_torch": round(us_torch, 1),
+        "onboard_step_us_torch_controller": round(us_ctrl, 1),
+        "onboard_step_us_onnxruntime": round(us_ort[False], 1),
+        "onboard_step_us_onnxruntime_dynamic_batch": round(us_ort[True], 1),
+        "onboard_params": ctrl.num_parameters,
+        "onboard_weight_bytes": ctrl.weight_bytes,
+        "onboard_onnx_bytes": onnx_bytes,
+        "onboard_method": ctrl.spec.method,
+        "onboard_lstm_hidden": ctrl.spec.encoder.lstm_hidden,
+        "onboard_history_len": h,
+        "onnx_vs_torch_max_abs": float(np.abs(got - want).max()),
+    }
+    print(f"pipeline: {ctrl.spec.method}, LSTM hidden {ctrl.spec.encoder.lstm_hidden}, window {h} steps, "
+          f"{ctrl.source}")
+    print(f"{'figure':<34} {'value':>12}")
+    for k, v in figures.items():
+        print(f"{k:<34} {v:>12}")
+    print(f"targets: onnxruntime < 100 us ({'met' if us_ort[False] < 100 else 'NOT met'}), "
+          f"params < 100 000 ({'met' if ctrl.num_parameters < 100_000 else 'NOT met'})")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,241 @@
+"""The deployed onboard pipeline: the one-drone controller, the evaluator adapter, the safetensors+JSON artifact,
+ONNX parity with PyTorch, and the train/export/fly command line."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from asgard.attacks import AttackWindow
+from asgard.cli import app
+from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx
+from asgard.envs import EnvConfig, WaypointEnv
+from asgard.errors import ConfigError
+from asgard.eval import evaluate
+from asgard.methods.student import build_student, load_student_config, train_student
+from asgard.nets import Activation, ExpectedStateConfig, MonitorConfig, StudentEncoderConfig
+from asgard.runner import latest_checkpoint, read_checkpoint
+from asgard.tasks import MissionConfig
+from test_student import tiny_student_config, tiny_teacher
+
+torch.set_num_threads(1)
+
+PITCH = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=30.0)
+GAIN = AttackWindow(channels=("gain",), bias=(0.0, 0.0, 0.0, 8.0), start_s=0.2, duration_s=30.0)
+
+
+def random_controller(method: str = "asgard-student", seed: int = 0) -> OnboardController:
+    """An onboard pipeline with every weight random (the monitor's zero-initialised last layer included)."""
+    asgard = method == "asgard-student"
+    spec = OnboardSpec(method=method, encoder=StudentEncoderConfig(), actor_hidden=(64, 64),
+                       actor_activation=Activation.TANH, expected_state=ExpectedStateConfig() if asgard else None,
+                       monitor=MonitorConfig() if asgard else None)
+    torch.manual_seed(seed)
+    pipeline = OnboardPipeline(spec)
+    with torch.no_grad():
+        for p in pipeline.parameters():  # O(1) activations: weights ~ 1/sqrt(fan in), small biases
+            p.copy_(torch.randn_like(p) / p.shape[-1] ** 0.5 if p.ndim == 2 else torch.randn_like(p) * 0.1)
+        pipeline.encoder.set_observation_stats(torch.randn(19), torch.rand(19) + 0.5)
+    return OnboardController(pipeline, source="random")
+
+
+@pytest.fixture(scope="module")
+def student_runs(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("deploy")
+    runs = {}
+    for method, teacher in (("asgard-student", "asgard-teacher"), ("armor-student", "armor-teacher")):
+        runs[method] = train_student(tiny_student_config(tiny_teacher(root, teacher), root, method))
+    return runs
+
+
+def inputs(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return rng.normal(size=12) * 2, rng.normal(size=3) * 5, rng.normal(size=4) * rng.integers(0, 2)
+
+
+def small_env(window: AttackWindow | None, n: int = 3) -> EnvConfig:
+    return EnvConfig(num_envs=n, mission=MissionConfig(fixed=("straight-then-right", "square")), attack_window=window)
+
+
+# ----------------------------------------------------------------------------- the controller
+@pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
+def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method):
+    ctrl = random_controller(method)
+    path = export_onnx(ctrl, tmp_path / "onboard.onnx")
+    import onnx
+
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model)
+    assert model.opset_import[0].version >= 17, f"opset {model.opset_import[0].version} < 17"
+    ort = OnnxOnboard(path)
+    rng = np.random.default_rng(0)
+    for t in range(100):  # past 80 steps, so the window slides in both
+        s, g, b = inputs(rng)
+        a_torch, a_ort = ctrl.step(s, g, bias=b), ort.step(s, g, bias=b)
+        assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
+    assert np.allclose(ort.state["history"], ctrl.history.numpy(), atol=1e-6), "the recurrent state agrees"
+    assert int(ort.state["length"][0]) == 80 == int(ctrl.length[0]), "both windows are full"
+    if method == "asgard-student":
+        assert not np.allclose(ctrl.last.executed_action, ctrl.last.received_action), "the monitor acts"
+    # dynamic batch: three drones at once, from zero state
+    feeds = {"state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
+             "attack_bias": np.zeros((3, 4), np.float32), "history": np.zeros((3, 80, 16), np.float32),
+             "length": np.zeros(3, np.int64), "prev_action": np.zeros((3, 4), np.float32),
+             "prev_executed": np.zeros((3, 4), np.float32)}
+    out = ort.run(feeds)
+    want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ("state", "target_rel", "attack_bias", "history",
+                                                                  "length", "prev_action", "prev_executed")))
+    assert np.allclose(out["executed_action"], want[0].detach().numpy(), atol=1e-5), "batch of 3 agrees"
+
+
+def test_onboard_save_load_round_trip_gives_identical_actions(tmp_path, student_runs):
+    ctrl = OnboardController.from_run(student_runs["asgard-student"])
+    json_path = ctrl.save(tmp_path / "art")
+    assert sorted(p.name for p in (tmp_path / "art").iterdir()) == ["onboard.json", "onboard.safetensors"], \
+        "one artifact: safetensors + JSON"
+    meta = json.loads(json_path.read_text())
+    assert meta["kind"] == "asgard-onboard/1" and meta["spec"]["method"] == "asgard-student", "artifact metadata"
+    back = OnboardController.load(tmp_path / "art")
+    rng = np.random.default_rng(1)
+    for t in range(90):
+        s, g, b = inputs(rng)
+        a, c = ctrl.step(s, g, bias=b), back.step(s, g, bias=b)
+        assert np.array_equal(a, c), f"step {t}: loaded controller acts differently ({a} vs {c})"
+    assert ctrl.num_parameters < 100_000, f"onboard budget: {ctrl.num_parameters} parameters"
+    with pytest.raises(ConfigError):
+        OnboardController.load(tmp_path / "nowhere")
+    (tmp_path / "art" / "onboard.safetensors").write_bytes(b"tampered")
+    with pytest.raises(ConfigError, match="SHA-256"):
+        OnboardController.load(tmp_path / "art")
+
+
+def test_reset_forgets_the_episode_and_attack_callable_equals_bias():
+    ctrl, other = random_controller(), random_controller()
+    rng = np.random.default_rng(2)
+    seq = [inputs(rng) for _ in range(10)]
+    first = [ctrl.step(s, g, bias=b) for s, g, b in seq]
+    ctrl.reset()
+    assert int(ctrl.length[0]) == 0 and float(ctrl.prev_executed.abs().sum()) == 0.0, "reset clears the state"
+    again = [ctrl.step(s, g, bias=b) for s, g, b in seq]
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True)), "same episode, same actions"
+    via_callable = [other.step(s, g, attack=lambda a, b=b: a + b.astype(np.float32)) for s, g, b in seq]
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(first, via_callable, strict=True)), "attack=f vs bias="
+    with pytest.raises(ConfigError, match="state has shape"):
+        ctrl.step(np.zeros(11), np.zeros(3))
+
+
+@pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
+def test_under_the_evaluator_the_history_records_the_envs_executed_action(method):
+    ctrl = random_controller(method).batched()
+    recs = evaluate(ctrl, small_env(GAIN), episodes=3, seed=0, max_steps=40)
+    assert len(recs) == 3 and all(np.isfinite(r.drift_all_m) for r in recs), "the evaluator runs the pipeline"
+    env = WaypointEnv(small_env(GAIN))
+    obs, info = env.reset(seed=0)
+    ctrl.reset(np.ones(3, dtype=bool))
+    prev_exec = np.zeros((3, 4))
+    attacked = 0
+    for t in range(90):
+        action = ctrl.act(obs, info["privileged"])
+        b = ctrl.buffer
+        last = b.history[np.arange(3), b.length - 1]  # the entry just pushed for this step
+        assert torch.equal(last[:, :12], torch.from_numpy(obs[:, :12])), f"step {t}: entry state is o_t"
+        assert torch.equal(last[:, 12:], torch.from_numpy(prev_exec).float()), \
+            f"step {t}: the entry's action is the env's executed action of the previous step"
+        obs, _, term, trunc, info = env.step(action, ctrl.action_filter)
+        attacked += int(info["attack_active"].sum())
+        prev_exec = np.where((term | trunc)[:, None], 0.0, info["executed_action"])
+        if np.any(term | trunc):
+            ctrl.reset(term | trunc)
+    assert attacked > 0, "the attack must have been on"
+    if method == "armor-student":
+        assert np.array_equal(info["executed_action"], info["received_action"]), "ARMOR executes the received action"
+
+
+def test_the_single_drone_controller_flies_like_the_evaluator_adapter():
+    ctrl = random_controller()
+    batched = ctrl.copy().batched()
+    env = WaypointEnv(small_env(PITCH, n=1))
+    obs, info = env.reset(seed=3)
+    batched.reset(np.ones(1, dtype=bool))
+    for t in range(60):
+        bias = info["privileged"][0, :4]  # x_t's bias columns: the bias the env applies at this step
+        single = ctrl.step(obs[0, :12], obs[0, 12:15], bias=bias)
+        obs, _, term, trunc, info = env.step(batched.act(obs), batched.action_filter)
+        assert np.allclose(single, info["executed_action"][0], atol=1e-6), f"step {t}: single vs batched"
+        assert not (term[0] or trunc[0]), "the episode should still run"
+    assert info["attack_active"][0], "the pitch attack is on"
+
+
+@pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
+def test_the_deployed_pipeline_acts_as_the_student_did_in_distillation(student_runs, method):
+    run = student_runs[method]
+    cfg = load_student_config(run)
+    cfg = replace(cfg, env=replace(cfg.env, attack_window=GAIN))
+    env_a, alg, _ = build_student(cfg)
+    tensors, meta = read_checkpoint(latest_checkpoint(run / "checkpoints"))
+    alg.load(tensors, meta["algorithm"])
+    alg.buffer.reset(np.ones(alg.num_envs, dtype=bool))
+    ctrl = OnboardController.from_run(run).batched()
+    env_b = WaypointEnv(cfg.env)
+    (obs_a, info_a), (obs_b, _) = env_a.reset(seed=5), env_b.reset(seed=5)
+    ctrl.reset(np.ones(cfg.env.num_envs, dtype=bool))
+    attacked = 0
+    for t in range(40):
+        a = alg.act(torch.from_numpy(obs_a), torch.from_numpy(info_a["privileged"])).numpy()
+        b = ctrl.act(obs_b)
+        assert np.allclose(a, b, atol=1e-6), f"step {t}: deployed {b} vs distillation {a}"
+        obs_a, r, term, trunc, info_a = env_a.step(a, alg.env_filter)
+        alg.process_env_step(r, term, trunc, info_a)
+        alg.storage.clear()
+        obs_b, _, _, _, info_b = env_b.step(b, ctrl.action_filter)
+        assert np.allclose(info_a["executed_action"], info_b["executed_action"], atol=1e-6), f"step {t}: executed"
+        attacked += int(info_b["attack_active"].sum())
+        if np.any(term | trunc):
+            ctrl.reset(term | trunc)
+    assert attacked > 40 * cfg.env.num_envs // 2, f"the comparison must cover attacked steps ({attacked})"
+
+
+# ----------------------------------------------------------------------------- command line
+def test_cli_trains_a_student_then_exports_and_flies_it(tmp_path):
+    teacher = tiny_teacher(tmp_path, "asgard-teacher")
+    runner = CliRunner()
+    res = runner.invoke(app, ["train", "asgard-student", "--teacher", str(teacher), "--timesteps", "64",
+                              "--num-envs", "4", "--out", str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    run = tmp_path / "asgard-student_attack-mix_seed0"
+    assert (run / "metrics.csv").is_file() and any((run / "checkpoints").glob("*.safetensors")), "a student run"
+    res = runner.invoke(app, ["train", "asgard-student", "--timesteps", "64", "--out", str(tmp_path)])
+    assert res.exit_code != 0 and "--teacher" in res.output, "a student without --teacher is refused"
+    res = runner.invoke(app, ["train", "armor-student", "--teacher", str(teacher), "--out", str(tmp_path)])
+    assert res.exit_code != 0, "an armor-student from an asgard-teacher is refused"
+    assert "armor-teacher" in str(res.exception), f"the refusal names the teacher it needs: {res.exception}"
+    res = runner.invoke(app, ["export", str(run), "--onnx", str(tmp_path / "s.onnx"), "--artifact",
+                              str(tmp_path / "art")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "s.onnx").is_file() and (tmp_path / "art" / "onboard.json").is_file(), "exported files"
+    res = runner.invoke(app, ["fly", str(tmp_path / "art"), "--mission", "square", "--attack", "pitch",
+                              "--seconds", "3", "--plot", str(tmp_path / "fly.png")])
+    assert res.exit_code == 0, res.output
+    assert "outcome" in res.output and (tmp_path / "fly.png").stat().st_size > 10_000, "outcome printed, plot drawn"
+    res = runner.invoke(app, ["fly", str(teacher), "--mission", "square", "--seconds", "2"])
+    assert res.exit_code == 0 and "asgard-teacher" in res.output, "a teacher run flies through load_policy"
+
+
+def test_fly_marks_the_attack_window(student_runs):
+    from asgard.deploy.fly import fly_mission, load_controller
+
+    controller, env, label = load_controller(student_runs["armor-student"])
+    assert label.startswith("armor-student"), label
+    flight = fly_mission(controller, replace(env, attack_window=None), "straight-then-right", "all", seed=0, max_s=4)
+    assert flight.window_s is not None and flight.positions.shape == (len(flight.attack_active) + 1, 3)
+    start, duration = (round(v * 30) for v in flight.window_s)  # 30 Hz control steps
+    k = np.arange(len(flight.attack_active))
+    assert np.array_equal(flight.attack_active, (k >= start) & (k < start + duration)), \
+        "the attacked steps are exactly those inside the window"
+    with pytest.raises(ConfigError, match="unknown mission"):
+        fly_mission(controller, env, "nowhere")
