@@ -78,6 +78,7 @@ def main() -> None:
     feeds = {
         "state": rng.normal(size=(1, 12)).astype(np.float32),
         "target_rel": rng.normal(size=(1, 3)).astype(np.float32),
+        "final": np.zeros((1, 1), np.float32),
         "attack_bias": np.zeros((1, 4), np.float32),
         "history": rng.normal(size=(1, h, 16)).astype(np.float32),
         "length": np.full((1,), h, np.int64),  # a full window: the LSTM runs over all H entries

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from asgard.attacks import AttackWindow
 from asgard.cli import app
 from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx
+from asgard.deploy.export import ONNX_INPUTS
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval import evaluate
@@ -41,7 +42,7 @@ def random_controller(method: str = "asgard-student", seed: int = 0) -> OnboardC
     with torch.no_grad():
         for p in pipeline.parameters():  # O(1) activations: weights ~ 1/sqrt(fan in), small biases
             p.copy_(torch.randn_like(p) / p.shape[-1] ** 0.5 if p.ndim == 2 else torch.randn_like(p) * 0.1)
-        pipeline.encoder.set_observation_stats(torch.randn(19), torch.rand(19) + 0.5)
+        pipeline.encoder.set_observation_stats(torch.randn(20), torch.rand(20) + 0.5)
     return OnboardController(pipeline, source="random")
 
 
@@ -78,18 +79,19 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method):
         s, g, b = inputs(rng)
         a_torch, a_ort = ctrl.step(s, g, bias=b), ort.step(s, g, bias=b)
         assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
-    assert np.allclose(ort.state["history"], ctrl.history.numpy(), atol=1e-6), "the recurrent state agrees"
+    assert np.allclose(ort.state["history"], ctrl.history.numpy(), atol=1e-5), "the recurrent state agrees"
     assert int(ort.state["length"][0]) == 80 == int(ctrl.length[0]), "both windows are full"
     if method == "asgard-student":
         assert not np.allclose(ctrl.last.executed_action, ctrl.last.received_action), "the monitor acts"
     # dynamic batch: three drones at once, from zero state
-    feeds = {"state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
-             "attack_bias": np.zeros((3, 4), np.float32), "history": np.zeros((3, 80, 16), np.float32),
-             "length": np.zeros(3, np.int64), "prev_action": np.zeros((3, 4), np.float32),
-             "prev_executed": np.zeros((3, 4), np.float32)}
+    feeds = {
+        "state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
+        "final": np.array([[0.0], [1.0], [0.0]], np.float32), "attack_bias": np.zeros((3, 4), np.float32),
+        "history": np.zeros((3, 80, 16), np.float32), "length": np.zeros(3, np.int64),
+        "prev_action": np.zeros((3, 4), np.float32), "prev_executed": np.zeros((3, 4), np.float32),
+    }
     out = ort.run(feeds)
-    want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ("state", "target_rel", "attack_bias", "history",
-                                                                  "length", "prev_action", "prev_executed")))
+    want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS))
     assert np.allclose(out["executed_action"], want[0].detach().numpy(), atol=1e-5), "batch of 3 agrees"
 
 

@@ -207,7 +207,7 @@ def test_gymnasium_checker_passes_and_is_registered():
     check_env(WaypointGymEnv(), skip_render_check=True)
     env = gym.make("asgard/Waypoint-v0", attack="pitch")
     obs, info = env.reset(seed=0)
-    assert obs.shape == (19,) and obs.dtype == np.float32
+    assert obs.shape == (20,) and obs.dtype == np.float32
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert isinstance(r, float) and "tracking_error" in info
 
@@ -220,7 +220,7 @@ def test_vector_env_matches_batched_env():
     assert np.array_equal(o1, o2)
     a = np.full((3, 4), 0.3)
     assert np.array_equal(venv.step(a)[0], env.step(a)[0]), "VectorEnv must step like the batched env"
-    assert venv.observation_space.shape == (3, 19) and venv.action_space.shape == (3, 4)
+    assert venv.observation_space.shape == (3, 20) and venv.action_space.shape == (3, 4)
 
 
 def test_bad_inputs_are_config_errors():
@@ -280,3 +280,14 @@ def test_progress_term_is_the_decrease_of_the_distance_to_go():
     after = np.linalg.norm(np.array([3.0, 4.0, 1.0]) - x)  # straight to the second waypoint (corner cut)
     assert info["reward_terms"]["progress"][0] == pytest.approx(10.0 * (before - after), rel=1e-9), "at the switch"
     assert 0 < before - after <= 2 * 1.0, "a switch can only shorten the way by cutting the corner (<= 2 radii)"
+
+
+def test_observation_flags_the_final_waypoint():
+    from asgard.tasks import Mission
+
+    m = Mission("two", (0.0, 0.0, 1.0), ((0.5, 0.0, 1.0), (6.0, 0.0, 1.0)))
+    env = WaypointEnv(EnvConfig(num_envs=1, missions=(m,)))
+    obs, _ = env.reset(seed=0)
+    assert obs[0, 19] == 0.0, "the first of two waypoints is not the final one"
+    obs, *_ = env.step(np.zeros((1, 4)))  # within 1 m of the first waypoint: the target advances
+    assert env.task.target_idx[0] == 1 and obs[0, 19] == 1.0, "flag set once the target is the last waypoint"

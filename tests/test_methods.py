@@ -67,13 +67,13 @@ def test_gain_prior_starts_the_policy_moving():
     from asgard.nets import ActorCritic
 
     cfg = baseline_rl().model
-    ac = ActorCritic(19, 11, 4, cfg)
+    ac = ActorCritic(20, 11, 4, cfg)
     import torch
 
-    a = ac.act_inference(torch.zeros(5, 19))
+    a = ac.act_inference(torch.zeros(5, 20))
     assert np.allclose(a[:, 3].numpy(), 1.0, atol=0.05), f"initial gain channel {a[:, 3]}"
     with pytest.raises(ConfigError, match="init_action_mean"):
-        ActorCritic(19, 11, 4, replace(cfg, init_action_mean=(0.0, 0.5)))
+        ActorCritic(20, 11, 4, replace(cfg, init_action_mean=(0.0, 0.5)))
 
 
 def test_curves_command_from_fixture_runs(tmp_path: Path):

@@ -25,7 +25,7 @@ from asgard.methods.student import (
     load_student_config,
     train_student,
 )
-from asgard.nets import HISTORY_LEN, HistoryBuffer, StudentEncoder, StudentEncoderConfig, push_history
+from asgard.nets import CURRENT_DIM, HISTORY_LEN, HistoryBuffer, StudentEncoder, StudentEncoderConfig, push_history
 from asgard.runner import latest_checkpoint, read_checkpoint
 
 torch.set_num_threads(1)
@@ -72,7 +72,7 @@ def teachers(tmp_path_factory) -> dict[str, Path]:
 def random_encoder(seed: int = 0) -> StudentEncoder:
     torch.manual_seed(seed)
     enc = StudentEncoder(StudentEncoderConfig(lstm_hidden=16, head_hidden=(16,)))
-    enc.set_observation_stats(torch.randn(19), torch.rand(19) + 0.5)
+    enc.set_observation_stats(torch.randn(20), torch.rand(20) + 0.5)
     return enc.eval()
 
 
@@ -81,7 +81,7 @@ def test_stateful_stepping_equals_the_window_over_an_episodes_first_80_steps():
     enc = random_encoder()
     g = torch.Generator().manual_seed(1)
     entries = torch.randn(2, HISTORY_LEN + 5, 16, generator=g) * 3
-    currents = torch.randn(2, HISTORY_LEN + 5, 7, generator=g)
+    currents = torch.randn(2, HISTORY_LEN + 5, CURRENT_DIM, generator=g)
     history, length = torch.zeros(2, HISTORY_LEN, 16), torch.zeros(2, dtype=torch.int64)
     hidden = None
     with torch.no_grad():
@@ -108,7 +108,7 @@ def test_stateful_stepping_equals_the_window_over_an_episodes_first_80_steps():
 def test_padding_of_a_young_window_never_reaches_the_latent():
     enc = random_encoder()
     hist = torch.randn(1, HISTORY_LEN, 16)
-    cur = torch.randn(1, 7)
+    cur = torch.randn(1, CURRENT_DIM)
     length = torch.tensor([7])
     other = hist.clone()
     other[:, 7:] = torch.randn(1, HISTORY_LEN - 7, 16) * 100
@@ -121,7 +121,7 @@ def test_padding_of_a_young_window_never_reaches_the_latent():
 def test_a_history_of_the_wrong_shape_is_a_clear_config_error(shape):
     enc = random_encoder()
     with pytest.raises(ConfigError, match=r"history has shape .*expected \(B, 80, 16\)"):
-        enc.forward_window(torch.zeros(shape), torch.zeros(2, 7))
+        enc.forward_window(torch.zeros(shape), torch.zeros(2, CURRENT_DIM))
 
 
 def test_wrong_current_or_length_is_a_config_error():
@@ -129,7 +129,7 @@ def test_wrong_current_or_length_is_a_config_error():
     with pytest.raises(ConfigError, match="current has shape"):
         enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, 6))
     with pytest.raises(ConfigError, match=r"length must lie in 1\.\.80"):
-        enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, 7), torch.tensor([0, 3]))
+        enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, CURRENT_DIM), torch.tensor([0, 3]))
 
 
 def test_history_buffer_pairs_states_with_the_previous_executed_action_and_resets_by_mask():

@@ -85,7 +85,7 @@ def test_expected_state_target_is_the_clean_next_state(tmp_path):
 def test_monitor_and_state_losses_leave_the_policy_alone(tmp_path):
     env, alg, _ = small(asgard_teacher(), tmp_path, PITCH, n_steps=32)
     collect(env, alg, 32)
-    alg.compute_returns(torch.zeros(4, 19), torch.zeros(4, 11))
+    alg.compute_returns(torch.zeros(4, 20), torch.zeros(4, 11))
     batch = next(iter(alg.storage.minibatches(1)))
     for name in ("monitor", "expected_state"):
         alg.optimizer.zero_grad(set_to_none=True)

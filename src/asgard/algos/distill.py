@@ -284,7 +284,7 @@ class Distillation:
     # ---- collection ----
     @torch.no_grad()
     def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """The student's action ``(N, 4)`` for raw ``obs (N, 19)``; the teacher labels the state from ``x_t``."""
+        """The student's action ``(N, 4)`` for raw ``obs (N, 20)``; the teacher labels the state from ``x_t``."""
         obs = _as_tensor(obs)
         priv = _as_tensor(privileged)
         self.buffer.push(obs[:, :STATE_DIM])

@@ -38,7 +38,7 @@ class ScriptedController:
     """No defence."""
 
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """Actions (N, 4) in [-1, 1] for observations (N, 19) (``privileged`` is ignored)."""
+        """Actions (N, 4) in [-1, 1] for observations (N, 20) (``privileged`` is ignored)."""
         rel = np.asarray(obs[:, 12:15], dtype=np.float64)
         dist = np.linalg.norm(rel, axis=1)
         action = np.zeros((obs.shape[0], 4))

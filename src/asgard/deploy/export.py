@@ -8,6 +8,7 @@ input               shape / dtype    meaning
 ==================  ===============  ================================================================
 ``state``           (B, 12) float32  o_t [x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz] (SI units)
 ``target_rel``      (B, 3) float32   target waypoint minus position, m
+``final``           (B, 1) float32   1 if the target is the mission's last waypoint, else 0
 ``attack_bias``     (B, 4) float32   bias added at the attack point (zeros: no attack)
 ``history``         (B, H, 16)       recurrent state: the window, oldest first, valid entries first
 ``length``          (B,) int64       recurrent state: valid entries of the window (0 at an episode start)
@@ -33,7 +34,7 @@ from asgard.errors import ConfigError, check_array
 
 __all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx"]
 
-ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "attack_bias", "history", "length", "prev_action",
+ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "history", "length", "prev_action",
                                 "prev_executed")
 """Input names of the exported graph, in order."""
 ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "policy_action", "history_out", "length_out", "prev_action_out",
@@ -49,6 +50,7 @@ def _example_inputs(history_len: int, batch: int = 1) -> tuple[torch.Tensor, ...
     return (
         torch.randn(batch, 12, generator=g),
         torch.randn(batch, 3, generator=g),
+        torch.zeros(batch, 1),
         torch.zeros(batch, 4),
         torch.randn(batch, history_len, 16, generator=g),
         torch.full((batch,), history_len // 2, dtype=torch.int64),
@@ -116,11 +118,13 @@ class OnnxOnboard:
         """One raw graph call: every input by name -> every output by name."""
         return dict(zip(ONNX_OUTPUTS, self.session.run(list(ONNX_OUTPUTS), feeds), strict=True))
 
-    def step(self, state: np.ndarray, target_rel: np.ndarray, *, bias: np.ndarray | None = None) -> np.ndarray:
+    def step(self, state: np.ndarray, target_rel: np.ndarray, *, final: bool = False,
+             bias: np.ndarray | None = None) -> np.ndarray:
         """The executed action ``(4,)`` (inputs as :meth:`OnboardController.step`)."""
         feeds = {
             "state": check_array("state", state, (12,)).astype(np.float32)[None],
             "target_rel": check_array("target_rel", target_rel, (3,)).astype(np.float32)[None],
+            "final": np.full((1, 1), float(bool(final)), np.float32),
             "attack_bias": (np.zeros(4) if bias is None else check_array("bias", bias, (4,))).astype(np.float32)[None],
             **self.state,
         }

@@ -61,6 +61,7 @@ from asgard.nets import (
     push_history,
 )
 from asgard.nets.monitor import STATE_DIM
+from asgard.nets.student import CURRENT_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
 from asgard.utils.config import from_plain, to_plain
 
@@ -136,7 +137,7 @@ class OnboardPipeline(nn.Module):
 
         Args:
             state: ``(B, 12)`` o_t.
-            current: ``(B, 7)`` ``[g_t - p_t, a_{t-1}]``.
+            current: ``(B, 8)`` ``[g_t - p_t, a_{t-1}, final]``.
             history, length, prev_executed: the recurrent state before this step.
 
         Returns:
@@ -155,16 +156,17 @@ class OnboardPipeline(nn.Module):
         return self.monitor(latent, received, self.head(latent))
 
     def forward(
-        self, state: torch.Tensor, target_rel: torch.Tensor, attack_bias: torch.Tensor, history: torch.Tensor,
-        length: torch.Tensor, prev_action: torch.Tensor, prev_executed: torch.Tensor,
+        self, state: torch.Tensor, target_rel: torch.Tensor, final: torch.Tensor, attack_bias: torch.Tensor,
+        history: torch.Tensor, length: torch.Tensor, prev_action: torch.Tensor, prev_executed: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack).
+        """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack); ``final (B, 1)`` is 1
+        when the target is the mission's last waypoint.
 
         Returns:
             ``executed_action, policy_action`` (each ``(B, 4)``) and the new recurrent state
             ``history, length, prev_action, prev_executed``.
         """
-        current = torch.cat((target_rel, prev_action), dim=-1)  # (B, 7)
+        current = torch.cat((target_rel, prev_action, final), dim=-1)  # (B, 8)
         action, out, history, length = self.policy(state, current, history, length, prev_executed)
         executed = self.defend(out.mu, action + attack_bias)
         return executed, action, history, length, action, executed
@@ -230,6 +232,7 @@ class OnboardController:
         state: np.ndarray,
         target_rel: np.ndarray,
         *,
+        final: bool = False,
         bias: np.ndarray | None = None,
         attack: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> np.ndarray:
@@ -238,6 +241,7 @@ class OnboardController:
         Args:
             state: ``(12,)`` physical state o_t (m, rad, m/s, rad/s).
             target_rel: ``(3,)`` target waypoint minus position, m.
+            final: the target is the mission's last waypoint (reach it within the success radius and stop).
             bias: optional ``(4,)`` attack bias added to the policy action at the attack point.
             attack: optional function policy action ``(4,)`` -> received action ``(4,)`` (instead of ``bias``).
         """
@@ -245,7 +249,8 @@ class OnboardController:
         g = torch.from_numpy(check_array("OnboardController.step: target_rel", target_rel, (3,))).float()[None]
         if bias is not None and attack is not None:
             raise ConfigError("OnboardController.step: give bias= or attack=, not both")
-        current = torch.cat((g, self.prev_action), dim=-1)
+        flag = torch.full((1, 1), float(bool(final)))
+        current = torch.cat((g, self.prev_action, flag), dim=-1)
         action, out, self.history, self.length = self.pipeline.policy(s, current, self.history, self.length,
                                                                       self.prev_executed)
         if attack is not None:
@@ -355,7 +360,7 @@ class OnboardController:
 class OnboardBatchController:
     """The onboard pipeline for N drones as an evaluator :class:`~asgard.eval.evaluate.Controller`.
 
-    ``act(obs)`` reads the env observation ``(N, 19)`` (o_t = columns 0-11, ``[g_t - p_t, a_{t-1}]`` =
+    ``act(obs)`` reads the env observation ``(N, 20)`` (o_t = columns 0-11, ``[g_t - p_t, a_{t-1}, final]`` =
     columns 12-18); ``action_filter`` (always set: the monitor for ASGARD, the identity for ARMOR) turns the
     received action into the executed one and records it in the history. Call ``act`` then let the env call
     the filter once, every step.
@@ -381,7 +386,7 @@ class OnboardBatchController:
             self.reset(np.ones(obs_t.shape[0], dtype=bool))
         b = self.buffer
         assert b is not None
-        if obs_t.shape != (b.num_envs, STATE_DIM + 7):
+        if obs_t.shape != (b.num_envs, STATE_DIM + CURRENT_DIM):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
                               f"({b.num_envs}, {STATE_DIM + 7})")
         action, out, b.history, b.length = self.pipeline.policy(obs_t[:, :STATE_DIM], obs_t[:, STATE_DIM:],

@@ -110,7 +110,7 @@ class WaypointEnv:
             action_filter: optional defence applied to the received (possibly corrupted) action.
 
         Returns:
-            obs (N, 19) float32, reward (N,) float32, terminated (N,), truncated (N,), info.
+            obs (N, 20) float32, reward (N,) float32, terminated (N,), truncated (N,), info.
         """
         if self.state is None:
             raise RuntimeError("call reset() before step()")

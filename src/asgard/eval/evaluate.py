@@ -25,7 +25,7 @@ class Controller(Protocol):
         """Clear the memory of the envs in ``mask`` (new episodes)."""
 
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """(N, 4) policy actions for observations (N, 19); ``privileged`` x_t (N, 11) is for teachers only."""
+        """(N, 4) policy actions for observations (N, 20); ``privileged`` x_t (N, 11) is for teachers only."""
 
     @property
     def action_filter(self) -> ActionFilter | None:

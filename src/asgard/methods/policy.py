@@ -32,7 +32,7 @@ class PolicyController:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """(N, 4) actions for observations (N, 19) (and x_t (N, 11), which only a teacher's encoder reads)."""
+        """(N, 4) actions for observations (N, 20) (and x_t (N, 11), which only a teacher's encoder reads)."""
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         priv_t = None if privileged is None else torch.from_numpy(np.asarray(privileged, dtype=np.float32))
         return self.model.act_inference(obs_t, priv_t).numpy().astype(np.float64)

@@ -9,7 +9,7 @@ information x_t. Here:
   ``a^exec_{-1} = 0`` at an episode's first step. Pairing each state with the action that produced it means the
   entry for the current step exists when the student must act (the current executed action does not yet).
   The window at step t holds ``x_{t-79}, ..., x_t``: the paper's 80-step history, plus the current state o_t.
-* **Current input** ``c_t = [g_t - p_t (3), a_{t-1} (4)]`` (:data:`CURRENT_DIM` = 7): the rest of the policy
+* **Current input** ``c_t = [g_t - p_t (3), a_{t-1} (4), final (1)]`` (:data:`CURRENT_DIM` = 8): the rest of the policy
   observation (target relative to the drone, the policy's own previous action), read by the heads next to the
   LSTM's summary of the window.
 * **Window form (deployed and trained)**: :meth:`StudentEncoder.forward_window` runs the LSTM over the window
@@ -56,6 +56,7 @@ from asgard.nets.encoder import (
     config_to_dict,
 )
 from asgard.nets.monitor import STATE_DIM  # size of the physical state o_t (12)
+from asgard.tasks.waypoint import OBS_DIM
 
 __all__ = [
     "CURRENT_DIM",
@@ -71,7 +72,7 @@ __all__ = [
 
 STEP_DIM = STATE_DIM + NUM_CHANNELS
 """Size of one history entry ``[o_k, a^exec_{k-1}]`` (16)."""
-CURRENT_DIM = 3 + NUM_CHANNELS
+CURRENT_DIM = OBS_DIM - STATE_DIM  # the observation after o_t: target - position, previous action, final flag
 """Size of the current input ``[g_t - p_t, a_{t-1}]`` (7): observation entries 12..18."""
 HISTORY_LEN = 80
 """The paper's history length, control steps."""
@@ -266,8 +267,8 @@ class StudentEncoder(nn.Module):
         """Use the (teacher's) 19-d observation statistics for o_t and the current input.
 
         Args:
-            mean: ``(19,)`` observation mean.
-            var: ``(19,)`` observation variance (``std = sqrt(var + eps)``, as the teacher's normaliser).
+            mean: ``(20,)`` observation mean.
+            var: ``(20,)`` observation variance (``std = sqrt(var + eps)``, as the teacher's normaliser).
             eps: added to the variance.
         """
         mean, var = torch.as_tensor(mean, dtype=torch.float64), torch.as_tensor(var, dtype=torch.float64)
@@ -305,7 +306,7 @@ class StudentEncoder(nn.Module):
         b = history.shape[0]
         if current.shape != (b, CURRENT_DIM):
             raise ConfigError(f"StudentEncoder: current has shape {tuple(current.shape)}; expected ({b}, "
-                              f"{CURRENT_DIM}): [target - position (3), previous action (4)]")
+                              f"{CURRENT_DIM}): [target - position (3), previous action (4), final-target flag (1)]")
         if length is not None:
             if length.shape != (b,) or length.dtype not in (torch.int64, torch.int32):
                 raise ConfigError(f"StudentEncoder: length has shape {tuple(length.shape)} and dtype "

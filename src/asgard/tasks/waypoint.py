@@ -1,9 +1,11 @@
 """The waypoint-following task over a batched simulator state: observation, named reward terms, episode ends.
 
-Observation (19 values, float32, world frame, SI units, unscaled; the learners normalise it):
-``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz, gx - x, gy - y, gz - z, a_prev(4)]`` = the paper's 12-d
-physical state o_t, the current target g_t relative to the drone, and the policy's previous action (the reward
-penalises action changes, so the previous action belongs to the Markov state).
+Observation (20 values, float32, world frame, SI units, unscaled; the learners normalise it):
+``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz, gx - x, gy - y, gz - z, a_prev(4), final]`` = the paper's
+12-d physical state o_t, the current target g_t relative to the drone, the policy's previous action (the reward
+penalises action changes, so the previous action belongs to the Markov state), and 1 if g_t is the mission's
+last waypoint, else 0 (the last one must be reached within the tighter success radius, so the policy has to
+know which one it is flying to).
 
 Reward (the paper's Design-section equation, each term named, weighted and logged):
 ``goal = R_goal exp(-lambda |p - g|)``, ``position_change = -alpha |p_t - p_{t-1}|``, ``tilt = -beta tilt``,
@@ -23,11 +25,11 @@ from asgard.errors import ConfigError, check_positive
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch
 
-OBS_DIM = 19
+OBS_DIM = 20
 """Size of the policy observation."""
 OBS_FIELDS: tuple[str, ...] = (
     "x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz",
-    "dx_target", "dy_target", "dz_target", "prev_pitch", "prev_roll", "prev_thrust", "prev_gain",
+    "dx_target", "dy_target", "dz_target", "prev_pitch", "prev_roll", "prev_thrust", "prev_gain", "final_target",
 )
 """Names of the observation entries, in order."""
 
@@ -172,11 +174,13 @@ class WaypointTask:
         return self.missions.waypoints[np.arange(self.n), self.target_idx]
 
     def observe(self, state: SimState) -> np.ndarray:
-        """(N, 19) float32 policy observation (see module docstring)."""
+        """(N, 20) float32 policy observation (see module docstring)."""
+        assert self.missions is not None
         obs = np.empty((self.n, OBS_DIM), dtype=np.float32)
         obs[:, :12] = state.kinematics()
         obs[:, 12:15] = self.target() - state.pos
         obs[:, 15:19] = self.prev_action
+        obs[:, 19] = self.target_idx >= self.missions.count - 1
         return obs
 
     def evaluate(self, state: SimState, policy_action: np.ndarray, fault: np.ndarray) -> StepOutcome:
