@@ -268,7 +268,7 @@ def test_progress_term_is_the_decrease_of_the_distance_to_go():
     assert env.task.prev_togo[0] == pytest.approx(togo0), "distance to go at the start"
     *_, info = env.step(np.array([[1.0, 0.0, 0.0, 1.0]]))
     x = info["position"][0]
-    want = 10.0 * (togo0 - (np.linalg.norm([3.0, 0.0, 1.0] - x) + 4.0))
+    want = 100.0 * (togo0 - (np.linalg.norm([3.0, 0.0, 1.0] - x) + 4.0))
     assert info["reward_terms"]["progress"][0] == pytest.approx(want, rel=1e-9), "progress = w * decrease"
     # teleport next to the first waypoint: the switch to the second one keeps the distance to go continuous
     env.state.pos[0] = [2.5, 0.0, 1.0]
@@ -278,7 +278,7 @@ def test_progress_term_is_the_decrease_of_the_distance_to_go():
     x = info["position"][0]
     before = 0.5 + 4.0  # 0.5 m to the first waypoint, then the 4 m leg
     after = np.linalg.norm(np.array([3.0, 4.0, 1.0]) - x)  # straight to the second waypoint (corner cut)
-    assert info["reward_terms"]["progress"][0] == pytest.approx(10.0 * (before - after), rel=1e-9), "at the switch"
+    assert info["reward_terms"]["progress"][0] == pytest.approx(100.0 * (before - after), rel=1e-9), "at the switch"
     assert 0 < before - after <= 2 * 1.0, "a switch can only shorten the way by cutting the corner (<= 2 radii)"
 
 

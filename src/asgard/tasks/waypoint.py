@@ -62,10 +62,11 @@ class RewardWeights:
     """beta: penalty per radian of tilt (angle between body z and world z), reward units/rad."""
     action_change: float = 0.001
     """gamma: penalty on the squared change of the policy action between steps, reward units."""
-    progress: float = 10.0
+    progress: float = 100.0
     """Potential-based shaping: weight times the decrease of the distance to go along the path (to the current
     waypoint, then along the remaining legs) in this step, reward units/m (ours: it telescopes, so it leaves the
-    optimal policy unchanged, but gives an immediate signal for moving on instead of hovering near a waypoint)."""
+    optimal policy unchanged, but gives an immediate signal for moving on instead of hovering near a waypoint;
+    at full speed it pays 100 * 0.0083 = 0.83 per step, more than the goal term loses when the target switches)."""
     waypoint: float = 100.0
     """Bonus for reaching each intermediate waypoint, reward units (ours: without it, reaching a waypoint
     lowers the goal term, since the next target is far, and PPO learns to hover short of waypoints)."""
