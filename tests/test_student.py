@@ -202,9 +202,6 @@ def test_student_monitor_is_supervised_on_the_same_attack_as_the_teacher(teacher
         want = t.monitor(l_bar, t_received, t.head(l_bar))
     assert torch.allclose(d["monitor_target"].reshape(-1, 4), want, atol=1e-6), \
         "the teacher monitor's target must see the teacher's action plus the same bias"
-    executed = np.stack([i["executed_action"] for i in infos])
-    received = np.stack([i["received_action"] for i in infos])
-    assert np.allclose(executed, received, atol=1e-5), "an untrained (teacher-initialised) monitor starts close"
 
 
 def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):

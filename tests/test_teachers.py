@@ -116,3 +116,16 @@ def test_teacher_trains_and_logs_every_term(factory, tmp_path):
                  "diag/monitor_clean_correction_gain"]
     missing = [k for k in want if k not in row]
     assert not missing, f"{factory.__name__}: metrics missing {missing}"
+
+
+def test_synthetic_attacks_stay_inside_the_training_scenario():
+    from asgard.attacks import get_preset
+    from asgard.methods.teacher import SyntheticAttacks
+
+    syn = SyntheticAttacks((get_preset("pitch"),), seed=0)
+    priv, bias = syn.sample(2000)
+    assert torch.all(bias[:, 1:] == 0), "a pitch-only scenario attacks only the pitch channel"
+    assert bias[:, 0].abs().max() <= 4.0 and bias[:, 0].abs().max() > 3.5, "pitch biases span +-4"
+    assert torch.equal(priv[:, :4], bias) and torch.all(priv[:, 4] == 1), "x_t carries the bias, active"
+    assert torch.all(priv[:, 5] <= priv[:, 6]) and torch.all(priv[:, 6] <= 90.0), "elapsed <= duration <= 90 s"
+    assert torch.all(priv[:, 7:] == torch.tensor([1.0, 0, 0, 0])), "target-channel mask"

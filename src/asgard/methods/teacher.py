@@ -25,6 +25,7 @@ import torch
 
 from asgard.algos.hooks import StepContext
 from asgard.algos.storage import Batch
+from asgard.attacks import AttackSpec, channel_mask
 from asgard.errors import check_positive
 from asgard.nets import (
     ExpectedStateConfig,
@@ -56,18 +57,52 @@ class TeacherConfig:
     """Weight of the expected-state loss."""
     monitor_weight: float = 1.0
     """Weight of the monitor loss."""
+    synthetic_attacks: bool = True
+    """Also train the monitor on a synthetic attack per minibatch row: an attack drawn from the training
+    scenario's presets is written into x_t (the encoder re-encodes it) and added to the policy's action, so the
+    monitor sees every bias of the scenario's ranges, not only the ~8 % of rollout steps that are attacked (the
+    paper: the teacher sees the attack context through x_t, so no fresh attacks need simulating). Never uses
+    presets outside the training scenario, so zero-shot evaluations stay unseen."""
 
     def __post_init__(self) -> None:
         check_positive("TeacherConfig.state_weight", self.state_weight, allow_zero=True)
         check_positive("TeacherConfig.monitor_weight", self.monitor_weight, allow_zero=True)
 
 
+class SyntheticAttacks:
+    """Draws constant attacks of a scenario's presets as raw privileged info x_t and action biases (torch)."""
+
+    def __init__(self, specs: tuple[AttackSpec, ...], seed: int = 0) -> None:
+        self.low = torch.tensor(np.array([s.low for s in specs]), dtype=torch.float32)  # (P, 4)
+        self.high = torch.tensor(np.array([s.high for s in specs]), dtype=torch.float32)
+        self.mask = torch.tensor(np.array([channel_mask(s.channels) for s in specs]), dtype=torch.float32)
+        self.dur = torch.tensor([[s.min_duration_s, s.max_duration_s] for s in specs], dtype=torch.float32)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(x_t (n, 11) raw, bias (n, 4))`` for ``n`` rows, each an active window of a random preset."""
+        g = self.generator
+        k = torch.randint(len(self.low), (n,), generator=g)
+        u = torch.rand(n, 4, generator=g)
+        mask = self.mask[k]
+        bias = (self.low[k] + u * (self.high[k] - self.low[k])) * mask
+        dur = self.dur[k, 0] + torch.rand(n, generator=g) * (self.dur[k, 1] - self.dur[k, 0])
+        elapsed = torch.rand(n, generator=g) * dur
+        priv = torch.cat([bias, torch.ones(n, 1), elapsed[:, None], dur[:, None], mask], dim=1)
+        return priv, bias
+
+
 class TeacherLosses:
     """The auxiliary losses of a teacher, on one PPO minibatch."""
 
     def __init__(self, encoder: TeacherEncoder, cfg: TeacherConfig, head: ExpectedStateHead | None = None,
-                 monitor: Monitor | None = None) -> None:
-        self.encoder, self.cfg, self.head, self.monitor = encoder, cfg, head, monitor
+                 monitor: Monitor | None = None, synthetic: SyntheticAttacks | None = None) -> None:
+        self.encoder, self.cfg, self.head, self.monitor, self.synthetic = encoder, cfg, head, monitor, synthetic
+        self.priv_normalizer: torch.nn.Module | None = None
+
+    def bind(self, actor_critic: torch.nn.Module) -> None:
+        """Give the losses the actor-critic's x_t normaliser (synthetic x_t must be normalised like the real)."""
+        self.priv_normalizer = actor_critic.priv_normalizer
 
     def __call__(self, batch: Batch) -> dict[str, torch.Tensor]:
         """Named loss terms, plus ``diag/...`` diagnostics (logged, not optimised)."""
@@ -89,6 +124,14 @@ class TeacherLosses:
         attacked = torch.any(received != clean, dim=-1)
         terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
         terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
+        if self.synthetic is not None and self.priv_normalizer is not None:
+            priv_raw, bias = self.synthetic.sample(clean.shape[0])
+            with torch.no_grad():
+                latent_syn = self.encoder(batch.obs, self.priv_normalizer(priv_raw))
+            corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn))
+            terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean)
+            ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)
+            terms["diag/monitor_synthetic_restore_ratio"] = ratio.detach()
         return terms
 
 
@@ -120,8 +163,12 @@ class MonitorInTheLoop:
         return self.monitor(self._latent, rec, self._expected).numpy().astype(np.float64)
 
 
-def teacher_parts(method: str, obs_dim: int, priv_dim: int, cfg: TeacherConfig) -> dict[str, Any]:
-    """The networks, auxiliary losses, rollout extras and filters of a teacher method."""
+def teacher_parts(method: str, obs_dim: int, priv_dim: int, cfg: TeacherConfig,
+                  attack_specs: tuple[AttackSpec, ...] = (), seed: int = 0) -> dict[str, Any]:
+    """The networks, auxiliary losses, rollout extras and filters of a teacher method.
+
+    ``attack_specs`` are the training scenario's attacks (for the monitor's synthetic attacks).
+    """
     encoder = TeacherEncoder(obs_dim, priv_dim, cfg.encoder)
     parts: dict[str, Any] = {"encoder": encoder, "extras": {"attack_label": 1}, "extra_modules": {},
                              "action_filter": None, "env_filter": None}
@@ -134,7 +181,9 @@ def teacher_parts(method: str, obs_dim: int, priv_dim: int, cfg: TeacherConfig) 
     parts.update(
         extras={"attack_label": 1, "received_action": 4, "clean_next_state": 12, "state_before": 12},
         extra_modules={"expected_state": head, "monitor": monitor},
-        aux_losses=[TeacherLosses(encoder, cfg, head, monitor)],
+        aux_losses=[TeacherLosses(encoder, cfg, head, monitor,
+                                  SyntheticAttacks(attack_specs, seed) if cfg.synthetic_attacks and attack_specs
+                                  else None)],
         action_filter=loop,
         env_filter=loop.env_filter,
         head=head,
