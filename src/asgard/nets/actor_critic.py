@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Protocol, runtime_checkable
 
@@ -122,13 +122,9 @@ class ActorCriticConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (enums as their values)."""
-        d = asdict(self)
-        for k, v in d.items():
-            if isinstance(v, Enum):
-                d[k] = v.value
-            elif isinstance(v, tuple):
-                d[k] = list(v)
-        return d
+        from asgard.utils.config import to_plain
+
+        return to_plain(self)
 
 
 @runtime_checkable

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
-from enum import Enum
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import torch
@@ -50,13 +49,9 @@ collapse the sample early in training; the KL term keeps it well inside the rang
 # ----------------------------------------------------------------------------- config helpers (shared)
 def config_to_dict(cfg: Any) -> dict[str, Any]:
     """JSON-ready dict of a config dataclass (enums as their values, tuples as lists)."""
-    d = asdict(cfg)
-    for k, v in d.items():
-        if isinstance(v, Enum):
-            d[k] = v.value
-        elif isinstance(v, tuple):
-            d[k] = list(v)
-    return d
+    from asgard.utils.config import to_plain
+
+    return to_plain(cfg)
 
 
 def check_widths(field: str, value: Sequence[int], *, allow_empty: bool = True) -> tuple[int, ...]:
