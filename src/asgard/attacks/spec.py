@@ -30,6 +30,7 @@ from asgard.attacks.channels import (
     CHANNELS,
     NUM_CHANNELS,
     attack_class,
+    channel_mask,
     parse_channels,
 )
 from asgard.errors import ConfigError, check_choice, check_positive
@@ -177,9 +178,7 @@ class AttackSpec:
     @property
     def label(self) -> int:
         """Attack-class label y_t of this attack while active (see :class:`~asgard.attacks.AttackClass`)."""
-        mask = np.zeros(NUM_CHANNELS, dtype=bool)
-        mask[[CHANNEL_INDEX[c] for c in self.channels]] = True
-        return int(attack_class(mask))
+        return int(attack_class(channel_mask(self.channels)))
 
     @property
     def low(self) -> np.ndarray:
@@ -287,9 +286,7 @@ class AttackWindow:
     @property
     def label(self) -> int:
         """Attack-class label y_t of this attack while active."""
-        mask = np.zeros(NUM_CHANNELS, dtype=bool)
-        mask[[CHANNEL_INDEX[c] for c in self.channels]] = True
-        return int(attack_class(mask))
+        return int(attack_class(channel_mask(self.channels)))
 
     @property
     def end_s(self) -> float:
