@@ -20,11 +20,16 @@ from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
 from asgard.runner import OnPolicyRunner, RunConfig
 from asgard.runner.config import VOLATILE_RUN_FIELDS
+from asgard.tasks.waypoint import RewardWeights, TaskConfig
 from asgard.utils.config import from_plain, to_plain
 from asgard.utils.seeding import seed_everything
 
 METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
 """Trainable methods (the students come with the student phase)."""
+
+TRAIN_CRASH_PENALTY: float = 1000.0
+"""``RewardWeights.crash`` of every training preset, reward units: above the discounted reward a drone can
+still earn (about 2 per step over a 1 / (1 - gamma) = 100-step horizon), so that crashing never pays."""
 
 
 @dataclass(frozen=True)
@@ -85,8 +90,9 @@ def preset(method: str, scenario: str = "nominal", seed: int = 0, timesteps: int
            out_dir: str = "runs", privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
     """The default config of ``method`` (see ``METHODS``) trained under ``scenario``."""
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, **run_fields)
+    task = TaskConfig(reward=RewardWeights(crash=TRAIN_CRASH_PENALTY))
     return TrainConfig(method=method, scenario=scenario, privileged_critic=privileged_critic,
-                       env=EnvConfig(num_envs=run.num_envs), run=run)
+                       env=EnvConfig(num_envs=run.num_envs, task=task), run=run)
 
 
 def baseline_rl(scenario: str = "nominal", **kwargs: Any) -> TrainConfig:

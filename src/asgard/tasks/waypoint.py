@@ -11,7 +11,8 @@ Reward (the paper's Design-section equation, each term named, weighted and logge
 ``goal = R_goal exp(-lambda |p - g|)``, ``position_change = -alpha |p_t - p_{t-1}|``, ``tilt = -beta tilt``,
 ``action_change = -gamma |a_t - a_{t-1}|^2``, ``terminal = w * remaining steps`` on completing the mission,
 and two of ours (see docs/paper-mapping.md): ``waypoint`` (a bonus per intermediate waypoint reached) and
-``progress`` (potential-based shaping on the distance to go along the path).
+``progress`` (potential-based shaping on the distance to go along the path), and an optional ``crash``
+penalty (0 by default, as in the paper; the training presets set it).
 """
 
 from __future__ import annotations
@@ -72,6 +73,11 @@ class RewardWeights:
     lowers the goal term, since the next target is far, and PPO learns to hover short of waypoints)."""
     terminal: float = 1.0
     """Bonus per remaining step of the time limit when the mission is completed, reward units/step."""
+    crash: float = 0.0
+    """Penalty when the episode ends in a crash, reward units (ours; 0 is the paper's reward, the training
+    presets use ``TRAIN_CRASH_PENALTY``). Without it, a drone that an attack pushes away from its path earns
+    negative progress every step, and with gamma = 0.99 ending the episode on the ground is worth more than
+    flying on: measured, an ASGARD teacher learned to descend into the ground under the roll attack."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -79,7 +85,7 @@ class RewardWeights:
 
 
 REWARD_TERMS: tuple[str, ...] = (
-    "goal", "position_change", "tilt", "action_change", "progress", "waypoint", "terminal",
+    "goal", "position_change", "tilt", "action_change", "progress", "waypoint", "terminal", "crash",
 )
 """Names of the reward terms (their sum is the reward)."""
 
@@ -222,6 +228,7 @@ class WaypointTask:
             "progress": w.progress * progress,
             "waypoint": w.waypoint * advanced,
             "terminal": w.terminal * remaining * success,
+            "crash": -w.crash * (crash != CrashKind.NONE),
         }
         for name in ("goal", "position_change", "tilt", "action_change"):  # a faulty drone scores 0
             terms[name] = np.where(fault, 0.0, terms[name])
