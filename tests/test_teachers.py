@@ -87,12 +87,21 @@ def test_monitor_and_state_losses_leave_the_policy_alone(tmp_path):
     collect(env, alg, 32)
     alg.compute_returns(torch.zeros(4, 20), torch.zeros(4, 11))
     batch = next(iter(alg.storage.minibatches(1)))
-    for name in ("monitor", "expected_state"):
+    head = alg.extra_modules["expected_state"]
+    torch.nn.init.normal_(alg.extra_modules["monitor"].net[-1].weight, std=0.1)  # zero-init blocks all gradients
+    for name in ("monitor", "monitor_synthetic", "expected_state"):
         alg.optimizer.zero_grad(set_to_none=True)
         terms = alg.aux_losses[0](batch)
         terms[name].backward()
         touched = [n for n, p in alg.ac.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0]
-        assert not touched, f"the {name} loss changed policy/encoder parameters {touched[:3]}"
+        spared = [n for n in touched if not n.startswith("actor_features.")]  # the encoder E is shared
+        assert not spared, f"the {name} loss changed policy/critic parameters {spared[:3]}"
+        enc_touched = [n for n in touched if n.startswith("actor_features.")]
+        if name == "expected_state":
+            assert not enc_touched, "the expected-state loss must not bend the latent"
+        else:
+            assert enc_touched, f"the {name} loss trains the encoder end to end"
+            assert all(p.grad is None or p.grad.abs().sum() == 0 for p in head.parameters()), f"{name} spares F"
     own = alg.extra_modules["monitor"]
     alg.optimizer.zero_grad(set_to_none=True)
     terms = alg.aux_losses[0](batch)

@@ -229,7 +229,8 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
     monitor = None
     if cfg.method == "asgard-student":
         assert teacher.monitor is not None
-        monitor = Monitor(student.out_dim, cfg=teacher_cfg.teacher.monitor)
+        # the student monitor loss trains the student monitor only (the encoder learns from L_feat, L_act, ...)
+        monitor = Monitor(student.out_dim, cfg=replace(teacher_cfg.teacher.monitor, detach_inputs=True))
         if cfg.init_monitor_from_teacher:
             monitor.load_state_dict(teacher.monitor.state_dict())
     alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, student_monitor=monitor)

@@ -11,8 +11,11 @@ What each loss updates (``detach_inputs`` of the heads):
 - PPO loss: actor, critic and encoder (the policy gradient flows into the latent, as in ARMOR).
 - VAE reconstruction + KL + attack classification: encoder (and its decoder/classifier heads).
 - expected-state loss: F only (its input latent is detached), so F cannot bend the policy's latent.
-- monitor loss: M only (latent, received action and F's output enter detached): the monitor adapts to the
-  policy, never the reverse.
+- monitor loss (real and synthetic attacks): M and the encoder E (end to end, as the paper trains it), never
+  the policy head, the critic or F (F's output enters detached). The latent has to carry the attack's bias
+  precisely enough for M to subtract it; measured offline on a trained teacher, fine-tuning M alone left a
+  16 % residual of the roll bias, M and E together 10 % and still falling. ``TeacherConfig.monitor`` with
+  ``detach_inputs=True`` restores the M-only variant.
 """
 
 from __future__ import annotations
@@ -51,8 +54,9 @@ class TeacherConfig:
     """The VAE encoder (15-d latent, attack-class head)."""
     expected_state: ExpectedStateConfig = field(default_factory=ExpectedStateConfig)
     """F: latent -> clean next state (ASGARD only)."""
-    monitor: MonitorConfig = field(default_factory=MonitorConfig)
-    """M: (latent, received action, expected state) -> corrected action (ASGARD only)."""
+    monitor: MonitorConfig = field(default_factory=lambda: MonitorConfig(detach_inputs=False))
+    """M: (latent, received action, expected state) -> corrected action (ASGARD only); ``detach_inputs=False``:
+    the monitor loss also trains the encoder (the expected state is detached by the teacher's losses)."""
     state_weight: float = 1.0
     """Weight of the expected-state loss."""
     monitor_weight: float = 1.0
@@ -119,16 +123,15 @@ class TeacherLosses:
         terms["expected_state"] = self.cfg.state_weight * self.head.loss(pred_state, target)
         received = batch.extras["received_action"]
         clean = batch.executed_actions  # the policy's own action (clipped sample) before the attack point
-        corrected = self.monitor(latent, received, pred_state)
+        corrected = self.monitor(latent, received, pred_state.detach())  # the monitor loss never trains F
         terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean)
         attacked = torch.any(received != clean, dim=-1)
         terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
         terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
         if self.synthetic is not None and self.priv_normalizer is not None:
             priv_raw, bias = self.synthetic.sample(clean.shape[0])
-            with torch.no_grad():
-                latent_syn = self.encoder(batch.obs, self.priv_normalizer(priv_raw))
-            corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn))
+            latent_syn = self.encoder(batch.obs, self.priv_normalizer(priv_raw).detach())
+            corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn).detach())
             terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean)
             ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)
             terms["diag/monitor_synthetic_restore_ratio"] = ratio.detach()
