@@ -42,3 +42,25 @@ def test_crash_is_recorded_with_its_kind():
     rec = evaluate(Scripted(), EnvConfig(mission=fixed, attack_window=down), episodes=1, seed=0)[0]
     assert rec.crash and rec.crash_kind == "ground" and not rec.success, f"record {rec}"
     assert rec.length_s == pytest.approx(1.0 + 1.0 / 0.25 * 0.8, abs=1.5), f"hit the ground after {rec.length_s} s"
+
+
+class _Sideways:
+    """Commands full speed along +y, whatever it observes."""
+
+    action_filter = None
+
+    def reset(self, mask: np.ndarray) -> None:
+        """No memory."""
+
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+        return np.tile([0.0, 1.0, 0.0, 1.0], (len(obs), 1))
+
+
+def test_drift_of_a_known_sideways_flight():
+    # the first leg runs along +x from the start; flying +y at the 0.25 m/s speed limit for 10 s takes the drone
+    # 2.5 m off the path (less the PID's spin-up), so the mean distance to the path is about 1.25 m
+    fixed = MissionConfig(fixed=("straight-then-right",))
+    rec = evaluate(_Sideways(), EnvConfig(mission=fixed), episodes=1, seed=0, max_steps=300)[0]
+    assert rec.timeout and not rec.crash and not rec.success, f"record {rec}"
+    assert 1.1 < rec.drift_all_m < 1.3, f"mean drift {rec.drift_all_m:.3f} m"
+    assert 2.3 < rec.max_drift_m < 2.55, f"largest drift {rec.max_drift_m:.3f} m"

@@ -107,6 +107,31 @@ def evaluate_run(
 
 
 @app.command()
+def reproduce(
+    preset: str = typer.Option("quick", help="quick (every table and figure, reduced scale, ~15 min on 2 cores) or "
+                                             "paper (the paper's timesteps, 5 seeds, 100 episodes per cell)."),
+    workers: int = typer.Option(2, min=1, help="Parallel worker processes (one torch thread each)."),
+    backend: str = typer.Option("local", help="local (process pool) or ray (pip install 'asgard[ray]')."),
+    address: str | None = typer.Option(None, help="Ray cluster address (backend ray; default: a local Ray)."),
+    only: list[str] | None = typer.Option(None, help="Experiments to run (repeat): table2, zeroshot-pitch, "
+                                                     "zeroshot-gain, stealthy, fig3a, fig3b, fig4, fig5."),
+    seeds: int | None = typer.Option(None, min=1, help="Seeds per method (default: the preset's)."),
+    episodes: int | None = typer.Option(None, min=1, help="Missions per cell (default: the preset's)."),
+    root: Path | None = typer.Option(None, help="Runs and records folder (default runs/reproduce/PRESET)."),
+    out: Path | None = typer.Option(None, help="Report folder (default results/reproduce/PRESET)."),
+    progress: bool = typer.Option(True, help="Show one progress bar over the whole reproduction."),
+) -> None:
+    """Reproduce the paper's tables and figures: train what is missing (cached by config hash), evaluate every
+    cell, and write a Markdown report with the paper's numbers beside ours. Resumable: rerun to continue."""
+    from asgard.experiments.presets import EXPERIMENTS
+    from asgard.experiments.reproduce import reproduce as run_reproduction
+
+    run_reproduction(preset, root=root, out=out, workers=workers, backend=backend, address=address,
+                     experiments=tuple(only) if only else EXPERIMENTS, seeds=seeds, episodes=episodes,
+                     progress=progress, echo=typer.echo)
+
+
+@app.command()
 def curves(
     group: list[str] = typer.Option(..., help="LABEL=RUN_DIR[,RUN_DIR...] (seeds of one curve); repeat per curve."),
     out: Path = typer.Option(..., help="Output prefix: writes PREFIX.csv, PREFIX.png and PREFIX.json."),

@@ -7,6 +7,7 @@ recorded), so a call with ``episodes = N`` is one batched run. Tables are rebuil
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -30,6 +31,10 @@ class Controller(Protocol):
     @property
     def action_filter(self) -> ActionFilter | None:
         """The defence applied to the received action (the monitor), or None."""
+
+
+StepHook = Callable[[int, np.ndarray, dict[str, Any], np.ndarray], None]
+"""``on_step(step, obs, info, recording)`` of :func:`evaluate`."""
 
 
 @dataclass
@@ -79,6 +84,7 @@ def evaluate(
     episodes: int,
     seed: int = 0,
     max_steps: int | None = None,
+    on_step: StepHook | None = None,
 ) -> list[EpisodeRecord]:
     """Fly ``episodes`` episodes in one batch and return their records.
 
@@ -88,6 +94,8 @@ def evaluate(
         episodes: number of episodes (= parallel envs).
         seed: env seed (missions and attack windows are drawn from it).
         max_steps: optional cap on the steps simulated (default: the longest time limit).
+        on_step: called after every step as ``on_step(step, obs, info, recording)``; ``recording`` (N,) marks the
+            envs whose episode this step belongs to and did not end on it (their ``obs`` is this episode's).
     """
     env = WaypointEnv(replace(env_config, num_envs=episodes))
     obs, info = env.reset(seed=seed)
@@ -106,7 +114,7 @@ def evaluate(
     rec: dict[str, Any] = {}
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
-    for _ in range(limit):
+    for step in range(limit):
         obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
         clean, executed, received = info["policy_action"], info["executed_action"], info["received_action"]
         attacked_step = info["attack_active"] & live
@@ -126,6 +134,8 @@ def evaluate(
         dist_final = np.linalg.norm(info["position"] - final_wp, axis=1)
         min_final = np.where(on_last, np.minimum(min_final, dist_final), min_final)
         done = (term | trunc) & live
+        if on_step is not None:
+            on_step(step, obs, info, live & ~done)
         if np.any(done):
             ep = info["episode"]
             for k in ("return", "length", "success", "crash_kind", "truncated", "waypoints_reached"):

@@ -1,0 +1,134 @@
+"""Flying the cells of a reproduction: a controller from a job, its evaluation env, and the records it writes.
+
+Every cell's CSV has the cell's keys (method, training scenario and seed, attack) in front of the
+:class:`~asgard.eval.EpisodeRecord` columns, so any table is a group-by over the concatenated records. A cell
+with ``trace`` also writes ``<label>_attitude.csv``: the roll and pitch error (deg, against level flight, the
+attitude the velocity PID holds at a constant commanded velocity in our drag-free model) of every episode at
+each second since its attack started (the paper's Fig. 5).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from asgard.attacks import AttackSamplerConfig
+from asgard.envs import EnvConfig
+from asgard.eval import evaluate
+from asgard.eval.evaluate import Controller
+
+if TYPE_CHECKING:
+    from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+
+__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells"]
+
+
+def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvConfig]:
+    """The deployed controller of a finished job (students: the onboard pipeline) and its env; None: scripted."""
+    if job is None:
+        from asgard.controllers.scripted import ScriptedController
+
+        return ScriptedController(), EnvConfig()
+    from asgard.deploy.fly import load_controller
+
+    controller, env, _ = load_controller(job.run_dir(root))
+    return controller, env
+
+
+def attack_env(env: EnvConfig, attack: str) -> EnvConfig:
+    """``env`` with every episode under ``attack`` (a preset name; ``none``: no attack) and no training extras."""
+    sampler = AttackSamplerConfig(p_attack=0.0, presets=()) if attack == "none" else \
+        AttackSamplerConfig(p_attack=1.0, presets=(attack,))
+    return replace(env, attack=sampler, attack_window=None, clean_next_state=False)
+
+
+class _AttitudeTrace:
+    """Collects roll and pitch (deg) of recorded steps under attack, by whole seconds since the attack began."""
+
+    def __init__(self, episodes: int, hz: int) -> None:
+        self.hz = hz
+        self.since = np.full(episodes, -1)
+        self.rows: list[tuple[int, int, float, float]] = []
+
+    def __call__(self, step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
+        active = info["attack_active"] & recording
+        self.since = np.where(active & (self.since < 0), step, self.since)
+        on_second = active & ((step - self.since) % self.hz == 0)
+        for i in np.flatnonzero(on_second):
+            roll, pitch = np.degrees(obs[i, 3:5])
+            self.rows.append((int(i), int((step - self.since[i]) // self.hz), float(roll), float(pitch)))
+
+    def write(self, path: Path, keys: dict[str, Any]) -> None:
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow([*keys, "episode", "t_attack_s", "roll_err_deg", "pitch_err_deg"])
+            for row in self.rows:
+                w.writerow([*keys.values(), *row])
+
+
+def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
+    """Fly ``job`` and write its records to ``path`` (and the attitude trace when ``job.trace``)."""
+    controller, env = controller_for(job.run, root)
+    env = attack_env(env, job.attack)
+    trace = _AttitudeTrace(job.episodes, env.sim.ctrl_hz) if job.trace else None
+    records = evaluate(controller, env, episodes=job.episodes, seed=job.seed, on_step=trace)
+    keys = job.keys()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        rows = [{**keys, **asdict(r)} for r in records]
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    if trace is not None:
+        trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
+    tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
+
+
+def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
+    """Fly ``job``'s mission once and write ``t_s, x, y, z, attack_active`` rows (and a JSON summary)."""
+    import json
+
+    from asgard.deploy.fly import fly_mission
+
+    controller, env = controller_for(job.run, root)
+    flight = fly_mission(controller, env, job.mission, job.attack, seed=job.seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    hz = env.sim.ctrl_hz
+    active = np.concatenate([[False], flight.attack_active])  # row t: position after step t
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t_s", "x", "y", "z", "attack_active"])
+        for t, (p, a) in enumerate(zip(flight.positions, active, strict=True)):
+            w.writerow([t / hz, *map(float, p), bool(a)])
+    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist()}
+    path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+    tmp.replace(path)
+
+
+def read_cells(paths: list[Path]) -> list[dict[str, Any]]:
+    """Rows of cell CSVs, numbers and booleans parsed."""
+    out: list[dict[str, Any]] = []
+    for p in paths:
+        with open(p, newline="") as f:
+            for row in csv.DictReader(f):
+                out.append({k: _parse(v) for k, v in row.items()})
+    return out
+
+
+def _parse(v: str) -> Any:
+    if v in ("True", "False"):
+        return v == "True"
+    try:
+        return int(v)
+    except ValueError:
+        pass
+    try:
+        return float(v)
+    except ValueError:
+        return v

@@ -1,0 +1,222 @@
+"""Training and evaluation jobs of a reproduction, each cached on disk by the hash of its config.
+
+A :class:`TrainJob` is one run (a teacher, a baseline or a student with its teacher job); its directory is
+``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers every field of the resolved config
+that changes results (not the output folder, the run name or the runner's volatile fields; a student's teacher
+enters as the teacher job's hash). A finished run holds ``done.json`` (wall time, timesteps); an unfinished one is
+resumed from its latest checkpoint. An :class:`EvalJob` flies one cell (a controller under one attack, one batch
+of missions) and writes ``<root>/evals/<label>.csv``, one record per episode with the cell's keys as columns.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from asgard.errors import ConfigError
+from asgard.runner.config import VOLATILE_RUN_FIELDS
+
+__all__ = ["EvalJob", "FlightJob", "TrainJob", "config_hash"]
+
+BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher")
+STUDENT_METHODS = ("asgard-student", "armor-student")
+
+
+def config_hash(record: dict[str, Any]) -> str:
+    """sha256 (hex) of a JSON-ready config, keys sorted."""
+    return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _stable(record: dict[str, Any]) -> dict[str, Any]:
+    """A config dict less what never changes results (output folder, run name, volatile runner fields)."""
+    out = json.loads(json.dumps(record, default=str))
+    run = out.get("run", {})
+    for name in (*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"):
+        run.pop(name, None)
+    return out
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """One training run of a reproduction."""
+
+    method: str
+    """baseline-rl, asgard-teacher, armor-teacher, asgard-student or armor-student."""
+    scenario: str
+    """Training scenario (``asgard.methods.SCENARIOS``); a student's must equal its teacher's."""
+    seed: int
+    """Seed of the run."""
+    timesteps: int
+    """Budget, env steps over all envs."""
+    teacher: TrainJob | None = None
+    """The teacher job (students only)."""
+    privileged_critic: bool = False
+    """Baseline-RL with x_t given to the critic only."""
+
+    def __post_init__(self) -> None:
+        allowed = (*BASE_METHODS, *STUDENT_METHODS)
+        if self.method not in allowed:
+            raise ConfigError(f"TrainJob.method={self.method!r} is unknown; allowed: {list(allowed)}")
+        if (self.method in STUDENT_METHODS) != (self.teacher is not None):
+            raise ConfigError(f"TrainJob.teacher: {self.method} {'needs' if self.teacher is None else 'takes no'} "
+                              "teacher job")
+        if self.teacher is not None and self.teacher.method != self.method.replace("student", "teacher"):
+            raise ConfigError(f"TrainJob.teacher: {self.method} distils from a "
+                              f"{self.method.replace('student', 'teacher')}, not a {self.teacher.method}")
+
+    @property
+    def is_student(self) -> bool:
+        """Whether this job distils a student."""
+        return self.teacher is not None
+
+    @property
+    def label(self) -> str:
+        """``<method>_<scenario>_seed<S>`` (human part of the run name)."""
+        tag = "_privcritic" if self.privileged_critic else ""
+        return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
+
+    def config(self, root: Path, run_name: str | None = None) -> Any:
+        """The TrainConfig (or StudentConfig) of this job, writing under ``root/runs``."""
+        from asgard.methods import preset
+        from asgard.methods.student import student_preset
+
+        out = str(Path(root) / "runs")
+        if self.teacher is not None:
+            return student_preset(self.method, self.teacher.run_dir(root), seed=self.seed, timesteps=self.timesteps,
+                                  out_dir=out, run_name=run_name, progress=False)
+        return preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
+                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
+
+    def key(self) -> str:
+        """Hash of everything that changes this run's results (a student's teacher by its own key)."""
+        if self.teacher is not None:
+            cfg = self.config(Path("."), run_name="x")
+            record = {k: v for k, v in cfg.to_dict().items() if k not in ("teacher", "env")}
+            record.update(teacher=self.teacher.key(), scenario=self.scenario)
+        else:
+            record = self.config(Path("."), run_name="x").resolved().to_dict()
+        return config_hash(_stable(record))
+
+    def run_dir(self, root: Path) -> Path:
+        """``root/runs/<label>_<hash8>``."""
+        return Path(root) / "runs" / f"{self.label}_{self.key()[:8]}"
+
+    def done(self, root: Path) -> bool:
+        """Whether the run finished (``done.json`` written)."""
+        return (self.run_dir(root) / "done.json").is_file()
+
+    def run(self, root: Path) -> Path:
+        """Train (or resume) the run unless it is done; returns its run directory."""
+        from asgard.methods import train
+        from asgard.methods.student import train_student
+
+        run_dir = self.run_dir(root)
+        if self.done(root):
+            return run_dir
+        if self.teacher is not None and not self.teacher.done(root):
+            raise ConfigError(f"{self.label}: its teacher {self.teacher.label} has not finished training")
+        cfg = self.config(root, run_name=run_dir.name)
+        cfg = replace(cfg, run=replace(cfg.run, resume=run_dir.is_dir()))
+        start = time.time()
+        (train_student if self.is_student else train)(cfg)
+        info = {"label": self.label, "method": self.method, "scenario": self.scenario, "seed": self.seed,
+                "timesteps": self.timesteps, "wall_s": time.time() - start}
+        (run_dir / "done.json").write_text(json.dumps(info, indent=2))
+        return run_dir
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One evaluation cell: a trained run (or the scripted controller) under one attack preset."""
+
+    run: TrainJob | None
+    """The run to evaluate (its deployed pipeline: students run onboard); None: the scripted controller."""
+    attack: str
+    """Attack preset (``asgard.attacks.PRESETS``) or ``none``."""
+    episodes: int
+    """Missions in the batch."""
+    seed: int = 12345
+    """Seed of the missions and attack windows (the same for every method, so cells are paired)."""
+    trace: bool = False
+    """Also write the attitude error over time under attack (``<label>_attitude.csv``)."""
+
+    @property
+    def method(self) -> str:
+        """The evaluated method (``scripted`` for the reference controller)."""
+        return "scripted" if self.run is None else self.run.method
+
+    @property
+    def label(self) -> str:
+        """File stem of the cell's records."""
+        who = "scripted" if self.run is None else f"{self.run.label}_{self.run.key()[:8]}"
+        return f"{who}__{self.attack}_n{self.episodes}_s{self.seed}{'_trace' if self.trace else ''}"
+
+    def path(self, root: Path) -> Path:
+        """``root/evals/<label>.csv``."""
+        return Path(root) / "evals" / f"{self.label}.csv"
+
+    def done(self, root: Path) -> bool:
+        """Whether the cell's records exist."""
+        return self.path(root).is_file()
+
+    def keys(self) -> dict[str, Any]:
+        """The cell's columns in every record row."""
+        r = self.run
+        return {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
+                "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
+                "attack": self.attack}
+
+    def run_cell(self, root: Path) -> Path:
+        """Fly the cell (unless done) and write its records; returns the CSV path."""
+        from asgard.experiments.cells import evaluate_cell
+
+        path = self.path(root)
+        if not self.done(root):
+            evaluate_cell(self, root, path)
+        return path
+
+
+@dataclass(frozen=True)
+class FlightJob:
+    """One flight of a fixed mission (the paper's Fig. 4): positions and attack steps as CSV."""
+
+    run: TrainJob | None
+    """The run to fly (its deployed pipeline); None: the scripted controller."""
+    mission: str
+    """A fixed mission (``asgard.tasks.FIXED_MISSIONS``)."""
+    attack: str
+    """Attack preset or ``none``."""
+    seed: int = 0
+    """Seed of the attack window."""
+
+    @property
+    def method(self) -> str:
+        """The flown method."""
+        return "scripted" if self.run is None else self.run.method
+
+    @property
+    def label(self) -> str:
+        """File stem of the flight."""
+        who = "scripted" if self.run is None else f"{self.run.label}_{self.run.key()[:8]}"
+        return f"{who}__{self.mission}_{self.attack}_s{self.seed}"
+
+    def path(self, root: Path) -> Path:
+        """``root/flights/<label>.csv`` (a JSON summary beside it)."""
+        return Path(root) / "flights" / f"{self.label}.csv"
+
+    def done(self, root: Path) -> bool:
+        """Whether the flight exists."""
+        return self.path(root).is_file()
+
+    def run_cell(self, root: Path) -> Path:
+        """Fly (unless done) and write the flight; returns the CSV path."""
+        from asgard.experiments.cells import fly_cell
+
+        path = self.path(root)
+        if not self.done(root):
+            fly_cell(self, root, path)
+        return path

@@ -1,0 +1,168 @@
+"""The paper's experiments as data: which runs each table and figure needs, and at what scale.
+
+A :class:`Scale` fixes budgets, seeds and episodes; :func:`build_plan` turns a scale and a choice of experiments
+into the training jobs (teachers before their students), evaluation cells and flights, with shared runs
+appearing once. ``quick`` covers every table and figure at reduced scale; ``paper`` is the paper's scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from asgard.errors import ConfigError
+from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+
+__all__ = ["ATTACKS", "EXPERIMENTS", "SCALES", "Plan", "Scale", "build_plan", "get_scale"]
+
+ATTACKS: tuple[str, ...] = ("pitch", "roll", "thrust", "gain", "all")
+"""Table 2's attacks (Table 1 presets)."""
+ZERO_SHOT: dict[str, tuple[str, tuple[str, ...]]] = {
+    "zeroshot-pitch": ("pitch-only", ("roll", "thrust", "gain")),
+    "zeroshot-gain": ("gain-only", ("pitch", "roll", "thrust")),
+}
+"""Zero-shot experiments: training scenario and the unseen attacks evaluated."""
+STEALTHY: tuple[str, ...] = ("roll-ramp", "roll-step")
+"""The stealthy table's attacks."""
+EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
+                                "fig5")
+"""Every table and figure of the paper's evaluation."""
+FIG4_MISSION = "straight-then-right"
+"""The fixed mission of Fig. 4."""
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Budgets of one reproduction preset."""
+
+    name: str
+    """Preset name."""
+    nominal_timesteps: int
+    """Training budget of Baseline-RL and the teacher under no attack (Fig. 3a), env steps."""
+    attack_timesteps: int
+    """Training budget of Baseline-RL and the teachers under attacks, env steps."""
+    student_timesteps: int
+    """Distillation budget of every student, env steps."""
+    seeds: int
+    """Training seeds per method (0 .. seeds - 1)."""
+    episodes: int
+    """Missions per evaluation cell."""
+    flights: int
+    """Attack draws per method in Fig. 4."""
+    eval_seed: int = 12345
+    """Seed of the evaluation missions (the same for every method)."""
+
+    def __post_init__(self) -> None:
+        for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "seeds", "episodes", "flights"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise ConfigError(f"Scale.{name}={v!r} must be a positive integer")
+
+
+SCALES: dict[str, Scale] = {
+    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=40_960, seeds=1,
+                   episodes=16, flights=2),
+    # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
+    # student budget (ours: measured, distillation loss flattens within it), 100 episodes per cell (ours)
+    "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=500_000,
+                   seeds=5, episodes=100, flights=4),
+}
+"""The reproduction presets."""
+
+
+def get_scale(name: str, seeds: int | None = None, episodes: int | None = None) -> Scale:
+    """A preset scale, optionally with fewer/more seeds or episodes."""
+    if name not in SCALES:
+        raise ConfigError(f"preset={name!r} is unknown; allowed: {list(SCALES)}")
+    s = SCALES[name]
+    return replace(s, seeds=s.seeds if seeds is None else seeds, episodes=s.episodes if episodes is None else episodes)
+
+
+@dataclass
+class Plan:
+    """Everything one reproduction trains, evaluates and flies."""
+
+    scale: Scale
+    experiments: tuple[str, ...]
+    train: list[TrainJob] = field(default_factory=list)
+    """Training jobs, every teacher before its students."""
+    evals: list[EvalJob] = field(default_factory=list)
+    """Evaluation cells."""
+    flights: list[FlightJob] = field(default_factory=list)
+    """Fig. 4 flights."""
+
+    def add_train(self, job: TrainJob) -> TrainJob:
+        if job.teacher is not None:
+            self.add_train(job.teacher)
+        if job not in self.train:
+            self.train.append(job)
+        return job
+
+    def add_eval(self, job: EvalJob) -> None:
+        if job.run is not None:
+            self.add_train(job.run)
+        if job not in self.evals:
+            self.evals.append(job)
+
+    def add_flight(self, job: FlightJob) -> None:
+        if job.run is not None:
+            self.add_train(job.run)
+        if job not in self.flights:
+            self.flights.append(job)
+
+    def runs(self, method: str, scenario: str) -> list[TrainJob]:
+        """The plan's training jobs of one method and scenario (one per seed)."""
+        return [j for j in self.train if j.method == method and j.scenario == scenario]
+
+
+def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
+    ts = scale.nominal_timesteps if scenario == "nominal" else scale.attack_timesteps
+    at = TrainJob("asgard-teacher", scenario, seed, ts)
+    rt = TrainJob("armor-teacher", scenario, seed, ts)
+    return {
+        "baseline-rl": TrainJob("baseline-rl", scenario, seed, ts),
+        "asgard-teacher": at,
+        "armor-teacher": rt,
+        "asgard-student": TrainJob("asgard-student", scenario, seed, scale.student_timesteps, teacher=at),
+        "armor-student": TrainJob("armor-student", scenario, seed, scale.student_timesteps, teacher=rt),
+    }
+
+
+def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIMENTS) -> Plan:
+    """The jobs of ``experiments`` at ``scale`` (Table 2's cells also give Fig. 5's attitude traces)."""
+    unknown = [e for e in experiments if e not in EXPERIMENTS]
+    if unknown or not experiments:
+        raise ConfigError(f"experiments={list(experiments)!r}: unknown {unknown}; allowed: {list(EXPERIMENTS)}")
+    plan = Plan(scale, tuple(experiments))
+    n, s0 = scale.episodes, scale.eval_seed
+    for seed in range(scale.seeds):
+        mix = _methods(scale, "attack-mix", seed)
+        if "table2" in experiments or "fig5" in experiments:
+            attacks = ("none", *ATTACKS) if "table2" in experiments else ("thrust",)
+            for attack in attacks:
+                for m in ("baseline-rl", "armor-teacher", "asgard-teacher", "armor-student", "asgard-student"):
+                    plan.add_eval(EvalJob(mix[m], attack, n, s0, trace=attack == "thrust"))
+        if "fig3b" in experiments:
+            for m in ("asgard-teacher", "armor-teacher", "asgard-student", "armor-student"):
+                plan.add_train(mix[m])
+        for name, (scenario, attacks) in ZERO_SHOT.items():
+            if name in experiments:
+                runs = _methods(scale, scenario, seed)
+                for attack in attacks:
+                    for m in ("armor-student", "asgard-student"):
+                        plan.add_eval(EvalJob(runs[m], attack, n, s0))
+        if "stealthy" in experiments:
+            for attack in STEALTHY:
+                for m in ("armor-student", "asgard-student"):
+                    plan.add_eval(EvalJob(mix[m], attack, n, s0))
+        if "fig3a" in experiments:
+            nom = _methods(scale, "nominal", seed)
+            for m in ("baseline-rl", "asgard-teacher", "asgard-student"):
+                plan.add_eval(EvalJob(nom[m], "none", n, s0))
+        if "fig4" in experiments and seed == 0:
+            for m in ("baseline-rl", "armor-student", "asgard-student"):
+                for k in range(scale.flights):
+                    plan.add_flight(FlightJob(mix[m], FIG4_MISSION, "all", seed=k))
+    if "table2" in experiments:
+        for attack in ("none", *ATTACKS):
+            plan.add_eval(EvalJob(None, attack, n, s0, trace=attack == "thrust"))
+    return plan

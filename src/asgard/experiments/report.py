@@ -1,0 +1,197 @@
+"""The reproduction report: every table and figure of a plan rebuilt from its files, beside the paper's numbers.
+
+:func:`write_report` reads the plan's cell CSVs that exist (missing cells are left out), writes the tables as CSV
+and markdown, draws the figures, copies the records into ``<out_dir>/records/`` (so the folder stands alone) and
+writes ``report.md``. It states numbers only; the captions say how each was computed.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from asgard.experiments.cells import read_cells
+from asgard.experiments.figures import FIG4_CSV, FIG4_PNG, FIG5_CSV, FIG5_PNG, fig3, fig4, fig5
+from asgard.experiments.paper_numbers import FIG3, FIG5
+from asgard.experiments.presets import Plan
+from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
+from asgard.tasks import TaskConfig
+
+__all__ = ["write_report"]
+
+Row = dict[str, Any]
+
+
+def _sci(x: float | None) -> str:
+    """``3.0e5`` style, or ``—``."""
+    if x is None or not math.isfinite(x):
+        return "—"
+    mantissa, exponent = f"{x:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _num(x: Any, fmt: str) -> str:
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _copy_records(plan: Plan, root: Path, cells: Sequence[Path], dest: Path) -> list[Path]:
+    """Copy the cell CSVs (and attitude traces) and the flights (CSV, JSON) into ``dest``; returns the copies.
+
+    ``dest`` is emptied first, so it holds exactly the records this report was built from.
+    """
+    if dest.is_dir():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    sources = list(cells) + [t for p in cells if (t := p.with_name(f"{p.stem}_attitude.csv")).is_file()]
+    copies = []
+    for p in sources:
+        copies.append(Path(shutil.copy2(p, dest / p.name)))
+    for job in plan.flights:
+        if job.done(root):
+            (dest / "flights").mkdir(exist_ok=True)
+            for p in (job.path(root), job.path(root).with_suffix(".json")):
+                if p.is_file():
+                    copies.append(Path(shutil.copy2(p, dest / "flights" / p.name)))
+    return copies
+
+
+def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> list[str]:
+    s = plan.scale
+    done_runs = sum(j.done(root) for j in plan.train)
+    return [
+        f"# ASGARD reproduction report: preset `{s.name}`",
+        "",
+        f"- Training budgets: {s.nominal_timesteps:,} timesteps nominal (Fig. 3a), {s.attack_timesteps:,} under "
+        f"attacks, {s.student_timesteps:,} per student (env steps over all envs)",
+        f"- Seeds: {s.seeds} per method; episodes: {s.episodes} per evaluation cell (evaluation seed {s.eval_seed}); "
+        f"Fig. 4 flights: {s.flights} per method",
+        f"- Experiments: {', '.join(plan.experiments)}",
+        f"- Training runs finished: {done_runs} of {len(plan.train)}; evaluation cells with records: "
+        f"{len(cells)} of {len(plan.evals)}",
+        "",
+        f"Ours: mean ± std over training seeds (ddof=0; no ± with one seed); the paper's number in brackets. "
+        f"Success ≤{radius_m:g} m: the final waypoint reached within our success radius, no crash, before the time "
+        "limit; success ≤5 m: came within the paper's ε = 5 m of the final waypoint before any crash or the time "
+        "limit. Drift under attack: mean distance to the mission path over the attacked steps, m. Restore ratio: "
+        "sum |executed − clean| / sum |received − clean| over attacked steps (1: no defence, 0: full restoration). "
+        "Crash kinds: share of episodes per kind, where nonzero. ARMOR and ASGARD are the deployed students.",
+        "",
+    ]
+
+
+def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
+    specs = [
+        ("Table 2: action attacks (trained on attack-mix)", table2(rows), "table2.csv",
+         "Every learned method trained on attack-mix; the scripted controller is the reference; `none` is no attack."),
+        ("Zero-shot: trained on pitch only", zero_shot(rows, "pitch-only"), "zeroshot_pitch.csv",
+         "Students trained on the pitch attack only, under attacks not seen in training."),
+        ("Zero-shot: trained on gain only", zero_shot(rows, "gain-only"), "zeroshot_gain.csv",
+         "Students trained on the gain attack only, under attacks not seen in training."),
+        ("Stealthy attacks", stealthy(rows), "stealthy.csv",
+         "Students trained on attack-mix under the ramp and step roll profiles; the paper gives one row per method "
+         "for both profiles, shown beside each."),
+    ]
+    lines: list[str] = []
+    for title, table, name, caption in specs:
+        if not table:
+            continue
+        write_table_csv(table, out_dir / name)
+        lines += [f"## {title}", "", caption, "", markdown_table(table, radius_m), f"CSV: [{name}]({name})", ""]
+    return lines
+
+
+def _fig3_section(curves: Sequence[Row]) -> list[str]:
+    if not curves:
+        return []
+    lines = ["## Fig. 3: training curves", ""]
+    for png in dict.fromkeys(r["png"] for r in curves):
+        lines += [f"![{png}]({png})", ""]
+    lines += ["Plateau: mean episodic return over the last 10 % of each seed's curve (mean ± std over seeds); steps "
+              "to 90 %: first timestep where the mean curve reaches 90 % of its plateau.", "",
+              "| Panel | Curve | Seeds | Plateau (ours) | Steps to 90 % (ours) | Curve ends at, steps | Paper |",
+              "|---|---|---|---|---|---|---|"]
+    for r in curves:
+        paper = FIG3.get(r["figure"], {}).get(r["method"])
+        lines.append(f"| {r['figure']} | {r['label']} | {r['seeds']} "
+                     f"| {r['plateau_mean']:.0f} ± {r['plateau_std']:.0f} "
+                     f"| {_sci(r['timesteps_to_90pct'])} | {_sci(r['timesteps_end'])} "
+                     f"| {paper.text if paper else '—'} |")
+    return [*lines, ""]
+
+
+def _fig4_section(flights: Sequence[Row]) -> list[str]:
+    if not flights:
+        return []
+    lines = ["## Fig. 4: trajectories under attack", "", f"![Fig. 4]({FIG4_PNG})", "",
+             "Top-down view: mission path dashed, flown path orange, attacked steps red.", "",
+             "| Method | Flight seed | Outcome | Drift under attack, m | Drift overall, m | Paper's outcome |",
+             "|---|---|---|---|---|---|"]
+    for r in flights:
+        lines.append(f"| {r['label']} | {r['flight_seed']} | {r['outcome']} | {_num(r['drift_attack_m'], '.3f')} "
+                     f"| {_num(r['drift_all_m'], '.3f')} | {r['paper_outcome'] or '—'} |")
+    return [*lines, "", f"CSV: [{FIG4_CSV}]({FIG4_CSV})", ""]
+
+
+def _fig5_section(means: Sequence[Row]) -> list[str]:
+    if not means:
+        return []
+    lines = ["## Fig. 5: attitude error under the thrust attack", "", f"![Fig. 5]({FIG5_PNG})", "",
+             "Mean roll and pitch error per second since the attack began, band ±1 std over episodes and seeds. "
+             "Largest |mean| over the attack:", "",
+             "| Method | Seeds | Max abs mean roll error, deg | Max abs mean pitch error, deg | Paper |",
+             "|---|---|---|---|---|"]
+    for m in dict.fromkeys(r["method"] for r in means):
+        mine = [r for r in means if r["method"] == m]
+        roll = max(abs(r["roll_mean_deg"]) for r in mine)
+        pitch = max(abs(r["pitch_mean_deg"]) for r in mine)
+        paper = FIG5.get(m)
+        lines.append(f"| {mine[0]['label']} | {max(r['seeds'] for r in mine)} | {roll:.1f} | {pitch:.1f} "
+                     f"| {paper[1] if paper else '—'} |")
+    return [*lines, "", f"CSV: [{FIG5_CSV}]({FIG5_CSV})", ""]
+
+
+def _timings_section(timings: Mapping[str, float] | None) -> list[str]:
+    if not timings:
+        return []
+    lines = ["## Timings", "", "| Phase | Wall time, h:mm:ss | s |", "|---|---|---|"]
+    lines += [f"| {phase} | {_hms(float(s))} | {float(s):.0f} |" for phase, s in timings.items()]
+    return [*lines, ""]
+
+
+def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, float] | None = None) -> Path:
+    """Build every table and figure of ``plan`` from the files under ``root`` and write ``out_dir/report.md``.
+
+    Args:
+        plan: the reproduction plan (its evals, flights and training runs are looked up under ``root``).
+        root: the reproduction's folder (``runs/``, ``evals/``, ``flights/``).
+        out_dir: the report folder: report.md, table CSVs, figure PNGs and CSVs, ``records/``.
+        timings: wall time per phase, s (a section is written when given).
+
+    Returns:
+        The path of ``report.md``.
+    """
+    root, out_dir = Path(root), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cells = [j.path(root) for j in plan.evals if j.done(root)]
+    _copy_records(plan, root, cells, out_dir / "records")
+    rows = read_cells(cells)
+    radius_m = TaskConfig().success_radius_m
+    lines = _header(plan, root, cells, radius_m)
+    lines += _table_sections(rows, out_dir, radius_m)
+    lines += _fig3_section(fig3(plan, root, out_dir))
+    lines += _fig4_section(fig4(plan, root, out_dir))
+    lines += _fig5_section(fig5(cells, out_dir))
+    lines += _timings_section(timings)
+    lines += ["## Records", "", f"The {len(cells)} cell CSVs (with their attitude traces) and the flights are copied "
+              "into [records/](records/).", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path

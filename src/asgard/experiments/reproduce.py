@@ -1,0 +1,98 @@
+"""``asgard reproduce``: train what is missing, evaluate every cell, and write the report.
+
+Runs, cells and flights live under ``root`` (default ``runs/reproduce/<preset>``, not committed); the report
+(Markdown, CSV, PNG and a copy of the records) goes to ``out`` (default ``results/reproduce/<preset>``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from asgard.experiments.jobs import EvalJob, TrainJob
+from asgard.experiments.presets import EXPERIMENTS, Plan, build_plan, get_scale
+from asgard.experiments.sweep import Job, estimate_cost_s, run_jobs
+
+__all__ = ["estimate_s", "reproduce"]
+
+
+def estimate_s(plan: Plan, root: Path, workers: int) -> float:
+    """Rough wall seconds for what is not done yet, spread over ``workers``."""
+    jobs: list[Job] = [*plan.train, *plan.evals, *plan.flights]
+    left = sum(estimate_cost_s(j) for j in jobs if not j.done(root))
+    return left / max(1, workers)
+
+
+def _phase(job: Job) -> str:
+    if isinstance(job, TrainJob):
+        return "students" if job.is_student else "training"
+    return "evaluation" if isinstance(job, EvalJob) else "flights"
+
+
+def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None = None, workers: int = 2,
+              backend: str = "local", address: str | None = None, experiments: tuple[str, ...] = EXPERIMENTS,
+              seeds: int | None = None, episodes: int | None = None, progress: bool = True,
+              echo=print) -> Path:
+    """Run a reproduction preset end to end; returns the report's path."""
+    scale = get_scale(preset, seeds=seeds, episodes=episodes)
+    plan = build_plan(scale, experiments)
+    root = Path(root or Path("runs") / "reproduce" / preset)
+    out = Path(out or Path("results") / "reproduce" / preset)
+    root.mkdir(parents=True, exist_ok=True)
+    jobs: list[Job] = [*plan.train, *plan.evals, *plan.flights]
+    todo = [j for j in jobs if not j.done(root)]
+    est = estimate_s(plan, root, workers)
+    echo(f"asgard reproduce --preset {preset}: {len(plan.train)} runs, {len(plan.evals)} cells, "
+         f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done already); estimated {est / 60:.0f} min on "
+         f"{workers} worker(s) [{scale.attack_timesteps:,} steps under attack, {scale.nominal_timesteps:,} nominal, "
+         f"{scale.student_timesteps:,} per student, {scale.seeds} seed(s), {scale.episodes} episodes per cell]")
+    timings: dict[str, float] = {}
+    start = time.time()
+    bar = _Progress(len(jobs), progress, echo)
+    try:
+        def done(job: Job, seconds: float) -> None:
+            timings[_phase(job)] = timings.get(_phase(job), 0.0) + seconds
+            bar.advance(job.label)
+
+        run_jobs(jobs, root, workers=workers, backend=backend, address=address, on_done=done)
+    finally:
+        bar.close()
+    timings["wall"] = time.time() - start
+    from asgard.experiments.report import write_report
+
+    log = root / "timings.json"
+    history = json.loads(log.read_text()) if log.is_file() else []
+    history.append({"preset": preset, "workers": workers, "backend": backend, "seconds": timings,
+                    "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
+    log.write_text(json.dumps(history, indent=2))
+    path = write_report(plan, root, out, timings=timings)
+    echo(f"report: {path} ({timings['wall'] / 60:.1f} min)")
+    return path
+
+
+class _Progress:
+    """One progress display over the whole reproduction (cells done, ETA), or plain lines when off."""
+
+    def __init__(self, total: int, enabled: bool, echo) -> None:
+        self.total, self.n, self.echo, self.bar = total, 0, echo, None
+        self.t0 = time.time()
+        if enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("reproduce"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                                TextColumn("{task.description}"))
+            self.bar.start()
+            self.task = self.bar.add_task("", total=total)
+
+    def advance(self, label: str) -> None:
+        self.n += 1
+        if self.bar is not None:
+            self.bar.update(self.task, advance=1, description=label)
+        else:
+            self.echo(f"[{self.n}/{self.total}] {label} ({(time.time() - self.t0) / 60:.1f} min)")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+

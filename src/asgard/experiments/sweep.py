@@ -1,0 +1,174 @@
+"""Running a plan's jobs: a local process pool (one torch thread per worker) or Ray, resumable, with progress.
+
+Jobs run as soon as what they need is done: a student after its teacher, a cell or flight after its run.
+Finished jobs are skipped (a run's ``done.json``, a cell's CSV), so an interrupted reproduction picks up where it
+stopped, and an unfinished run resumes from its latest checkpoint. Both backends call the same
+:func:`run_job`, so they write the same files; Ray needs ``pip install asgard[ray]`` and, across machines, a
+``root`` on a filesystem every node shares.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+from asgard.errors import ConfigError
+from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+
+__all__ = ["BACKENDS", "Job", "estimate_cost_s", "run_job", "run_jobs"]
+
+Job = TrainJob | EvalJob | FlightJob
+BACKENDS: tuple[str, ...] = ("local", "ray")
+"""Sweep backends."""
+
+# measured on the 2-core Xeon, one torch thread per process (docs/benchmarks.md), env steps/s
+_SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 8_500.0,
+          "asgard-student": 1_200.0, "armor-student": 1_300.0}
+_EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
+                "armor-student": 1.5e-4, "asgard-student": 1.8e-4}
+"""Seconds per evaluated env step (batched), by method."""
+
+
+def estimate_cost_s(job: Job) -> float:
+    """Rough seconds one worker needs for ``job`` (for ordering work and the printed estimate)."""
+    if isinstance(job, TrainJob):
+        return job.timesteps / _SPEED[job.method] + 5.0
+    if isinstance(job, EvalJob):
+        return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[job.method]
+    return 3.0 + 5000 * _EVAL_STEP_S[job.method] * 10
+
+
+def _deps(job: Job) -> list[TrainJob]:
+    if isinstance(job, TrainJob):
+        return [job.teacher] if job.teacher is not None else []
+    return [job.run] if job.run is not None else []
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def run_job(job: Job, root: str) -> tuple[str, float]:
+    """Run one job (unless done) in this process; returns its label and wall seconds."""
+    start = time.time()
+    if isinstance(job, TrainJob):
+        job.run(Path(root))
+    else:
+        job.run_cell(Path(root))
+    return job.label, time.time() - start
+
+
+def _done(job: Job, root: Path) -> bool:
+    return job.done(root)
+
+
+class _LocalBackend:
+    def __init__(self, workers: int) -> None:
+        import multiprocessing as mp
+
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                        initializer=_worker_init)
+
+    def submit(self, job: Job, root: Path) -> Any:
+        return self.pool.submit(run_job, job, str(root))
+
+    def wait(self, pending: Sequence[Any]) -> list[Any]:
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        return list(done)
+
+    @staticmethod
+    def result(handle: Future) -> tuple[str, float]:
+        return handle.result()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayBackend:
+    def __init__(self, workers: int, address: str | None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("backend='ray' needs Ray: pip install 'asgard[ray]'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
+                     log_to_driver=False)
+        self.remote = ray.remote(num_cpus=1)(_ray_run_job)
+
+    def submit(self, job: Job, root: Path) -> Any:
+        return self.remote.remote(job, str(root))
+
+    def wait(self, pending: Sequence[Any]) -> list[Any]:
+        done, _ = self.ray.wait(list(pending), num_returns=1)
+        return done
+
+    def result(self, handle: Any) -> tuple[str, float]:
+        return self.ray.get(handle)
+
+    def close(self) -> None:
+        """Leave Ray running for the caller (``ray.shutdown()`` ends a local instance)."""
+
+
+def _ray_run_job(job: Job, root: str) -> tuple[str, float]:
+    _worker_init()
+    return run_job(job, root)
+
+
+def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "local", address: str | None = None,
+             on_done: Callable[[Job, float], None] | None = None) -> dict[str, float]:
+    """Run ``jobs`` (skipping finished ones) with dependencies respected; returns wall seconds per job label.
+
+    Jobs whose dependency is not in ``jobs`` and not done are an error. ``on_done(job, seconds)`` is called as
+    each job finishes (skipped ones with 0 s).
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend={backend!r} is unknown; allowed: {list(BACKENDS)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0:
+        raise ConfigError(f"workers={workers!r} must be a positive integer")
+    root = Path(root)
+    todo = [j for j in dict.fromkeys(jobs)]
+    finished: set[Job] = set()
+    times: dict[str, float] = {}
+    for j in todo:
+        if _done(j, root):
+            finished.add(j)
+            times[j.label] = 0.0
+            if on_done is not None:
+                on_done(j, 0.0)
+    queue = [j for j in todo if j not in finished]
+    known = set(todo)
+    for j in queue:
+        for d in _deps(j):
+            if d not in known and not _done(d, root):
+                raise ConfigError(f"{j.label} needs {d.label}, which is neither done nor among the jobs to run")
+    if not queue:
+        return times
+    queue.sort(key=estimate_cost_s, reverse=True)  # longest first balances the workers
+    runner = _LocalBackend(workers) if backend == "local" else _RayBackend(workers, address)
+    running: dict[Any, Job] = {}
+    try:
+        while queue or running:
+            ready = [j for j in queue if all(d in finished or _done(d, root) for d in _deps(j))]
+            for j in ready[: max(0, workers - len(running))]:
+                queue.remove(j)
+                running[runner.submit(j, root)] = j
+            if not running:
+                raise ConfigError(f"jobs cannot start, their dependencies failed: {[j.label for j in queue]}")
+            for handle in runner.wait(list(running)):
+                job = running.pop(handle)
+                _, seconds = runner.result(handle)  # re-raises a job's exception here
+                finished.add(job)
+                times[job.label] = seconds
+                if on_done is not None:
+                    on_done(job, seconds)
+    finally:
+        runner.close()
+    return times

@@ -1,0 +1,201 @@
+"""The paper's tables rebuilt from cell records, with the paper's numbers beside ours.
+
+Rows are :func:`asgard.experiments.cells.read_cells` rows: the cell keys (method, train_scenario, train_seed,
+train_timesteps, attack) and the :class:`~asgard.eval.EpisodeRecord` fields. A metric is first computed per
+cell, i.e. per (method, train_scenario, attack, train_seed), over that cell's episodes; the table then gives its
+mean and spread across training seeds. The spread is the population standard deviation over seeds (ddof=0; 0 with
+one seed). Drift and restore ratio skip NaN (episodes without an attacked step), within a cell and across seeds.
+
+A table is a tidy list of dicts, one per (attack, method), ready for CSV; the paper's cell, when the paper reports
+one, is in the ``paper_*`` columns. Methods or attacks without records give no row, never an error.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from asgard.errors import ConfigError
+from asgard.experiments.paper_numbers import PaperCell, paper_cell
+from asgard.experiments.presets import ATTACKS, STEALTHY, ZERO_SHOT
+from asgard.tasks import CRASH_KINDS
+
+__all__ = ["METHOD_LABELS", "TABLE2_METHODS", "cell_metrics", "markdown_table", "stealthy", "summarize_cells",
+           "table2", "write_table_csv", "zero_shot"]
+
+Row = dict[str, Any]
+
+METHOD_LABELS: dict[str, str] = {
+    "baseline-rl": "Baseline-RL",
+    "armor-student": "ARMOR",
+    "asgard-student": "ASGARD",
+    "armor-teacher": "ARMOR teacher",
+    "asgard-teacher": "ASGARD teacher",
+    "scripted": "scripted (reference)",
+}
+"""Report names: the deployed pipelines (students) are ARMOR and ASGARD, as in the paper."""
+TABLE2_METHODS: tuple[str, ...] = tuple(METHOD_LABELS)
+"""Table 2's rows per attack, in report order."""
+STUDENTS: tuple[str, ...] = ("armor-student", "asgard-student")
+"""The methods of the zero-shot and stealthy tables."""
+CELL_KEYS: tuple[str, ...] = ("method", "train_scenario", "attack", "train_seed")
+"""What identifies one cell of one training seed."""
+RATE_METRICS: tuple[str, ...] = ("success", "success_5m", "crash", "timeout",
+                                 *(f"crash_{k}" for k in CRASH_KINDS[1:]))
+"""Per-cell fractions of episodes, in [0, 1]."""
+MEAN_METRICS: tuple[str, ...] = ("drift_attack_m", "restore_ratio")
+"""Per-cell NaN-skipping means over episodes (drift in m, restore ratio unitless)."""
+METRICS: tuple[str, ...] = (*RATE_METRICS, *MEAN_METRICS)
+"""Every metric of a table row (``<metric>_mean`` and ``<metric>_std`` columns)."""
+ZERO_SHOT_ATTACKS: dict[str, tuple[str, ...]] = dict(ZERO_SHOT.values())
+"""Zero-shot training scenario → its unseen attacks."""
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    finite = [float(v) for v in values if isinstance(v, int | float) and math.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def cell_metrics(rows: Sequence[Row]) -> list[Row]:
+    """One dict per (method, train_scenario, attack, train_seed): the cell keys, ``episodes`` and :data:`METRICS`."""
+    groups: dict[tuple[Any, ...], list[Row]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in CELL_KEYS), []).append(r)
+    out = []
+    for key, eps in groups.items():
+        n = len(eps)
+        cell: Row = dict(zip(CELL_KEYS, key, strict=True))
+        cell["episodes"] = n
+        for m in ("success", "success_5m", "crash", "timeout"):
+            cell[m] = sum(bool(e[m]) for e in eps) / n
+        for kind in CRASH_KINDS[1:]:
+            cell[f"crash_{kind}"] = sum(e["crash_kind"] == kind for e in eps) / n
+        for m in MEAN_METRICS:
+            cell[m] = _nanmean([e[m] for e in eps])
+        out.append(cell)
+    return out
+
+
+def summarize_cells(cells: Sequence[Row]) -> list[Row]:
+    """Per (method, train_scenario, attack): ``seeds``, ``episodes`` (total) and mean/std over seeds of every metric.
+
+    The std is over training seeds with ddof=0 (0 with one seed); NaN values are skipped.
+    """
+    groups: dict[tuple[Any, ...], list[Row]] = {}
+    for c in cells:
+        groups.setdefault(tuple(c[k] for k in CELL_KEYS[:3]), []).append(c)
+    out = []
+    for key, seeds in groups.items():
+        row: Row = dict(zip(CELL_KEYS[:3], key, strict=True))
+        row["seeds"] = len(seeds)
+        row["episodes"] = sum(c["episodes"] for c in seeds)
+        for m in METRICS:
+            v = np.array([c[m] for c in seeds], dtype=float)
+            v = v[np.isfinite(v)]
+            row[f"{m}_mean"] = float(v.mean()) if v.size else float("nan")
+            row[f"{m}_std"] = float(v.std(ddof=0)) if v.size else float("nan")
+        out.append(row)
+    return out
+
+
+def _paper_columns(cell: PaperCell | None) -> Row:
+    if cell is None:
+        return {"paper_success_pct": None, "paper_crash_pct": None, "paper_drift_m": None, "paper_drift_pm_m": None}
+    return {"paper_success_pct": cell.success_pct, "paper_crash_pct": cell.crash_pct, "paper_drift_m": cell.drift_m,
+            "paper_drift_pm_m": cell.drift_pm_m}
+
+
+def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequence[str],
+           scenario: dict[str, str], scenario_label: str | None = None) -> list[Row]:
+    """Rows of ``attacks`` × ``methods`` (attack-major), each method from its training ``scenario``."""
+    wanted = [r for r in rows if r["attack"] in attacks and r["method"] in methods
+              and r["train_scenario"] == scenario[r["method"]]]
+    summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
+    table = []
+    for attack in attacks:
+        for method in methods:
+            s = summary.get((attack, method))
+            if s is None:
+                continue
+            paper = paper_cell(method, attack, name, scenario_label)
+            table.append({"table": name, "attack": attack, "method": method, "label": METHOD_LABELS[method],
+                          "train_scenario": s["train_scenario"], "seeds": s["seeds"], "episodes": s["episodes"],
+                          **{k: v for k, v in s.items() if k.endswith(("_mean", "_std"))}, **_paper_columns(paper)})
+    return table
+
+
+def table2(rows: Sequence[Row]) -> list[Row]:
+    """Table 2: attacks none, pitch, roll, thrust, gain, all; every method trained on attack-mix (scripted: none)."""
+    scenario = {m: "none" if m == "scripted" else "attack-mix" for m in TABLE2_METHODS}
+    return _table(rows, "table2", ("none", *ATTACKS), TABLE2_METHODS, scenario)
+
+
+def zero_shot(rows: Sequence[Row], scenario: str) -> list[Row]:
+    """A zero-shot table: the students trained on ``scenario`` (pitch-only or gain-only) under its unseen attacks."""
+    if scenario not in ZERO_SHOT_ATTACKS:
+        raise ConfigError(f"zero_shot scenario={scenario!r} is unknown; allowed: {list(ZERO_SHOT_ATTACKS)}")
+    return _table(rows, "zero-shot", ZERO_SHOT_ATTACKS[scenario], STUDENTS, dict.fromkeys(STUDENTS, scenario),
+                  scenario)
+
+
+def stealthy(rows: Sequence[Row]) -> list[Row]:
+    """The stealthy table: the students trained on attack-mix under roll-ramp and roll-step."""
+    return _table(rows, "stealthy", STEALTHY, STUDENTS, dict.fromkeys(STUDENTS, "attack-mix"))
+
+
+def write_table_csv(table: Sequence[Row], path: Path) -> None:
+    """Write a table (list of dicts with the same keys) as CSV; None and NaN are written as empty fields."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        if not table:
+            return
+        w = csv.DictWriter(f, fieldnames=list(table[0]))
+        w.writeheader()
+        for row in table:
+            w.writerow({k: "" if v is None or (isinstance(v, float) and math.isnan(v)) else v for k, v in row.items()})
+
+
+def _pct(mean: float, std: float, seeds: int) -> str:
+    if not math.isfinite(mean):
+        return "—"
+    return f"{100 * mean:.0f} ± {100 * std:.0f} %" if seeds > 1 else f"{100 * mean:.0f} %"
+
+
+def _metres(mean: float, std: float, seeds: int) -> str:
+    if not math.isfinite(mean):
+        return "—"
+    return f"{mean:.3f} ± {std:.3f}" if seeds > 1 else f"{mean:.3f}"
+
+
+def _crash_kinds(row: Row) -> str:
+    kinds = [f"{k} {100 * row[f'crash_{k}_mean']:.0f} %" for k in CRASH_KINDS[1:] if row[f"crash_{k}_mean"] > 0]
+    return ", ".join(kinds) if kinds else "—"
+
+
+def markdown_table(table: Sequence[Row], success_radius_m: float) -> str:
+    """A table as markdown: ours (mean ± std over seeds) with the paper's number in brackets where it has one.
+
+    The paper's success rate (5 m radius) stands beside our 5 m success; our own radius is ``success_radius_m``.
+    """
+    head = ["Attack", "Method", "Seeds × episodes", f"Success ≤{success_radius_m:g} m", "Success ≤5 m (paper)",
+            "Crash (paper)", "Crash kinds", "Drift under attack, m (paper)", "Restore ratio"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table:
+        n = r["seeds"]
+        s5 = _pct(r["success_5m_mean"], r["success_5m_std"], n)
+        crash = _pct(r["crash_mean"], r["crash_std"], n)
+        drift = _metres(r["drift_attack_m_mean"], r["drift_attack_m_std"], n)
+        if r["paper_success_pct"] is not None:
+            s5 += f" (paper {r['paper_success_pct']:.0f} %)"
+            crash += f" (paper {r['paper_crash_pct']:.0f} %)"
+            drift += f" (paper {r['paper_drift_m']:.3f} ± {r['paper_drift_pm_m']:.3f})"
+        cells = [r["attack"], r["label"], f"{n} × {r['episodes'] // max(n, 1)}",
+                 _pct(r["success_mean"], r["success_std"], n), s5, crash, _crash_kinds(r), drift,
+                 _metres(r["restore_ratio_mean"], r["restore_ratio_std"], n)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,107 @@
+"""The reproduction's jobs, plans and sweeps: cache keys, dependency order, resumption, backends."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+
+import pytest
+
+from asgard.errors import ConfigError
+from asgard.experiments.cells import read_cells
+from asgard.experiments.jobs import EvalJob, TrainJob
+from asgard.experiments.presets import ATTACKS, Scale, build_plan, get_scale
+from asgard.experiments.sweep import run_jobs
+
+
+def test_run_key_follows_the_config():
+    a = TrainJob("asgard-teacher", "attack-mix", 0, 1_000_000)
+    assert a.key() == TrainJob("asgard-teacher", "attack-mix", 0, 1_000_000).key(), "same config, same run"
+    others = [TrainJob("asgard-teacher", "attack-mix", 1, 1_000_000),
+              TrainJob("asgard-teacher", "nominal", 0, 1_000_000),
+              TrainJob("asgard-teacher", "attack-mix", 0, 2_000_000),
+              TrainJob("armor-teacher", "attack-mix", 0, 1_000_000)]
+    assert len({a.key(), *(o.key() for o in others)}) == 5, "seed, scenario, budget and method change the key"
+    s1 = TrainJob("asgard-student", "attack-mix", 0, 50_000, teacher=a)
+    s2 = TrainJob("asgard-student", "attack-mix", 0, 50_000, teacher=others[0])
+    assert s1.key() != s2.key(), "a student's key depends on its teacher"
+    assert s1.run_dir("R").name.startswith("asgard-student_attack-mix_seed0_")
+
+
+def test_bad_jobs_are_refused():
+    with pytest.raises(ConfigError, match="method"):
+        TrainJob("ppo", "nominal", 0, 1000)
+    with pytest.raises(ConfigError, match="needs"):
+        TrainJob("asgard-student", "nominal", 0, 1000)
+    with pytest.raises(ConfigError, match="armor-teacher"):
+        TrainJob("armor-student", "nominal", 0, 1000, teacher=TrainJob("asgard-teacher", "nominal", 0, 1000))
+    with pytest.raises(ConfigError, match="allowed"):
+        build_plan(get_scale("quick"), ["table9"])
+    with pytest.raises(ConfigError, match="preset"):
+        get_scale("huge")
+
+
+def test_plan_holds_every_cell_once_with_teachers_first():
+    plan = build_plan(get_scale("quick"), ["table2"])
+    trained = [j.label for j in plan.train]
+    for j in plan.train:
+        if j.teacher is not None:
+            assert trained.index(j.teacher.label) < trained.index(j.label), "teacher before its student"
+    methods = {"baseline-rl", "armor-teacher", "asgard-teacher", "armor-student", "asgard-student", "scripted"}
+    assert len(plan.evals) == len(set(plan.evals)) == (len(ATTACKS) + 1) * len(methods)
+    assert {e.method for e in plan.evals} == methods
+    assert all(e.trace == (e.attack == "thrust") for e in plan.evals), "thrust cells give Fig. 5's traces"
+    paper = build_plan(get_scale("paper", seeds=3), ["table2"])
+    assert {j.seed for j in paper.train} == {0, 1, 2}
+    assert {j.timesteps for j in paper.train if not j.is_student} == {10_000_000}
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_cells_run_once_and_resume(tmp_path):
+    jobs = [EvalJob(None, "none", 2, seed=3), EvalJob(None, "thrust", 2, seed=3, trace=True)]
+    seen = []
+    times = run_jobs(jobs, tmp_path, workers=2, on_done=lambda j, s: seen.append((j.label, s)))
+    assert sorted(times) == sorted(j.label for j in jobs) and all(s > 0 for _, s in seen)
+    clean = read_cells([jobs[0].path(tmp_path)])
+    assert len(clean) == 2 and all(r["success"] and r["method"] == "scripted" for r in clean), \
+        "the scripted controller completes clean missions"
+    assert jobs[1].path(tmp_path).with_name(f"{jobs[1].path(tmp_path).stem}_attitude.csv").is_file()
+    before = jobs[0].path(tmp_path).stat().st_mtime_ns
+    again = run_jobs(jobs, tmp_path, workers=1)
+    assert again == {j.label: 0.0 for j in jobs}, "finished cells are not rerun"
+    assert jobs[0].path(tmp_path).stat().st_mtime_ns == before
+
+
+def test_a_cell_without_its_run_is_refused(tmp_path):
+    run = TrainJob("baseline-rl", "nominal", 0, 1000)
+    with pytest.raises(ConfigError, match="neither done"):
+        run_jobs([EvalJob(run, "none", 2)], tmp_path)
+    with pytest.raises(ConfigError, match="backend"):
+        run_jobs([EvalJob(None, "none", 2)], tmp_path, backend="slurm")
+
+
+@pytest.mark.slow
+def test_tiny_reproduction_trains_evaluates_and_skips_on_rerun(tmp_path):
+    scale = Scale("tiny", nominal_timesteps=16384, attack_timesteps=16384, student_timesteps=2048, seeds=1,
+                  episodes=2, flights=1)
+    plan = build_plan(scale, ["stealthy", "fig4"])
+    jobs = [*plan.train, *plan.evals, *plan.flights]
+    run_jobs(jobs, tmp_path, workers=2)
+    assert all(j.done(tmp_path) for j in jobs)
+    rows = read_cells([e.path(tmp_path) for e in plan.evals])
+    assert {r["attack"] for r in rows} == {"roll-ramp", "roll-step"}
+    assert run_jobs(jobs, tmp_path, workers=2) == {j.label: 0.0 for j in jobs}
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (pip install asgard[ray])")
+def test_ray_backend_gives_the_same_records_as_the_process_pool(tmp_path):
+    jobs = [EvalJob(None, "pitch", 2, seed=5), EvalJob(None, "gain", 2, seed=5)]
+    run_jobs(jobs, tmp_path / "local", workers=2)
+    run_jobs(jobs, tmp_path / "ray", workers=2, backend="ray")
+    for j in jobs:
+        assert _rows(j.path(tmp_path / "local")) == _rows(j.path(tmp_path / "ray")), j.label
