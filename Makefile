@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/asgard demo --out results/demo
+	$(BIN)/asgard reproduce --preset quick --workers 2
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -62,8 +62,9 @@ SCALES: dict[str, Scale] = {
     "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=40_960, seeds=1,
                    episodes=16, flights=2),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
-    # student budget (ours: measured, distillation loss flattens within it), 100 episodes per cell (ours)
-    "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=500_000,
+    # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a), so 3e5 here;
+    # 100 episodes per cell (ours)
+    "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=300_000,
                    seeds=5, episodes=100, flights=4),
 }
 """The reproduction presets."""
