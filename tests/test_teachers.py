@@ -138,3 +138,27 @@ def test_synthetic_attacks_stay_inside_the_training_scenario():
     assert torch.equal(priv[:, :4], bias) and torch.all(priv[:, 4] == 1), "x_t carries the bias, active"
     assert torch.all(priv[:, 5] <= priv[:, 6]) and torch.all(priv[:, 6] <= 90.0), "elapsed <= duration <= 90 s"
     assert torch.all(priv[:, 7:] == torch.tensor([1.0, 0, 0, 0])), "target-channel mask"
+
+
+def test_policy_invariance_trains_actor_and_encoder_and_falls(tmp_path):
+    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH, n_steps=32)
+    collect(env, alg, 32)
+    alg.compute_returns(torch.zeros(4, 20), torch.zeros(4, 11))
+    batch = next(iter(alg.storage.minibatches(1)))
+    losses = alg.aux_losses[0]
+    alg.optimizer.zero_grad(set_to_none=True)
+    losses(batch)["policy_invariance"].backward()
+    touched = {n.split(".")[0] for n, p in alg.ac.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert touched == {"actor", "actor_features"}, f"invariance must train the actor and E only, touched {touched}"
+    torch.nn.init.normal_(alg.ac.actor[-1].weight, std=1.0)  # a policy that reacts strongly to x_t
+    params = list(alg.ac.actor.parameters()) + list(alg.ac.actor_features.parameters())
+    opt = torch.optim.Adam(params, lr=1e-3)
+    first = None
+    for _ in range(60):
+        losses.synthetic.generator.manual_seed(0)  # the same synthetic attacks every step: a fixed batch
+        loss = losses(batch)["policy_invariance"]
+        first = float(loss) if first is None else first
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    assert float(loss) < 0.1 * first, f"invariance loss {first:.4g} -> {float(loss):.4g}"

@@ -11,6 +11,11 @@ What each loss updates (``detach_inputs`` of the heads):
 - PPO loss: actor, critic and encoder (the policy gradient flows into the latent, as in ARMOR).
 - VAE reconstruction + KL + attack classification: encoder (and its decoder/classifier heads).
 - expected-state loss: F only (its input latent is detached), so F cannot bend the policy's latent.
+- policy invariance (ASGARD, ours): the actor and E, on synthetic attack contexts only: the policy's mean action
+  under an attack's x_t is pulled to its mean action for the same state with a clean x_t (held fixed). The
+  monitor is what answers an attack; measured without this term, a trained teacher's policy moved its pitch
+  and roll by 0.3 on average when only x_t said "roll attack", and that learned reaction flew drones out of
+  the volume even with the bias restored.
 - monitor loss (real and synthetic attacks): M and the encoder E (end to end, as the paper trains it), never
   the policy head, the critic or F (F's output enters detached). The latent has to carry the attack's bias
   precisely enough for M to subtract it; measured offline on a trained teacher, fine-tuning M alone left a
@@ -61,6 +66,9 @@ class TeacherConfig:
     """Weight of the expected-state loss."""
     monitor_weight: float = 1.0
     """Weight of the monitor loss."""
+    invariance_weight: float = 1.0
+    """Weight of the policy-invariance loss (ASGARD only; 0 turns it off): mean squared difference between the
+    policy's mean action under a synthetic attack's x_t and under a clean x_t for the same state."""
     synthetic_attacks: bool = True
     """Also train the monitor on a synthetic attack per minibatch row: an attack drawn from the training
     scenario's presets is written into x_t (the encoder re-encodes it) and added to the policy's action, so the
@@ -71,6 +79,7 @@ class TeacherConfig:
     def __post_init__(self) -> None:
         check_positive("TeacherConfig.state_weight", self.state_weight, allow_zero=True)
         check_positive("TeacherConfig.monitor_weight", self.monitor_weight, allow_zero=True)
+        check_positive("TeacherConfig.invariance_weight", self.invariance_weight, allow_zero=True)
 
 
 class SyntheticAttacks:
@@ -103,10 +112,13 @@ class TeacherLosses:
                  monitor: Monitor | None = None, synthetic: SyntheticAttacks | None = None) -> None:
         self.encoder, self.cfg, self.head, self.monitor, self.synthetic = encoder, cfg, head, monitor, synthetic
         self.priv_normalizer: torch.nn.Module | None = None
+        self.actor_critic: Any = None
 
     def bind(self, actor_critic: torch.nn.Module) -> None:
-        """Give the losses the actor-critic's x_t normaliser (synthetic x_t must be normalised like the real)."""
+        """Give the losses the actor-critic (its x_t normaliser: synthetic x_t must be normalised like the real;
+        its actor: the invariance loss)."""
         self.priv_normalizer = actor_critic.priv_normalizer
+        self.actor_critic = actor_critic
 
     def __call__(self, batch: Batch) -> dict[str, torch.Tensor]:
         """Named loss terms, plus ``diag/...`` diagnostics (logged, not optimised)."""
@@ -130,11 +142,19 @@ class TeacherLosses:
         terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
         if self.synthetic is not None and self.priv_normalizer is not None:
             priv_raw, bias = self.synthetic.sample(clean.shape[0])
-            latent_syn = self.encoder(batch.obs, self.priv_normalizer(priv_raw).detach())
+            priv_syn = self.priv_normalizer(priv_raw).detach()
+            latent_syn = self.encoder(batch.obs, priv_syn)
             corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn).detach())
             terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean)
             ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)
             terms["diag/monitor_synthetic_restore_ratio"] = ratio.detach()
+            if self.cfg.invariance_weight > 0 and self.actor_critic is not None:
+                ac = self.actor_critic
+                with torch.no_grad():
+                    calm = ac.action_mean(batch.obs, self.priv_normalizer(torch.zeros_like(priv_raw)))
+                shift = ac.actor(latent_syn) - calm
+                terms["policy_invariance"] = self.cfg.invariance_weight * shift.pow(2).mean()
+                terms["diag/policy_attack_shift"] = shift.detach().abs().mean()
         return terms
 
 
