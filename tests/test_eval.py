@@ -64,3 +64,14 @@ def test_drift_of_a_known_sideways_flight():
     assert rec.timeout and not rec.crash and not rec.success, f"record {rec}"
     assert 1.1 < rec.drift_all_m < 1.3, f"mean drift {rec.drift_all_m:.3f} m"
     assert 2.3 < rec.max_drift_m < 2.55, f"largest drift {rec.max_drift_m:.3f} m"
+
+
+def test_evaluate_seeds_concatenates_batches_and_refuses_none():
+    from asgard.errors import ConfigError
+    from asgard.eval import evaluate_seeds
+
+    fixed = MissionConfig(fixed=("straight-then-right",))
+    rec = evaluate_seeds(_Sideways(), EnvConfig(mission=fixed), episodes=2, seeds=[0, 1], max_steps=30)
+    assert [r.seed for r in rec] == [0, 0, 1, 1] and [r.episode for r in rec] == [0, 1, 0, 1]
+    with pytest.raises(ConfigError, match="seeds"):
+        evaluate_seeds(_Sideways(), EnvConfig(mission=fixed), episodes=2, seeds=[])

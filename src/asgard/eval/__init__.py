@@ -1,6 +1,23 @@
 """Evaluation: metrics (success, crash, drift) and the batched episode runner producing records."""
 
-from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, read_records, summarize, write_records
+from asgard.eval.evaluate import (
+    Controller,
+    EpisodeRecord,
+    evaluate,
+    evaluate_seeds,
+    read_records,
+    summarize,
+    write_records,
+)
 from asgard.eval.metrics import distance_to_path
 
-__all__ = ["Controller", "EpisodeRecord", "distance_to_path", "evaluate", "read_records", "summarize", "write_records"]
+__all__ = [
+    "Controller",
+    "EpisodeRecord",
+    "distance_to_path",
+    "evaluate",
+    "evaluate_seeds",
+    "read_records",
+    "summarize",
+    "write_records",
+]

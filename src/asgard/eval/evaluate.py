@@ -7,7 +7,7 @@ recorded), so a call with ``episodes = N`` is one batched run. Tables are rebuil
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from asgard.envs import ActionFilter, EnvConfig, WaypointEnv
+from asgard.errors import ConfigError
 from asgard.eval.metrics import distance_to_path
 from asgard.tasks.waypoint import CRASH_KINDS
 
@@ -176,6 +177,14 @@ def evaluate(
             )
         )
     return out
+
+
+def evaluate_seeds(controller: Controller, env_config: EnvConfig, episodes: int, seeds: Sequence[int],
+                   max_steps: int | None = None) -> list[EpisodeRecord]:
+    """:func:`evaluate` once per seed (a batch of ``episodes`` missions each); the records of all batches."""
+    if len(seeds) == 0:
+        raise ConfigError("evaluate_seeds: seeds is empty; give at least one evaluation seed")
+    return [r for seed in seeds for r in evaluate(controller, env_config, episodes, int(seed), max_steps)]
 
 
 def write_records(records: list[EpisodeRecord], path: Path) -> None:

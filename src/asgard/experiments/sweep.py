@@ -26,7 +26,7 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 """Sweep backends."""
 
 # measured on the 2-core Xeon, one torch thread per process (docs/benchmarks.md), env steps/s
-_SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 8_500.0,
+_SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 7_500.0,
           "asgard-student": 1_200.0, "armor-student": 1_300.0}
 _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
                 "armor-student": 1.5e-4, "asgard-student": 1.8e-4}
