@@ -72,6 +72,10 @@ class _AttitudeTrace:
 
 def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
     """Fly ``job`` and write its records to ``path`` (and the attitude trace when ``job.trace``)."""
+    import json
+    import time
+
+    start = time.time()
     controller, env = controller_for(job.run, root)
     env = attack_env(env, job.attack)
     trace = _AttitudeTrace(job.episodes, env.sim.ctrl_hz) if job.trace else None
@@ -86,15 +90,18 @@ def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
         writer.writerows(rows)
     if trace is not None:
         trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
+    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start}))
     tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
 
 
 def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
     """Fly ``job``'s mission once and write ``t_s, x, y, z, attack_active`` rows (and a JSON summary)."""
     import json
+    import time
 
     from asgard.deploy.fly import fly_mission
 
+    start = time.time()
     controller, env = controller_for(job.run, root)
     flight = fly_mission(controller, env, job.mission, job.attack, seed=job.seed)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -106,7 +113,7 @@ def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
         w.writerow(["t_s", "x", "y", "z", "attack_active"])
         for t, (p, a) in enumerate(zip(flight.positions, active, strict=True)):
             w.writerow([t / hz, *map(float, p), bool(a)])
-    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist()}
+    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start}
     path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
     tmp.replace(path)
 

@@ -161,7 +161,7 @@ def _fig5_section(means: Sequence[Row]) -> list[str]:
 def _timings_section(timings: Mapping[str, float] | None) -> list[str]:
     if not timings:
         return []
-    lines = ["## Timings", "", "| Phase | Wall time, h:mm:ss | s |", "|---|---|---|"]
+    lines = ["## Timings", "", "| Phase | Time, h:mm:ss | s |", "|---|---|---|"]
     lines += [f"| {phase} | {_hms(float(s))} | {float(s):.0f} |" for phase, s in timings.items()]
     return [*lines, ""]
 

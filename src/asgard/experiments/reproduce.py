@@ -24,6 +24,20 @@ def estimate_s(plan: Plan, root: Path, workers: int) -> float:
     return left / max(1, workers)
 
 
+def spent_s(plan: Plan, root: Path) -> dict[str, float]:
+    """Worker seconds the plan's finished jobs took, per phase, read from disk (so runs trained by earlier or
+    separate invocations count): a run's ``done.json``, a cell's or flight's JSON beside its CSV."""
+    out: dict[str, float] = {}
+    for job in [*plan.train, *plan.evals, *plan.flights]:
+        if not job.done(root):
+            continue
+        path = job.run_dir(root) / "done.json" if isinstance(job, TrainJob) else job.path(root).with_suffix(".json")
+        if path.is_file():
+            out[_phase(job)] = out.get(_phase(job), 0.0) + float(json.loads(path.read_text()).get("wall_s", 0.0))
+    out["total (worker time)"] = sum(out.values())
+    return out
+
+
 def _phase(job: Job) -> str:
     if isinstance(job, TrainJob):
         return "students" if job.is_student else "training"
@@ -66,7 +80,9 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
     history.append({"preset": preset, "workers": workers, "backend": backend, "seconds": timings,
                     "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
     log.write_text(json.dumps(history, indent=2))
-    path = write_report(plan, root, out, timings=timings)
+    spent = spent_s(plan, root)
+    spent[f"this invocation, wall ({workers} workers)"] = timings["wall"]
+    path = write_report(plan, root, out, timings=spent)
     echo(f"report: {path} ({timings['wall'] / 60:.1f} min)")
     return path
 
