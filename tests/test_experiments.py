@@ -105,3 +105,13 @@ def test_ray_backend_gives_the_same_records_as_the_process_pool(tmp_path):
     run_jobs(jobs, tmp_path / "ray", workers=2, backend="ray")
     for j in jobs:
         assert _rows(j.path(tmp_path / "local")) == _rows(j.path(tmp_path / "ray")), j.label
+
+
+
+def test_a_run_key_covers_only_what_its_method_uses():
+    records = {m: TrainJob(m, "attack-mix", 0, 1000).key_record() for m in ("baseline-rl", "armor-teacher",
+                                                                          "asgard-teacher")}
+    assert "teacher" not in records["baseline-rl"], "Baseline-RL has no teacher parts"
+    assert set(records["armor-teacher"]["teacher"]) == {"encoder"}, "ARMOR uses only the encoder"
+    assert {"monitor", "invariance_weight", "expected_state"} <= set(records["asgard-teacher"]["teacher"])
+    assert all("out_dir" not in r["run"] and "run_name" not in r["run"] for r in records.values())

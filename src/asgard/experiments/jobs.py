@@ -93,13 +93,23 @@ class TrainJob:
 
     def key(self) -> str:
         """Hash of everything that changes this run's results (a student's teacher by its own key)."""
+        return config_hash(self.key_record())
+
+    def key_record(self) -> dict[str, Any]:
+        """What :meth:`key` hashes: the resolved config less output names, volatile runner fields and the parts
+        the method does not use."""
         if self.teacher is not None:
             cfg = self.config(Path("."), run_name="x")
             record = {k: v for k, v in cfg.to_dict().items() if k not in ("teacher", "env")}
             record.update(teacher=self.teacher.key(), scenario=self.scenario)
         else:
             record = self.config(Path("."), run_name="x").resolved().to_dict()
-        return config_hash(_stable(record))
+            # only what the method uses: a field added later to the ASGARD parts must not rename other runs
+            if self.method == "baseline-rl":
+                record.pop("teacher", None)
+            elif self.method == "armor-teacher":
+                record["teacher"] = {"encoder": record["teacher"]["encoder"]}
+        return _stable(record)
 
     def run_dir(self, root: Path) -> Path:
         """``root/runs/<label>_<hash8>``."""
