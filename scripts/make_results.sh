@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 A=.venv/bin/asgard
-R=${RUNS:-runs}
+R=${RUNS:-runs/v1}  # issue 4 runs (asgard train ..., before the crash penalty)
 seeds() { local m=$1 s=$2; echo "$R/${m}_${s}_seed0,$R/${m}_${s}_seed1,$R/${m}_${s}_seed2"; }
 
 # issue 4: Baseline-RL nominal curve and clean-mission success (100 random missions per seed)
@@ -18,17 +18,6 @@ if [ -d "$R/sb3_nominal_seed0" ]; then
     --out results/baseline_rl/sb3_parity --title "PPO parity: asgard vs Stable-Baselines3 (nominal)"
 fi
 
-# issue 5: Fig. 3 teacher halves, and the ASGARD teacher's monitor under each Table 1 attack
-if [ -d "$R/asgard-teacher_nominal_seed0" ]; then
-  $A curves --group "Baseline-RL=$(seeds baseline-rl nominal)" --group "ASGARD teacher=$(seeds asgard-teacher nominal)" \
-    --out results/teachers/fig3a_nominal --title "Fig. 3a (teacher half): nominal"
-fi
-if [ -d "$R/asgard-teacher_attack-mix_seed0" ]; then
-  $A curves --group "ASGARD teacher=$(seeds asgard-teacher attack-mix)" --group "ARMOR teacher=$(seeds armor-teacher attack-mix)" \
-    --out results/teachers/fig3b_attack_mix --title "Fig. 3b (teacher half): Table 1 attack mix"
-  for atk in pitch roll thrust gain all; do
-    for m in asgard-teacher armor-teacher; do
-      $A eval "$R/${m}_attack-mix_seed0" --missions 100 --attack "$atk" --out "results/teachers/eval_${m}_${atk}_seed0"
-    done
-  done
-fi
+# issues 5-7: the reproduction (resumable; rerun to continue, --report-only to rebuild the report from what exists)
+PAPER="--preset paper --seeds 3 --only table2 --only fig3a --only fig3b --only fig4 --only fig5"
+$A reproduce $PAPER --workers 2 --no-progress

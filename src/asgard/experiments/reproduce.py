@@ -47,8 +47,9 @@ def _phase(job: Job) -> str:
 def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None = None, workers: int = 2,
               backend: str = "local", address: str | None = None, experiments: tuple[str, ...] = EXPERIMENTS,
               seeds: int | None = None, episodes: int | None = None, progress: bool = True,
-              echo=print) -> Path:
-    """Run a reproduction preset end to end; returns the report's path."""
+              report_only: bool = False, echo=print) -> Path:
+    """Run a reproduction preset end to end (``report_only``: only write the report from what exists); returns
+    the report's path."""
     scale = get_scale(preset, seeds=seeds, episodes=episodes)
     plan = build_plan(scale, experiments)
     root = Path(root or Path("runs") / "reproduce" / preset)
@@ -61,6 +62,12 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
          f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done already); estimated {est / 60:.0f} min on "
          f"{workers} worker(s) [{scale.attack_timesteps:,} steps under attack, {scale.nominal_timesteps:,} nominal, "
          f"{scale.student_timesteps:,} per student, {scale.seeds} seed(s), {scale.episodes} episodes per cell]")
+    from asgard.experiments.report import write_report
+
+    if report_only:
+        path = write_report(plan, root, out, timings=spent_s(plan, root))
+        echo(f"report (from what exists, nothing run): {path}")
+        return path
     timings: dict[str, float] = {}
     start = time.time()
     bar = _Progress(len(jobs), progress, echo)
@@ -73,7 +80,6 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
     finally:
         bar.close()
     timings["wall"] = time.time() - start
-    from asgard.experiments.report import write_report
 
     log = root / "timings.json"
     history = json.loads(log.read_text()) if log.is_file() else []
