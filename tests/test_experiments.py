@@ -115,3 +115,16 @@ def test_a_run_key_covers_only_what_its_method_uses():
     assert set(records["armor-teacher"]["teacher"]) == {"encoder"}, "ARMOR uses only the encoder"
     assert {"monitor", "invariance_weight", "expected_state"} <= set(records["asgard-teacher"]["teacher"])
     assert all("out_dir" not in r["run"] and "run_name" not in r["run"] for r in records.values())
+
+
+def test_report_only_writes_a_report_without_running_anything(tmp_path):
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+
+    res = CliRunner().invoke(app, ["reproduce", "--preset", "quick", "--only", "table2", "--report-only",
+                                   "--root", str(tmp_path / "root"), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "Training runs finished: 0 of 5" in text
+    assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"
