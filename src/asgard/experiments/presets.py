@@ -59,7 +59,7 @@ class Scale:
 
 
 SCALES: dict[str, Scale] = {
-    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=40_960, seeds=1,
+    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=61_440, seeds=1,
                    episodes=16, flights=2),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
     # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a), so 3e5 here;
