@@ -48,8 +48,9 @@ CELL_KEYS: tuple[str, ...] = ("method", "train_scenario", "attack", "train_seed"
 RATE_METRICS: tuple[str, ...] = ("success", "success_5m", "crash", "timeout",
                                  *(f"crash_{k}" for k in CRASH_KINDS[1:]))
 """Per-cell fractions of episodes, in [0, 1]."""
-MEAN_METRICS: tuple[str, ...] = ("drift_attack_m", "restore_ratio")
-"""Per-cell NaN-skipping means over episodes (drift in m, restore ratio unitless)."""
+MEAN_METRICS: tuple[str, ...] = ("drift_attack_m", "restore_ratio", "passthrough_err", "episode_return")
+"""Per-cell NaN-skipping means over episodes (drift in m, restore ratio unitless, pass-through error in action
+units per channel on clean steps, return in reward units)."""
 METRICS: tuple[str, ...] = (*RATE_METRICS, *MEAN_METRICS)
 """Every metric of a table row (``<metric>_mean`` and ``<metric>_std`` columns)."""
 ZERO_SHOT_ATTACKS: dict[str, tuple[str, ...]] = dict(ZERO_SHOT.values())
@@ -166,10 +167,10 @@ def _pct(mean: float, std: float, seeds: int) -> str:
     return f"{100 * mean:.0f} ± {100 * std:.0f} %" if seeds > 1 else f"{100 * mean:.0f} %"
 
 
-def _metres(mean: float, std: float, seeds: int) -> str:
+def _metres(mean: float, std: float, seeds: int, digits: int = 3) -> str:
     if not math.isfinite(mean):
         return "—"
-    return f"{mean:.3f} ± {std:.3f}" if seeds > 1 else f"{mean:.3f}"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if seeds > 1 else f"{mean:.{digits}f}"
 
 
 def _crash_kinds(row: Row) -> str:
@@ -183,7 +184,8 @@ def markdown_table(table: Sequence[Row], success_radius_m: float) -> str:
     The paper's success rate (5 m radius) stands beside our 5 m success; our own radius is ``success_radius_m``.
     """
     head = ["Attack", "Method", "Seeds × episodes", f"Success ≤{success_radius_m:g} m", "Success ≤5 m (paper)",
-            "Crash (paper)", "Crash kinds", "Drift under attack, m (paper)", "Restore ratio"]
+            "Crash (paper)", "Crash kinds", "Drift under attack, m (paper)", "Restore ratio", "Pass-through error",
+            "Return"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:
         n = r["seeds"]
@@ -196,6 +198,8 @@ def markdown_table(table: Sequence[Row], success_radius_m: float) -> str:
             drift += f" (paper {r['paper_drift_m']:.3f} ± {r['paper_drift_pm_m']:.3f})"
         cells = [r["attack"], r["label"], f"{n} × {r['episodes'] // max(n, 1)}",
                  _pct(r["success_mean"], r["success_std"], n), s5, crash, _crash_kinds(r), drift,
-                 _metres(r["restore_ratio_mean"], r["restore_ratio_std"], n)]
+                 _metres(r["restore_ratio_mean"], r["restore_ratio_std"], n),
+                 _metres(r["passthrough_err_mean"], r["passthrough_err_std"], n),
+                 _metres(r["episode_return_mean"], r["episode_return_std"], n, digits=0)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
