@@ -186,7 +186,7 @@ def test_the_teacher_is_bit_identical_after_student_updates(teachers, tmp_path, 
     assert moved, "the student itself must have been updated"
 
 
-def test_student_monitor_is_supervised_on_the_same_attack_as_the_teacher(teachers, tmp_path):
+def test_student_monitor_target_is_the_teacher_monitor_on_the_same_received_action(teachers, tmp_path):
     cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
     cfg = replace(cfg, env=replace(cfg.env, attack_window=PITCH))
     env, alg, _ = build_student(cfg)
@@ -198,10 +198,10 @@ def test_student_monitor_is_supervised_on_the_same_attack_as_the_teacher(teacher
     t = alg.teacher
     l_bar = d["teacher_latent"].reshape(-1, 15)
     with torch.no_grad():
-        t_received = t.model.bound(t.model.actor(l_bar)) + bias.reshape(-1, 4)
-        want = t.monitor(l_bar, t_received, t.head(l_bar))
+        received = d["received"].reshape(-1, 4)
+        want = t.monitor(l_bar, received, t.head(l_bar))
     assert torch.allclose(d["monitor_target"].reshape(-1, 4), want, atol=1e-6), \
-        "the teacher monitor's target must see the teacher's action plus the same bias"
+        "the target is the teacher monitor's correction of what the student monitor received (a_s + b_t)"
 
 
 def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):

@@ -81,8 +81,11 @@ class DistillConfig:
     """Gradient-norm clip per module (encoder; monitor), or None."""
     feat_weight: float = 1.0
     """Weight of L_feat = MSE(l, l_bar) (latent units squared)."""
-    act_weight: float = 1.0
-    """Weight of L_act = MSE(pi(l), pi(l_bar)), the policy's mean actions (action units squared)."""
+    act_weight: float = 10.0
+    """Weight of L_act = MSE(pi(l), pi(l_bar)), the policy's mean actions (action units squared). Measured at 1
+    (3e5 steps): L_feat 0.11 but an ASGARD student flying only 34 % of clean missions, since the latent error that
+    matters is the part the policy reads, and the velocity action's unit direction magnifies small action errors
+    near waypoints; 10 weights that part up."""
     attack_weight: float = 0.1
     """Weight of L_attack, cross-entropy of the attack class (nats; log 6 = 1.79 at chance). Its gradient
     reaches the latent through the linear attack head, and at weight 1 it outweighs L_feat, whose scale is the
@@ -319,9 +322,14 @@ class Distillation:
         if self.student_monitor is not None:
             assert self.teacher.head is not None and self.teacher.monitor is not None
             l_bar = self._cache["teacher_latent"]
-            t_received = self._cache["teacher_action"] + _as_tensor(info["attack_bias"])  # the same attack
-            values["received"] = _as_tensor(info["received_action"])
-            values["monitor_target"] = self.teacher.monitor(l_bar, t_received, self.teacher.head(l_bar))
+            # the teacher monitor, which knows the attack through x_t, corrects the action the student's monitor
+            # received (the student's action plus the attack's bias): on clean steps it passes the student's
+            # action through, under attack it restores it. Measured with the paper-literal target (the teacher
+            # monitor on the *teacher's* action plus the same bias), the student monitor also learned to pull
+            # clean actions toward the teacher's (0.05 per channel) and cut clean success from 34 % to 3 %.
+            received = _as_tensor(info["received_action"])
+            values["received"] = received
+            values["monitor_target"] = self.teacher.monitor(l_bar, received, self.teacher.head(l_bar))
         self.storage.write(**values)
         self.storage.advance()
         self.buffer.record_executed(np.asarray(info["executed_action"]))
