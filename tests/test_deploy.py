@@ -132,7 +132,7 @@ def test_reset_forgets_the_episode_and_attack_callable_equals_bias():
 
 
 @pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
-def test_under_the_evaluator_the_history_records_the_envs_executed_action(method):
+def test_under_the_evaluator_the_history_records_the_action_the_monitor_received(method):
     ctrl = random_controller(method).batched()
     recs = evaluate(ctrl, small_env(GAIN), episodes=3, seed=0, max_steps=40)
     assert len(recs) == 3 and all(np.isfinite(r.drift_all_m) for r in recs), "the evaluator runs the pipeline"
@@ -147,10 +147,12 @@ def test_under_the_evaluator_the_history_records_the_envs_executed_action(method
         last = b.history[np.arange(3), b.length - 1]  # the entry just pushed for this step
         assert torch.equal(last[:, :12], torch.from_numpy(obs[:, :12])), f"step {t}: entry state is o_t"
         assert torch.equal(last[:, 12:], torch.from_numpy(prev_exec).float()), \
-            f"step {t}: the entry's action is the env's executed action of the previous step"
+            f"step {t}: the entry's action is the previous step's received (attacked) action"
         obs, _, term, trunc, info = env.step(action, ctrl.action_filter)
         attacked += int(info["attack_active"].sum())
-        prev_exec = np.where((term | trunc)[:, None], 0.0, info["executed_action"])
+        prev_exec = np.where((term | trunc)[:, None], 0.0, info["received_action"])
+        if method == "asgard-student" and info["attack_active"].any():
+            assert not np.allclose(info["received_action"], info["executed_action"]), "the monitor corrects"
         if np.any(term | trunc):
             ctrl.reset(term | trunc)
     assert attacked > 0, "the attack must have been on"

@@ -332,7 +332,7 @@ class Distillation:
             values["monitor_target"] = self.teacher.monitor(l_bar, received, self.teacher.head(l_bar))
         self.storage.write(**values)
         self.storage.advance()
-        self.buffer.record_executed(np.asarray(info["executed_action"]))
+        self.buffer.record_executed(np.asarray(info["received_action"]))  # what the monitor received (see nets.student)
         done = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
         if done.any():
             self.buffer.reset(done)

@@ -168,8 +168,9 @@ class OnboardPipeline(nn.Module):
         """
         current = torch.cat((target_rel, prev_action, final), dim=-1)  # (B, 8)
         action, out, history, length = self.policy(state, current, history, length, prev_executed)
-        executed = self.defend(out.mu, action + attack_bias)
-        return executed, action, history, length, action, executed
+        received = action + attack_bias
+        executed = self.defend(out.mu, received)
+        return executed, action, history, length, action, received  # the history records the received action
 
 
 class StepRecord(NamedTuple):
@@ -261,7 +262,7 @@ class OnboardController:
         else:
             received = action
         executed = self.pipeline.defend(out.mu, received)
-        self.prev_action, self.prev_executed = action, executed
+        self.prev_action, self.prev_executed = action, received  # the history records what the monitor received
         self.last = StepRecord(
             policy_action=action[0].numpy().astype(np.float64),
             received_action=received[0].numpy().astype(np.float64),
@@ -403,8 +404,9 @@ class OnboardBatchController:
     def _filter(self, received: np.ndarray) -> np.ndarray:
         if self._latent is None or self.buffer is None:
             raise RuntimeError("OnboardBatchController.action_filter called before act() this step")
-        executed = self.pipeline.defend(self._latent, torch.from_numpy(np.asarray(received, dtype=np.float32)))
-        self.buffer.record_executed(executed)
+        received_t = torch.from_numpy(np.asarray(received, dtype=np.float32))
+        executed = self.pipeline.defend(self._latent, received_t)
+        self.buffer.record_executed(received_t)  # the history records what the monitor received
         self._latent = None
         out = executed.numpy().astype(np.float64)
         return out if self.pipeline.monitor is not None else np.asarray(received, dtype=np.float64).copy()

@@ -167,11 +167,15 @@ def push_history(
 
 
 class HistoryBuffer:
-    """Per-env student windows of a batch of N drones, and the last executed action of each.
+    """Per-env student windows of a batch of N drones, and the last recorded action of each.
 
-    Per control step: :meth:`push` the new physical state (it is paired with the executed action recorded by
-    the previous :meth:`record_executed`) before the student acts, then :meth:`record_executed` once the
-    action that reached the actuators is known. :meth:`reset` empties the windows of new episodes
+    Per control step: :meth:`push` the new physical state (it is paired with the action recorded by the previous
+    :meth:`record_executed`) before the student acts, then :meth:`record_executed` with the action at the
+    monitor's input (the received, possibly attacked action; for ARMOR, which has no monitor, that is also the
+    executed one). Why the received and not the corrected action: when the monitor restores the clean action,
+    the states that follow look unattacked, so a history of executed actions hides the very bias the student
+    latent must carry for the monitor (measured: an ASGARD student monitor trained that way left 1.47x the bias
+    under the roll attack, worse than no defence); the received actions show it directly. :meth:`reset` empties the windows of new episodes
     (zeros, length 0, previous executed action 0).
 
     Args:
