@@ -15,7 +15,7 @@ import json
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from asgard.errors import ConfigError
 from asgard.runner.config import VOLATILE_RUN_FIELDS
@@ -139,8 +139,46 @@ class TrainJob:
         return run_dir
 
 
+class _CellJob:
+    """What evaluation cells and flights share: the run they fly, their file under ``root/<folder>``, done-ness."""
+
+    run: TrainJob | None
+    folder: ClassVar[str]
+
+    @property
+    def method(self) -> str:
+        """The evaluated method (``scripted`` for the reference controller)."""
+        return "scripted" if self.run is None else self.run.method
+
+    @property
+    def label(self) -> str:
+        raise NotImplementedError
+
+    @property
+    def _who(self) -> str:
+        return "scripted" if self.run is None else f"{self.run.label}_{self.run.key()[:8]}"
+
+    def path(self, root: Path) -> Path:
+        """``root/<folder>/<label>.csv`` (a JSON with its worker time beside it)."""
+        return Path(root) / self.folder / f"{self.label}.csv"
+
+    def done(self, root: Path) -> bool:
+        """Whether the file exists (written last, so a cut job leaves none)."""
+        return self.path(root).is_file()
+
+    def run_cell(self, root: Path) -> Path:
+        """Fly the job unless it is done; returns its CSV path."""
+        path = self.path(root)
+        if not self.done(root):
+            self._fly(root, path)
+        return path
+
+    def _fly(self, root: Path, path: Path) -> None:
+        raise NotImplementedError
+
+
 @dataclass(frozen=True)
-class EvalJob:
+class EvalJob(_CellJob):
     """One evaluation cell: a trained run (or the scripted controller) under one attack preset."""
 
     run: TrainJob | None
@@ -154,24 +192,12 @@ class EvalJob:
     trace: bool = False
     """Also write the attitude error over time under attack (``<label>_attitude.csv``)."""
 
-    @property
-    def method(self) -> str:
-        """The evaluated method (``scripted`` for the reference controller)."""
-        return "scripted" if self.run is None else self.run.method
+    folder = "evals"
 
     @property
     def label(self) -> str:
         """File stem of the cell's records."""
-        who = "scripted" if self.run is None else f"{self.run.label}_{self.run.key()[:8]}"
-        return f"{who}__{self.attack}_n{self.episodes}_s{self.seed}{'_trace' if self.trace else ''}"
-
-    def path(self, root: Path) -> Path:
-        """``root/evals/<label>.csv``."""
-        return Path(root) / "evals" / f"{self.label}.csv"
-
-    def done(self, root: Path) -> bool:
-        """Whether the cell's records exist."""
-        return self.path(root).is_file()
+        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{'_trace' if self.trace else ''}"
 
     def keys(self) -> dict[str, Any]:
         """The cell's columns in every record row."""
@@ -180,18 +206,14 @@ class EvalJob:
                 "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
                 "attack": self.attack}
 
-    def run_cell(self, root: Path) -> Path:
-        """Fly the cell (unless done) and write its records; returns the CSV path."""
+    def _fly(self, root: Path, path: Path) -> None:
         from asgard.experiments.cells import evaluate_cell
 
-        path = self.path(root)
-        if not self.done(root):
-            evaluate_cell(self, root, path)
-        return path
+        evaluate_cell(self, root, path)
 
 
 @dataclass(frozen=True)
-class FlightJob:
+class FlightJob(_CellJob):
     """One flight of a fixed mission (the paper's Fig. 4): positions and attack steps as CSV."""
 
     run: TrainJob | None
@@ -203,30 +225,14 @@ class FlightJob:
     seed: int = 0
     """Seed of the attack window."""
 
-    @property
-    def method(self) -> str:
-        """The flown method."""
-        return "scripted" if self.run is None else self.run.method
+    folder = "flights"
 
     @property
     def label(self) -> str:
         """File stem of the flight."""
-        who = "scripted" if self.run is None else f"{self.run.label}_{self.run.key()[:8]}"
-        return f"{who}__{self.mission}_{self.attack}_s{self.seed}"
+        return f"{self._who}__{self.mission}_{self.attack}_s{self.seed}"
 
-    def path(self, root: Path) -> Path:
-        """``root/flights/<label>.csv`` (a JSON summary beside it)."""
-        return Path(root) / "flights" / f"{self.label}.csv"
-
-    def done(self, root: Path) -> bool:
-        """Whether the flight exists."""
-        return self.path(root).is_file()
-
-    def run_cell(self, root: Path) -> Path:
-        """Fly (unless done) and write the flight; returns the CSV path."""
+    def _fly(self, root: Path, path: Path) -> None:
         from asgard.experiments.cells import fly_cell
 
-        path = self.path(root)
-        if not self.done(root):
-            fly_cell(self, root, path)
-        return path
+        fly_cell(self, root, path)

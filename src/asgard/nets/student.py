@@ -175,8 +175,8 @@ class HistoryBuffer:
     executed one). Why the received and not the corrected action: when the monitor restores the clean action,
     the states that follow look unattacked, so a history of executed actions hides the very bias the student
     latent must carry for the monitor (measured: an ASGARD student monitor trained that way left 1.47x the bias
-    under the roll attack, worse than no defence); the received actions show it directly. :meth:`reset` empties the windows of new episodes
-    (zeros, length 0, previous executed action 0).
+    under the roll attack, worse than no defence); the received actions show it directly. :meth:`reset` empties
+    the windows of new episodes (zeros, length 0, previous recorded action 0).
 
     Args:
         num_envs: N.
