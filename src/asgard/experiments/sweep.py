@@ -49,10 +49,10 @@ def _deps(job: Job) -> list[TrainJob]:
 
 
 def _worker_init() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch is imported, so it takes effect
     import torch
 
     torch.set_num_threads(1)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def run_job(job: Job, root: str) -> tuple[str, float]:
@@ -63,10 +63,6 @@ def run_job(job: Job, root: str) -> tuple[str, float]:
     else:
         job.run_cell(Path(root))
     return job.label, time.time() - start
-
-
-def _done(job: Job, root: Path) -> bool:
-    return job.done(root)
 
 
 class _LocalBackend:
@@ -134,11 +130,11 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
     if isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0:
         raise ConfigError(f"workers={workers!r} must be a positive integer")
     root = Path(root)
-    todo = [j for j in dict.fromkeys(jobs)]
+    todo = list(dict.fromkeys(jobs))
     finished: set[Job] = set()
     times: dict[str, float] = {}
     for j in todo:
-        if _done(j, root):
+        if j.done(root):
             finished.add(j)
             times[j.label] = 0.0
             if on_done is not None:
@@ -147,7 +143,7 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
     known = set(todo)
     for j in queue:
         for d in _deps(j):
-            if d not in known and not _done(d, root):
+            if d not in known and not d.done(root):
                 raise ConfigError(f"{j.label} needs {d.label}, which is neither done nor among the jobs to run")
     if not queue:
         return times
@@ -156,7 +152,7 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
     running: dict[Any, Job] = {}
     try:
         while queue or running:
-            ready = [j for j in queue if all(d in finished or _done(d, root) for d in _deps(j))]
+            ready = [j for j in queue if all(d in finished or d.done(root) for d in _deps(j))]
             for j in ready[: max(0, workers - len(running))]:
                 queue.remove(j)
                 running[runner.submit(j, root)] = j
