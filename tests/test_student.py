@@ -210,11 +210,68 @@ def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):
     collect(env, alg, 16)
     data = alg.storage.flat()
     for name, module, should in (("monitor", alg.student, False), ("monitor", alg.student_monitor, True),
+                                 ("monitor_synthetic", alg.student, False),
+                                 ("monitor_synthetic", alg.student_monitor, True),
                                  ("feat", alg.student, True), ("act", alg.student, True)):
         alg.optimizer.zero_grad(set_to_none=True)
         alg.loss_terms(data)[name].backward()
         touched = any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in module.parameters())
         assert touched == should, f"the {name} loss {'must' if should else 'must not'} train {type(module).__name__}"
+
+
+def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_attack_and_falls(teachers, tmp_path):
+    cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
+    env, alg, _ = build_student(cfg)
+    assert alg.synthetic is not None, "an ASGARD student under the attack mix trains on synthetic attacks"
+    obs, info = env.reset(seed=0)
+    privs = []
+    for _ in range(16):
+        privs.append(torch.from_numpy(info["privileged"]).float())
+        action = alg.act(torch.from_numpy(obs), privs[-1])
+        obs, r, term, trunc, info = env.step(action.numpy(), alg.env_filter)
+        alg.process_env_step(r, term, trunc, info)
+    d, m, t = alg.storage.data, alg.teacher.model, alg.teacher
+    with torch.no_grad():  # the stored o_t re-encodes to the stored teacher latent with the real x_t
+        l_real = m.actor_features(d["teacher_obs"].reshape(-1, 20), m.priv_normalizer(torch.cat(privs)))
+    assert torch.allclose(l_real, d["teacher_latent"].reshape(-1, 15), atol=1e-5)
+    data = alg.storage.flat()
+    n = data["student_action"].shape[0]
+    state = alg.synthetic.generator.get_state()
+    priv_raw, bias = alg.synthetic.sample(n)
+    assert bool((bias.abs().sum(-1) > 0).all()), "every row carries a bias"
+    alg.synthetic.generator.set_state(state)
+    latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu.detach()
+    received = data["student_action"] + bias
+    with torch.no_grad():
+        l_syn = m.actor_features(data["teacher_obs"], m.priv_normalizer(priv_raw))
+        want = ((alg.student_monitor(latent, received, t.head(latent))
+                 - t.monitor(l_syn, received, t.head(l_syn))) ** 2).mean()
+        got = alg._synthetic_monitor_loss(data, latent)
+    assert torch.allclose(got, want, atol=1e-6)
+
+    def synthetic_loss() -> float:  # on the same synthetic draw every time
+        alg.synthetic.generator.set_state(state)
+        return alg.evaluate(data)["monitor_synthetic"]
+
+    before = synthetic_loss()
+    for _ in range(15):
+        alg.fit(data)
+    assert synthetic_loss() < 0.5 * before
+
+
+def test_no_synthetic_attacks_without_a_monitor_or_attacks(teachers, tmp_path):
+    _, armor, _ = build_student(tiny_student_config(teachers["armor-teacher"], tmp_path / "a", "armor-student")
+                                .resolved())
+    assert armor.synthetic is None and "teacher_obs" not in armor.storage.data
+    nominal = replace(tiny_student_config(teachers["asgard-teacher"], tmp_path / "n"), scenario="nominal")
+    _, alg, _ = build_student(nominal.resolved())
+    assert alg.synthetic is None, "a nominal distillation has no attacks to synthesise"
+    off = tiny_student_config(teachers["asgard-teacher"], tmp_path / "o")
+    off = replace(off, distill=replace(off.distill, monitor_synthetic_weight=0.0))
+    _, alg, _ = build_student(off.resolved())
+    assert alg.synthetic is None and "teacher_obs" not in alg.storage.data, "weight 0 turns the loss off"
+    with pytest.raises(ConfigError, match="monitor_synthetic_weight"):
+        DistillConfig(monitor_synthetic_weight=-1.0)
 
 
 def test_distillation_refuses_to_run_without_a_matching_teacher(teachers, tmp_path):

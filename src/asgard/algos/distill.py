@@ -16,11 +16,14 @@ Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) t
 BPTT: every sample is one 80-step window, run from a zero LSTM state) on
 
     L = w_feat ||z - l_bar||^2 + w_act ||pi(l) - pi(l_bar)||^2 + w_attack CE(y_hat, y) + w_kl KL(q(l) || N(0, I))
-        [+ w_monitor ||M_s(l, a'_s, F(l)) - M_t(l_bar, a'_t, F(l_bar))||^2]
+        [+ w_monitor ||M_s(l, a'_s, F(l)) - M_t(l_bar, a'_t, F(l_bar))||^2
+         + w_synthetic ||M_s(l, a_s + b~, F(l)) - M_t(E_t(o_t, x~), a_s + b~, F(E_t(o_t, x~)))||^2]
 
 (squared errors are means over rows and dims; l is the student's mean latent, the deployed one, and z its
 reparameterised sample, see ``DistillConfig.sample_latent``). What each term trains: L_feat, L_act, L_attack and KL the
-student encoder (L_act through the frozen policy); L_monitor the student monitor only (its latent and F's
+student encoder (L_act through the frozen policy); L_monitor and its synthetic twin (a random constant bias b~
+of the scenario's presets with its privileged info x~, on every row; see ``DistillConfig.monitor_synthetic_weight``)
+the student monitor only (its latent and F's
 output enter detached). Frozen and never in the optimiser: the teacher encoder, the policy (actor), the
 teacher's observation normaliser, the expected-state head F (reused on the student latent) and the teacher
 monitor; they run in eval mode with ``requires_grad`` off, so their weights stay bit-identical.
@@ -36,7 +39,7 @@ import hashlib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -96,6 +99,14 @@ class DistillConfig:
     """Weight of the temporal VAE's KL(N(mu, exp(logvar)) || N(0, I)) (nats; small, as the teacher's)."""
     monitor_weight: float = 1.0
     """Weight of the student-monitor loss (ASGARD only; action units squared)."""
+    monitor_synthetic_weight: float = 1.0
+    """Weight of the synthetic-attack student-monitor loss (ASGARD only, when the distillation scenario has
+    attacks; 0 turns it off; action units squared): on every row, a constant bias of a random preset is added
+    to the student's action, and the student monitor (on the student latent of the real, unattacked history)
+    regresses the teacher monitor's output for that action, the teacher latent re-encoded with the matching
+    x_t. Measured without it: real attacks cover about 7 % of the distillation steps (p_attack 0.5, most
+    windows start after the mission ends), about 1.4 % per channel, and the student monitor left 45-115 % of
+    the bias (teacher: 5-32 %). The teacher monitor's own synthetic loss is the same idea."""
     sample_latent: bool = True
     """Compute L_feat on the reparameterised sample ``z = mu + eps exp(logvar / 2)`` (as the teacher VAE's
     reconstruction does), so the log-variance is trained by L_feat against the KL and carries the student's
@@ -112,7 +123,8 @@ class DistillConfig:
         g = self.max_grad_norm
         if g is not None and (isinstance(g, bool) or not isinstance(g, int | float) or not g > 0):
             raise ConfigError(f"DistillConfig.max_grad_norm={g!r} must be a number > 0 or None")
-        for name in ("feat_weight", "act_weight", "attack_weight", "kl_weight", "monitor_weight"):
+        for name in ("feat_weight", "act_weight", "attack_weight", "kl_weight", "monitor_weight",
+                     "monitor_synthetic_weight"):
             object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
         if not isinstance(self.sample_latent, bool):
             raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")
@@ -167,10 +179,22 @@ def _as_tensor(x: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x)).to(dtype)
 
 
+class SyntheticSource(Protocol):
+    """Draws synthetic constant attacks: raw privileged info x_t and the matching action biases
+    (:class:`asgard.methods.teacher.SyntheticAttacks`)."""
+
+    generator: torch.Generator
+
+    def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(x_t (n, priv_dim) raw, bias (n, 4))``."""
+        ...
+
+
 class DistillStorage:
     """Preallocated ``(T, N, ...)`` rollout tensors of the student's inputs and the teacher's labels."""
 
-    def __init__(self, n_steps: int, num_envs: int, history_len: int, latent_dim: int, monitor: bool) -> None:
+    def __init__(self, n_steps: int, num_envs: int, history_len: int, latent_dim: int, monitor: bool,
+                 teacher_obs_dim: int = 0) -> None:
         t, n = n_steps, num_envs
         self.n_steps, self.num_envs = t, n
         self.data: DistillData = {
@@ -185,6 +209,8 @@ class DistillStorage:
         if monitor:
             self.data["received"] = torch.zeros(t, n, 4)  # a'_s: the student's action after the attack
             self.data["monitor_target"] = torch.zeros(t, n, 4)  # M_t(l_bar, a'_t, F(l_bar))
+        if teacher_obs_dim:
+            self.data["teacher_obs"] = torch.zeros(t, n, teacher_obs_dim)  # o_t normalised as the teacher does
         self.step = 0
 
     def write(self, **values: torch.Tensor) -> None:
@@ -216,6 +242,8 @@ class Distillation:
         cfg: hyper-parameters.
         num_envs: parallel envs N of the rollout.
         student_monitor: the ASGARD student monitor to train (None for ARMOR); needs a teacher with F and M_t.
+        synthetic: synthetic attacks for the student monitor's synthetic loss (see
+            ``DistillConfig.monitor_synthetic_weight``); None turns that loss off. Needs ``student_monitor``.
     """
 
     def __init__(
@@ -226,6 +254,7 @@ class Distillation:
         *,
         num_envs: int,
         student_monitor: Monitor | None = None,
+        synthetic: SyntheticSource | None = None,
     ) -> None:
         if teacher is None or getattr(teacher, "model", None) is None:
             raise ConfigError("Distillation needs a trained teacher to label the student's states; none was given "
@@ -233,12 +262,16 @@ class Distillation:
         if student_monitor is not None and (teacher.head is None or teacher.monitor is None):
             raise ConfigError("Distillation: a student monitor is distilled from the teacher monitor, but this "
                               "teacher has no expected-state head / monitor (an ARMOR teacher?)")
+        if synthetic is not None and student_monitor is None:
+            raise ConfigError("Distillation: synthetic attacks train the student monitor, but there is none "
+                              "(an ARMOR student has no monitor; pass synthetic=None)")
         latent = teacher.model.actor_features.out_dim
         if student.out_dim != latent:
             raise ConfigError(f"Distillation: the student latent has {student.out_dim} dims but the teacher's has "
                               f"{latent}; set StudentEncoderConfig.latent_dim={latent}")
         self.cfg = cfg or DistillConfig()
         self.teacher, self.student, self.student_monitor = teacher, student, student_monitor
+        self.synthetic = synthetic if self.cfg.monitor_synthetic_weight > 0 else None
         self.num_envs = check_positive_int("Distillation.num_envs", num_envs)
         for module in teacher.modules().values():
             module.requires_grad_(False)
@@ -246,7 +279,8 @@ class Distillation:
         self.fingerprint = teacher_fingerprint(teacher)
         self.buffer = HistoryBuffer(self.num_envs, student.history_len)
         self.storage = DistillStorage(self.cfg.n_steps, self.num_envs, student.history_len, latent,
-                                      monitor=student_monitor is not None)
+                                      monitor=student_monitor is not None,
+                                      teacher_obs_dim=teacher.model.obs_dim if self.synthetic is not None else 0)
         self._groups: list[list[nn.Parameter]] = [list(student.parameters())]
         if student_monitor is not None:
             self._groups.append(list(student_monitor.parameters()))
@@ -300,6 +334,8 @@ class Distillation:
         t_mean = model.actor(l_bar)  # (N, 4)
         self.storage.write(history=self.buffer.history, length=self.buffer.length, current=current,
                            teacher_latent=l_bar, teacher_mean=t_mean, student_action=action)
+        if self.synthetic is not None:
+            self.storage.write(teacher_obs=obs_n)
         self._cache = {"latent": out.mu, "teacher_latent": l_bar, "teacher_action": model.bound(t_mean)}
         return action
 
@@ -361,16 +397,31 @@ class Distillation:
             latent = out.mu.detach()  # the monitor loss trains the monitor only
             pred = self.student_monitor(latent, batch["received"], self.teacher.head(latent))
             terms["monitor"] = F.mse_loss(pred, batch["monitor_target"])
+            if self.synthetic is not None:
+                terms["monitor_synthetic"] = self._synthetic_monitor_loss(batch, latent)
         with torch.no_grad():
             terms["diag/feat_mu"] = F.mse_loss(out.mu, batch["teacher_latent"])
             terms["diag/attack_acc"] = (out.class_logits.argmax(-1) == batch["label"]).float().mean()
             terms["diag/latent_std"] = torch.exp(0.5 * out.logvar).mean()
         return terms
 
+    def _synthetic_monitor_loss(self, batch: DistillData, latent: torch.Tensor) -> torch.Tensor:
+        """MSE between the student monitor and the teacher monitor on the student's action plus a synthetic
+        bias; the teacher latent is re-encoded from the stored o_t with the synthetic x_t."""
+        assert self.synthetic is not None and self.student_monitor is not None
+        model, head, teacher_monitor = self.teacher.model, self.teacher.head, self.teacher.monitor
+        assert head is not None and teacher_monitor is not None
+        priv_raw, bias = self.synthetic.sample(latent.shape[0])
+        received = batch["student_action"] + bias
+        with torch.no_grad():
+            l_bar = model.actor_features(batch["teacher_obs"], model.priv_normalizer(priv_raw))
+            target = teacher_monitor(l_bar, received, head(l_bar))
+        return F.mse_loss(self.student_monitor(latent, received, head(latent)), target)
+
     def _weighted(self, terms: Mapping[str, torch.Tensor]) -> torch.Tensor:
         c = self.cfg
         w = {"feat": c.feat_weight, "act": c.act_weight, "attack_ce": c.attack_weight, "kl": c.kl_weight,
-             "monitor": c.monitor_weight}
+             "monitor": c.monitor_weight, "monitor_synthetic": c.monitor_synthetic_weight}
         return sum((w[k] * v for k, v in terms.items() if k in w), torch.zeros(()))
 
     @torch.no_grad()
@@ -435,6 +486,8 @@ class Distillation:
         if self.teacher.head is not None:
             tensors.update(module_tensors(self.teacher.head, "frozen/head/"))
         tensors.update(self.buffer.tensors("buffer/"))
+        if self.synthetic is not None:
+            tensors["synthetic/rng"] = self.synthetic.generator.get_state()
         opt_tensors, opt_meta = optimizer_tensors(self.optimizer, "optim/")
         tensors.update(opt_tensors)
         meta = {"optimizer": opt_meta, "n_updates": self.n_updates, "progress": self.progress,
@@ -450,6 +503,10 @@ class Distillation:
         if self.student_monitor is not None:
             load_module_tensors(self.student_monitor, tensors, "monitor/", source)
         self.buffer.load(tensors, "buffer/", source)
+        if self.synthetic is not None:
+            if "synthetic/rng" not in tensors:
+                raise ConfigError(f"{source}: missing key 'synthetic/rng' (saved without synthetic attacks?)")
+            self.synthetic.generator.set_state(tensors["synthetic/rng"])
         if "optimizer" not in meta:
             raise ConfigError(f"{source}: metadata has no 'optimizer' entry")
         load_optimizer_tensors(self.optimizer, tensors, meta["optimizer"], "optim/", source)

@@ -102,6 +102,8 @@ class TrainJob:
             cfg = self.config(Path("."), run_name="x")
             record = {k: v for k, v in cfg.to_dict().items() if k not in ("teacher", "env")}
             record.update(teacher=self.teacher.key(), scenario=self.scenario)
+            if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
+                record["distill"].pop("monitor_synthetic_weight", None)
         else:
             record = self.config(Path("."), run_name="x").resolved().to_dict()
             # only what the method uses: a field added later to the ASGARD parts must not rename other runs

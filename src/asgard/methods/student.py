@@ -37,7 +37,7 @@ from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.methods.policy import TeacherController, checkpoint_of, load_policy
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
-from asgard.methods.teacher import TEACHER_METHODS
+from asgard.methods.teacher import TEACHER_METHODS, SyntheticAttacks
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import Monitor, StudentEncoder, StudentEncoderConfig
 from asgard.runner import OnPolicyRunner, RunConfig
@@ -233,7 +233,10 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
         monitor = Monitor(student.out_dim, cfg=replace(teacher_cfg.teacher.monitor, detach_inputs=True))
         if cfg.init_monitor_from_teacher:
             monitor.load_state_dict(teacher.monitor.state_dict())
-    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, student_monitor=monitor)
+    specs = cfg.env.attack.specs if cfg.env.attack.p_attack > 0 else ()
+    synthetic = SyntheticAttacks(specs, seed=cfg.run.seed) if monitor is not None and specs else None
+    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, student_monitor=monitor,
+                       synthetic=synthetic)
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
                     "sha256": alg.fingerprint, "train": teacher_cfg.to_dict()}
