@@ -8,7 +8,7 @@ import pytest
 from asgard.attacks import AttackWindow
 from asgard.controllers import ScriptedController
 from asgard.envs import EnvConfig
-from asgard.eval import distance_to_path, evaluate, summarize
+from asgard.eval import distance_to_path, evaluate, pooled_restore_ratio, summarize
 from asgard.tasks import MissionConfig
 
 Scripted = ScriptedController
@@ -19,6 +19,14 @@ def test_distance_to_path_by_hand():
     pos = np.array([[5.0, 2, 0], [12, 5, 0], [-3, -4, 0], [10, 10, 1]])
     d = distance_to_path(pos, path)
     assert np.allclose(d, [2.0, 2.0, 5.0, 1.0]), f"distances {d}"
+
+
+def test_pooled_restore_ratio_weights_episodes_by_their_bias_by_hand():
+    # residuals 0.5 x 1 and 0.1 x 9 over a bias of 10; the unattacked episode (NaN, 0) does not count
+    assert pooled_restore_ratio([0.5, 0.1, float("nan")], [1.0, 9.0, 0.0]) == pytest.approx(0.14)
+    assert np.isnan(pooled_restore_ratio([float("nan")], [0.0])), "no attacked step: NaN"
+    with pytest.raises(ValueError, match="2 ratios but 1 bias sums"):
+        pooled_restore_ratio([0.1, 0.2], [1.0])
 
 
 def test_scripted_controller_evaluation_succeeds_clean_and_drifts_under_roll():
@@ -32,6 +40,9 @@ def test_scripted_controller_evaluation_succeeds_clean_and_drifts_under_roll():
     assert rec[0].attack_label == 2, "roll attack class"
     assert s["drift_attack_m"] > clean["drift_all_m"] + 0.3, f"roll bias must push the drone off the path: {s}"
     assert s["restore_ratio"] == 1.0, "no defence: the executed action is the corrupted one"
+    for r in rec:  # |b| = 1 on one channel for every attacked step: from 10 s to the window's or the episode's end
+        steps = (min(r.length_s, 70.0) - 10.0) * 30
+        assert r.attack_bias_sum == pytest.approx(steps, abs=1.01), f"{r.attack_bias_sum} over {steps:.0f} steps"
     assert s["passthrough_err"] == 0.0, "no defence leaves clean steps untouched"
 
 

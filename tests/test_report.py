@@ -25,7 +25,7 @@ from asgard.experiments.paper_numbers import FIG3, STEALTHY, TABLE2, ZERO_SHOT
 from asgard.experiments.presets import ATTACKS, Plan, build_plan, get_scale
 from asgard.experiments.presets import ZERO_SHOT as ZERO_SHOT_PLAN
 from asgard.experiments.report import write_report
-from asgard.experiments.tables import stealthy, table2, zero_shot
+from asgard.experiments.tables import cell_metrics, stealthy, table2, zero_shot
 
 NAN = float("nan")
 _DEFAULTS = {"bool": False, "int": 0, "float": 0.0, "str": "none"}
@@ -47,7 +47,8 @@ def _write_cell(job: EvalJob, root: Path, episodes: list[dict[str, Any]]) -> Pat
     rows = []
     for i, over in enumerate(episodes):
         rec = {f.name: _DEFAULTS[str(f.type)] for f in fields(EpisodeRecord)}
-        rec.update(episode=i, seed=job.seed, mission="fixture", drift_attack_m=NAN, restore_ratio=NAN)
+        rec.update(episode=i, seed=job.seed, mission="fixture", drift_attack_m=NAN, restore_ratio=NAN,
+                   attack_bias_sum=1.0)
         rec.update(over)
         rec["crash"] = rec["crash_kind"] != "none"
         rows.append({**job.keys(), **rec})
@@ -217,3 +218,14 @@ def test_paper_numbers_cover_the_tables() -> None:
     assert {s: tuple(a) for s, a in ZERO_SHOT.items()} == dict(ZERO_SHOT_PLAN.values()), "zero-shot attacks"
     assert STEALTHY["asgard"].success_pct == 100 and STEALTHY["armor"].crash_pct == 100, "stealthy table"
     assert TABLE2["all"]["asgard"].success_pct == 67 and TABLE2["thrust"]["armor"].drift_pm_m == 0.034, "spot check"
+
+
+def test_a_cells_restore_ratio_is_pooled_over_its_attacked_steps_and_old_records_give_nan() -> None:
+    base = {"method": "asgard-student", "train_scenario": "attack-mix", "attack": "roll", "train_seed": 0,
+            "success": True, "success_5m": True, "crash": False, "timeout": False, "crash_kind": "none",
+            "drift_attack_m": 0.1, "passthrough_err": 0.0, "episode_return": 1.0}
+    rows = [{**base, "restore_ratio": 1.0, "attack_bias_sum": 1.0},
+            {**base, "restore_ratio": 0.0, "attack_bias_sum": 3.0}]
+    assert cell_metrics(rows)[0]["restore_ratio"] == pytest.approx(0.25), "1 x 1 + 0 x 3 over a bias of 4"
+    old = [{k: v for k, v in r.items() if k != "attack_bias_sum"} for r in rows]
+    assert math.isnan(cell_metrics(old)[0]["restore_ratio"]), "no bias sums: NaN, not the unweighted mean"

@@ -9,7 +9,7 @@ from asgard.eval.evaluate import (
     summarize,
     write_records,
 )
-from asgard.eval.metrics import distance_to_path
+from asgard.eval.metrics import distance_to_path, pooled_restore_ratio
 
 __all__ = [
     "Controller",
@@ -17,6 +17,7 @@ __all__ = [
     "distance_to_path",
     "evaluate",
     "evaluate_seeds",
+    "pooled_restore_ratio",
     "read_records",
     "summarize",
     "write_records",

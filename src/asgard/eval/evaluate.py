@@ -16,7 +16,7 @@ import numpy as np
 
 from asgard.envs import ActionFilter, EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
-from asgard.eval.metrics import distance_to_path
+from asgard.eval.metrics import distance_to_path, pooled_restore_ratio
 from asgard.tasks.waypoint import CRASH_KINDS
 
 
@@ -75,6 +75,9 @@ class EpisodeRecord:
     restore_ratio: float
     """Defence quality on attacked steps: sum |executed - clean| / sum |received - clean| (1: no defence,
     0: perfect restoration; NaN if no step was attacked)."""
+    attack_bias_sum: float
+    """sum |received - clean| over the attacked steps and channels (action units x steps; 0 if none): this
+    episode's weight in the pooled restore ratio of many episodes (:func:`asgard.eval.pooled_restore_ratio`)."""
     passthrough_err: float
     """Mean |executed - received| per channel on clean steps (0: the defence leaves clean actions alone)."""
 
@@ -173,6 +176,7 @@ def evaluate(
                 waypoints_reached=int(rec.get("waypoints_reached", np.zeros(episodes, int))[i]),
                 restore_ratio=float(err["restore_num"][i] / err["restore_den"][i]) if err["restore_den"][i] > 0
                 else float("nan"),
+                attack_bias_sum=float(err["restore_den"][i]),
                 passthrough_err=float(err["pass_num"][i] / max(err["pass_n"][i], 1)),
             )
         )
@@ -226,8 +230,8 @@ def summarize(records: list[EpisodeRecord]) -> dict[str, float]:
     }
     att = [r["drift_attack_m"] for r in rows if np.isfinite(r["drift_attack_m"])]
     out["drift_attack_m"] = float(np.mean(att)) if att else float("nan")
-    ratios = [r["restore_ratio"] for r in rows if np.isfinite(r["restore_ratio"])]
-    out["restore_ratio"] = float(np.mean(ratios)) if ratios else float("nan")
+    out["restore_ratio"] = pooled_restore_ratio([r["restore_ratio"] for r in rows],
+                                                [r["attack_bias_sum"] for r in rows])
     out["passthrough_err"] = float(np.mean([r["passthrough_err"] for r in rows]))
     for kind in CRASH_KINDS[1:]:
         out[f"crash_rate_{kind}"] = sum(r["crash_kind"] == kind for r in rows) / n

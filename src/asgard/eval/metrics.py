@@ -1,8 +1,26 @@
-"""Metric primitives: distance from drones to their mission paths."""
+"""Metric primitives: distance from drones to their mission paths; the pooled restore ratio."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+
+def pooled_restore_ratio(ratios: Sequence[float], bias_sums: Sequence[float]) -> float:
+    """Restoration error as a fraction of the bias over all attacked steps of many episodes:
+    ``sum_i err_i / sum_i bias_i`` with ``err_i = ratio_i * bias_i`` (NaN when no step was attacked).
+
+    The plain mean of per-episode ratios would weight an episode with a tiny drawn bias (a roll bias of 0.02,
+    say) as much as one with a large bias, and a small absolute residual on a tiny bias is a large ratio:
+    measured on the ASGARD teacher under roll, the mean of episodes was 0.32, the median 0.12, this 0.14.
+    """
+    r = np.asarray(ratios, dtype=float)
+    w = np.asarray(bias_sums, dtype=float)
+    if r.shape != w.shape:
+        raise ValueError(f"pooled_restore_ratio: {r.shape[0]} ratios but {w.shape[0]} bias sums")
+    ok = np.isfinite(r) & np.isfinite(w) & (w > 0)
+    return float((r[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
 
 
 def distance_to_path(pos: np.ndarray, path: np.ndarray, count: np.ndarray | None = None) -> np.ndarray:

@@ -4,7 +4,9 @@ Rows are :func:`asgard.experiments.cells.read_cells` rows: the cell keys (method
 train_timesteps, attack) and the :class:`~asgard.eval.EpisodeRecord` fields. A metric is first computed per
 cell, i.e. per (method, train_scenario, attack, train_seed), over that cell's episodes; the table then gives its
 mean and spread across training seeds. The spread is the population standard deviation over seeds (ddof=0; 0 with
-one seed). Drift and restore ratio skip NaN (episodes without an attacked step), within a cell and across seeds.
+one seed). Drift skips NaN (episodes without an attacked step), within a cell and across seeds. A cell's restore
+ratio is pooled over its attacked steps (:func:`~asgard.eval.pooled_restore_ratio`, each episode weighted by its
+``attack_bias_sum``); records written before that column existed give NaN rather than another definition.
 
 A table is a tidy list of dicts, one per (attack, method), ready for CSV; the paper's cell, when the paper reports
 one, is in the ``paper_*`` columns. Methods or attacks without records give no row, never an error.
@@ -21,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from asgard.errors import ConfigError
+from asgard.eval.metrics import pooled_restore_ratio
 from asgard.experiments.paper_numbers import PaperCell, paper_cell
 from asgard.experiments.presets import ATTACKS, STEALTHY, ZERO_SHOT
 from asgard.tasks import CRASH_KINDS
@@ -49,8 +52,8 @@ RATE_METRICS: tuple[str, ...] = ("success", "success_5m", "crash", "timeout",
                                  *(f"crash_{k}" for k in CRASH_KINDS[1:]))
 """Per-cell fractions of episodes, in [0, 1]."""
 MEAN_METRICS: tuple[str, ...] = ("drift_attack_m", "restore_ratio", "passthrough_err", "episode_return")
-"""Per-cell NaN-skipping means over episodes (drift in m, restore ratio unitless, pass-through error in action
-units per channel on clean steps, return in reward units)."""
+"""Per-cell NaN-skipping means over episodes (drift in m, pass-through error in action units per channel on clean
+steps, return in reward units), except the restore ratio (unitless), pooled over the cell's attacked steps."""
 METRICS: tuple[str, ...] = (*RATE_METRICS, *MEAN_METRICS)
 """Every metric of a table row (``<metric>_mean`` and ``<metric>_std`` columns)."""
 ZERO_SHOT_ATTACKS: dict[str, tuple[str, ...]] = dict(ZERO_SHOT.values())
@@ -78,6 +81,9 @@ def cell_metrics(rows: Sequence[Row]) -> list[Row]:
             cell[f"crash_{kind}"] = sum(e["crash_kind"] == kind for e in eps) / n
         for m in MEAN_METRICS:
             cell[m] = _nanmean([e[m] for e in eps])
+        cell["restore_ratio"] = (pooled_restore_ratio([e["restore_ratio"] for e in eps],
+                                                      [e["attack_bias_sum"] for e in eps])
+                                 if all("attack_bias_sum" in e for e in eps) else float("nan"))
         out.append(cell)
     return out
 
