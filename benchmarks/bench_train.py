@@ -47,10 +47,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--iterations", type=int, default=8, help="PPO iterations per method")
     parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--method", action="append", choices=METHODS, help="only these methods (repeatable)")
     args = parser.parse_args()
     figures = {}
     print(f"{'method':>16} {'env steps/s':>12} {'collect share':>14}")
-    for method in METHODS:
+    for method in args.method or METHODS:
         res = measure(method, args.iterations, args.num_envs)
         figures[f"{method.replace('-', '_')}_train_steps_per_s_n{args.num_envs}"] = round(res["steps_per_s"])
         print(f"{method:>16} {res['steps_per_s']:>12,.0f} {res['collect_share']:>14.2f}")

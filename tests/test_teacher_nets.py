@@ -367,3 +367,57 @@ def test_configs_round_trip_through_dicts() -> None:
     ):
         again = type(cfg).from_dict(cfg.to_dict())
         assert again == cfg, f"{type(cfg).__name__} does not round-trip: {cfg} -> {again}"
+
+
+# ----------------------------------------------------------------------------- the posterior reuse
+def _counting_encoder() -> tuple[TeacherEncoder, list[int]]:
+    torch.manual_seed(0)
+    enc = TeacherEncoder(20, 11)
+    calls = [0]
+    enc.posterior.register_forward_hook(lambda *_: calls.__setitem__(0, calls[0] + 1))
+    return enc, calls
+
+
+def test_the_posterior_of_a_forward_is_reused_by_encode_with_the_same_gradients():
+    obs, priv = torch.randn(32, 20), torch.randn(32, 11)
+    enc, calls = _counting_encoder()
+
+    def grads(separate: bool) -> list[torch.Tensor]:
+        enc.zero_grad()
+        mu = enc(obs, priv)
+        if separate:
+            enc._last = None  # forget it: encode computes its own pass
+        out = enc.encode(obs, priv)
+        (mu.pow(2).sum() + out.logvar.sum() + out.class_logits.sum()).backward()
+        return [p.grad.clone() for p in enc.posterior.parameters()]
+
+    reused = grads(separate=False)
+    assert calls[0] == 1, "encode on the same inputs and weights reuses the forward's posterior"
+    separate = grads(separate=True)
+    assert calls[0] == 3
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(reused, separate, strict=True)), \
+        "reusing the posterior gives the gradients of two separate passes"
+    assert float(reused[0].abs().sum()) > 0
+
+
+def test_the_posterior_is_recomputed_after_a_weight_or_input_change_and_a_graph_is_handed_out_once():
+    obs, priv = torch.randn(8, 20), torch.randn(8, 11)
+    enc, calls = _counting_encoder()
+    enc(obs, priv).sum().backward()
+    with torch.no_grad():
+        enc.posterior[0].weight.add_(0.1)  # an optimiser step changes weights in place
+    moved = enc(obs, priv)
+    assert calls[0] == 2, "changed weights: computed again"
+    enc._last = None
+    assert torch.allclose(moved, enc(obs, priv)), "the recomputed latent is that of the new weights"
+    enc(obs, priv).sum().backward()  # reuses the graph once ...
+    enc(obs, priv).sum().backward()  # ... then computes a new one (a second backward would otherwise fail)
+    with torch.no_grad():
+        a = enc(obs, priv)
+        obs.add_(1.0)  # new values in the same tensor
+        b = enc(obs, priv)
+        c = enc(obs, priv)
+    assert not torch.allclose(a, b) and c is b, "in-place input change: recomputed; no-grad reuse is repeatable"
+    with torch.no_grad():
+        d = enc(obs, priv)
+    assert not d.requires_grad and enc(obs, priv).requires_grad, "a no-grad latent never enters a graph"

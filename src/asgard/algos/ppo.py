@@ -185,7 +185,9 @@ class PPO:
             seen.update(id(p) for p in ps)
             self._clip_groups.append(ps)
         all_params = [p for group in self._clip_groups for p in group]
-        self.optimizer = torch.optim.Adam(all_params, lr=self.cfg.lr, eps=self.cfg.adam_eps)
+        # foreach: one multi-tensor kernel per Adam op instead of one per parameter (the default on CPU is the
+        # per-parameter loop; same update)
+        self.optimizer = torch.optim.Adam(all_params, lr=self.cfg.lr, eps=self.cfg.adam_eps, foreach=True)
         self.progress = 0.0
         self.n_updates = 0
         self._training = True

@@ -219,6 +219,8 @@ class TeacherEncoder(nn.Module):
         self.posterior = mlp(self.in_dim, cfg.hidden, 2 * cfg.latent_dim, cfg.activation)
         self.decoder = mlp(cfg.latent_dim, cfg.decoder_widths, self.in_dim, cfg.activation)
         self.classifier = mlp(cfg.latent_dim, cfg.classifier_hidden, cfg.num_classes, cfg.activation)
+        # (obs, privileged, versions, grad mode, mu, logvar) of the last posterior, see _cached_posterior
+        self._last: tuple[Any, ...] | None = None
 
     def encoder_input(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
         """The encoder's input and the reconstruction target: ``[obs, privileged]`` ``(B, in_dim)``
@@ -238,15 +240,35 @@ class TeacherEncoder(nn.Module):
         mu, logvar = self.posterior(x).chunk(2, dim=-1)  # (B, D), (B, D)
         return mu, logvar.clamp(*LOGVAR_RANGE)
 
+    def _weights_version(self) -> int:
+        """Changes whenever a posterior weight is modified in place (an optimiser step, a load)."""
+        return sum(p._version for p in self.posterior.parameters())
+
     def forward(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """Mean latent ``(B, latent_dim)`` of normalised ``obs (B, obs_dim)``, ``privileged (B, priv_dim)``."""
-        mu, _ = self._posterior(self.encoder_input(obs, privileged))
-        return mu
+        """Mean latent ``(B, latent_dim)`` of normalised ``obs (B, obs_dim)``, ``privileged (B, priv_dim)``.
+
+        The posterior of the last call is reused by the next call (this or :meth:`encode`) on the *same* input
+        tensor objects with unchanged weights and the same autograd mode: the same values and the same graph,
+        one pass less (a PPO minibatch's forward and its VAE losses; a rollout step's policy and monitor)."""
+        return self._cached_posterior(obs, privileged)[0]
+
+    def _cached_posterior(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The posterior, reused from the last call when nothing it depends on changed; with autograd on, a
+        kept graph is handed out once only (a second backward through it would fail)."""
+        grad = torch.is_grad_enabled()
+        version = (self._weights_version(), obs._version, privileged._version)
+        last, self._last = self._last, None
+        if last is not None and last[0] is obs and last[1] is privileged and last[2] == version and last[3] == grad:
+            if not grad:
+                self._last = last
+            return last[4], last[5]
+        mu, logvar = self._posterior(self.encoder_input(obs, privileged))
+        self._last = (obs, privileged, version, grad, mu, logvar)
+        return mu, logvar
 
     def encode(self, obs: torch.Tensor, privileged: torch.Tensor) -> VAEOutput:
         """Full VAE pass (sample drawn with torch's global generator); inputs as in :meth:`forward`."""
-        x = self.encoder_input(obs, privileged)  # (B, in_dim)
-        mu, logvar = self._posterior(x)
+        mu, logvar = self._cached_posterior(obs, privileged)
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)  # (B, D)
         return VAEOutput(mu=mu, logvar=logvar, z=z, recon=self.decoder(z), class_logits=self.classifier(mu))
 
