@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import time
 
 import pytest
 
@@ -128,3 +129,19 @@ def test_report_only_writes_a_report_without_running_anything(tmp_path):
     text = (tmp_path / "out" / "report.md").read_text()
     assert "Training runs finished: 0 of 5" in text
     assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"
+
+
+def test_a_sweep_worker_ends_when_its_parent_is_gone():
+    import subprocess
+    import sys
+
+    # the worker's recorded parent (-1) is not its parent: as after the sweep was killed and it was re-parented
+    code = ("import time; from asgard.experiments.sweep import _exit_with_parent; "
+            "_exit_with_parent(-1, period_s=0.05); time.sleep(30)")
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], timeout=25)
+    assert done.returncode == 1 and time.monotonic() - t0 < 20, "the orphaned worker exits instead of working on"
+    keep = subprocess.run([sys.executable, "-c", "import os, time; from asgard.experiments.sweep import "
+                           "_exit_with_parent; _exit_with_parent(os.getppid(), period_s=0.05); time.sleep(0.5)"],
+                          timeout=25)
+    assert keep.returncode == 0, "a worker whose parent lives runs to its end"

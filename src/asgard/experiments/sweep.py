@@ -53,6 +53,21 @@ def _worker_init() -> None:
     import torch
 
     torch.set_num_threads(1)
+    _exit_with_parent(os.getppid())
+
+
+def _exit_with_parent(parent: int, period_s: float = 2.0) -> None:
+    """End this worker when the sweep that started it is gone (killed, say): an orphaned worker would go on
+    training or evaluating with nobody to collect its result. Half-done work is safe: runs resume from their
+    last checkpoint and a cell's records appear atomically, so either is simply done again next time."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def run_job(job: Job, root: str) -> tuple[str, float]:
