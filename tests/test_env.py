@@ -106,6 +106,25 @@ def test_clean_next_state_equals_unattacked_twin():
     assert moved > 1e-4, "under attack the reached state must differ from the clean next state"
 
 
+def test_computing_the_clean_next_state_leaves_the_real_flight_bit_identical():
+    attack = window("thrust", -2.0, start_s=0.5, duration_s=3.0)
+    with_clean = fixed_env(n=4, attack_window=attack, clean_next_state=True)
+    without = fixed_env(n=4, attack_window=attack)
+    with_clean.reset(seed=1)
+    without.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for t in range(60):
+        act = rng.uniform(-1, 1, (4, 4))
+        if t == 20:
+            act[2] = np.nan  # a numerical fault in one env ends that episode only, in both
+        oa, ra, ta, _, ia = with_clean.step(act)
+        ob, rb, tb, _, ib = without.step(act)
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(ta, tb), f"step {t} differs"
+        if t == 20:
+            assert ta.tolist() == [False, False, True, False], "only the faulty env ends"
+    assert ia["attack_active"].all(), "the attack was on, so the clean and the real step differed"
+
+
 def _crash_after(env: WaypointEnv, edit, action=None) -> int:
     env.reset(seed=0)
     edit(env.state)

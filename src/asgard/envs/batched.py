@@ -128,10 +128,16 @@ class WaypointEnv:
         info: dict[str, Any] = {}
         if self.config.clean_next_state:
             info["state_before"] = self.state.kinematics().astype(np.float32)
-            clean = self.state.copy()
-            self.sim.step(clean, np.where(bad[:, None], 0.0, action), on_nonfinite="flag")
-            info["clean_next_state"] = clean.kinematics().astype(np.float32)
-        fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
+            # the clean counterfactual (the policy's own action) and the real step, as one batch of 2N
+            # independent drones: one simulator pass instead of two, the same numbers (tested)
+            both = SimState.stack((self.state, self.state))
+            faults = self.sim.step(both, np.concatenate([np.where(bad[:, None], 0.0, action), executed]),
+                                   on_nonfinite="flag")
+            info["clean_next_state"] = both.select(np.s_[:n]).kinematics().astype(np.float32)
+            self.state.reset(np.ones(n, dtype=bool), both.select(np.s_[n:]))
+            fault = faults[n:] | bad
+        else:
+            fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
         out = self.task.evaluate(self.state, action, fault)
         self._ep_return += out.reward
         for k, v in out.terms.items():

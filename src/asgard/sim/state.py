@@ -73,6 +73,14 @@ class SimState:
             contact=np.zeros(n, dtype=bool),
         )
 
+    @classmethod
+    def stack(cls, states: tuple[SimState, ...] | list[SimState]) -> SimState:
+        """One state holding the drones of ``states`` in order (copies): drones are independent, so a batch of
+        several states steps in one pass."""
+        if not states:
+            raise ConfigError("SimState.stack needs at least one state")
+        return cls(**{f.name: np.concatenate([getattr(s, f.name) for s in states]) for f in fields(cls)})
+
     def copy(self) -> SimState:
         """Deep copy of every array (cheap: a few small memcpy's)."""
         return SimState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
