@@ -243,3 +243,27 @@ def test_fly_marks_the_attack_window(student_runs):
         "the attacked steps are exactly those inside the window"
     with pytest.raises(ConfigError, match="unknown mission"):
         fly_mission(controller, env, "nowhere")
+
+
+def test_fixed_missions_keep_their_corners_with_legs_of_at_most_5_m():
+    from asgard.tasks import FIXED_MISSIONS
+    from asgard.tasks.missions import FIXED_LEG_M
+
+    m = FIXED_MISSIONS["straight-then-right"]
+    path = m.path()
+    legs = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    assert legs.max() <= FIXED_LEG_M + 1e-9 and legs.min() > 3.0, f"legs {legs}"
+    assert {(25.0, 0.0, 1.0), (25.0, -25.0, 1.0)} <= set(m.waypoints), "the corners stay waypoints"
+    assert m.waypoints[-1] == (25.0, -25.0, 1.0) and m.length() == pytest.approx(50.0)
+
+
+def test_a_flight_reports_its_closest_approach_to_the_final_waypoint():
+    from asgard.controllers import ScriptedController
+    from asgard.deploy.fly import fly_mission
+
+    flight = fly_mission(ScriptedController(), EnvConfig(), "straight-then-right", "none", seed=0)
+    assert flight.outcome == "success" and flight.closest_final_m <= 0.5, flight.summary()
+    assert flight.summary()["success_5m"] is True
+    cut = fly_mission(ScriptedController(), EnvConfig(), "straight-then-right", "none", seed=0, max_s=10)
+    assert np.isnan(cut.closest_final_m) and cut.summary()["success_5m"] is False, \
+        "the final waypoint was never the target in 10 s"

@@ -46,6 +46,9 @@ class Flight:
     """Waypoints reached (the final one included on success)."""
     window_s: tuple[float, float] | None
     """(start, duration) of the attack window, s (None: no attack)."""
+    closest_final_m: float = float("nan")
+    """Closest approach to the final waypoint while it was the target, before any crash, m (NaN: never the
+    target). The paper's success is this within its epsilon = 5 m."""
 
     def drift(self) -> dict[str, float]:
         """Mean distance to the mission path over the attacked steps and overall, and the largest, m."""
@@ -59,7 +62,9 @@ class Flight:
     def summary(self) -> dict[str, Any]:
         """Outcome, time, waypoints, attack window and drift."""
         out: dict[str, Any] = {"mission": self.mission, "attack": self.attack, "outcome": self.outcome,
-                               "length_s": self.length_s, "waypoints_reached": self.waypoints_reached}
+                               "length_s": self.length_s, "waypoints_reached": self.waypoints_reached,
+                               "closest_final_m": self.closest_final_m,
+                               "success_5m": bool(self.closest_final_m <= 5.0)}
         if self.window_s is not None:
             out["attack_start_s"], out["attack_duration_s"] = self.window_s
         out.update(self.drift())
@@ -107,6 +112,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
     window = (float(w.start_step[0]) / hz, float(w.duration_steps[0]) / hz) if w.attacked[0] else None
     positions, active = [env.state.pos[0].copy()], []
     outcome, length, reached = "timeout", 0, 0
+    final, last = np.asarray(env.missions.waypoints[0, env.missions.count[0] - 1]), int(env.missions.count[0]) - 1
+    closest = float("nan")
     steps = int(env.task.time_limit[0])
     if max_s is not None:
         steps = min(steps, max(1, round(max_s * hz)))
@@ -114,6 +121,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
         obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
         positions.append(info["position"][0].copy())
         active.append(bool(info["attack_active"][0]))
+        if (info["crash_kind"][0] == 0) and (info["success"][0] or env.task.target_idx[0] >= last):
+            closest = float(np.nanmin([closest, np.linalg.norm(info["position"][0] - final)]))
         if term[0] or trunc[0]:
             ep = info["episode"]
             kind = int(ep["crash_kind"][0])
@@ -124,7 +133,7 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
         length = len(active)
     return Flight(mission=mission, attack=attack, path=FIXED_MISSIONS[mission].path(), positions=np.array(positions),
                   attack_active=np.array(active, dtype=bool), outcome=outcome, length_s=length / hz,
-                  waypoints_reached=reached, window_s=window)
+                  waypoints_reached=reached, window_s=window, closest_final_m=closest)
 
 
 def plot_flight(flight: Flight, out: Path | str, title: str | None = None) -> Path:

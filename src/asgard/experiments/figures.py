@@ -151,7 +151,7 @@ def fig4(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
             rows.append({"method": m, "label": METHOD_LABELS[m], "flight_seed": seed, "mission": job.mission,
                          "attack": job.attack, "outcome": outcome,
                          **{k_: info.get(k_) for k_ in ("drift_attack_m", "drift_all_m", "max_drift_m", "length_s",
-                                                         "waypoints_reached")},
+                                                         "waypoints_reached", "closest_final_m", "success_5m")},
                          "paper_outcome": FIG4.get(m)})
     handles, labels = next(((h, la) for ax in axes.flat for h, la in [ax.get_legend_handles_labels()] if h), ([], []))
     if handles:

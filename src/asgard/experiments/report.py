@@ -132,11 +132,17 @@ def _fig4_section(flights: Sequence[Row]) -> list[str]:
         return []
     lines = ["## Fig. 4: trajectories under attack", "", f"![Fig. 4]({FIG4_PNG})", "",
              "Top-down view: mission path dashed, flown path orange, attacked steps red.", "",
-             "| Method | Flight seed | Outcome | Drift under attack, m | Drift overall, m | Paper's outcome |",
-             "|---|---|---|---|---|---|"]
+             "Outcome: at our 0.5 m success radius; within 5 m: the paper's success (closest approach to the final "
+             "waypoint while it was the target, before any crash).", "",
+             "| Method | Flight seed | Outcome | Within 5 m (closest, m) | Drift under attack, m | Drift overall, m "
+             "| Paper's outcome |",
+             "|---|---|---|---|---|---|---|"]
     for r in flights:
-        lines.append(f"| {r['label']} | {r['flight_seed']} | {r['outcome']} | {_num(r['drift_attack_m'], '.3f')} "
-                     f"| {_num(r['drift_all_m'], '.3f')} | {r['paper_outcome'] or '—'} |")
+        five = "—" if r.get("success_5m") is None else \
+            f"{'yes' if r['success_5m'] else 'no'} ({_num(r.get('closest_final_m'), '.2f')})"
+        lines.append(f"| {r['label']} | {r['flight_seed']} | {r['outcome']} | {five} "
+                     f"| {_num(r['drift_attack_m'], '.3f')} | {_num(r['drift_all_m'], '.3f')} "
+                     f"| {r['paper_outcome'] or '—'} |")
     return [*lines, "", f"CSV: [{FIG4_CSV}]({FIG4_CSV})", ""]
 
 

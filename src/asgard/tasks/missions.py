@@ -6,6 +6,8 @@ the nominal flight time, which is the path length flown at the velocity action's
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,12 +44,25 @@ class Mission:
         return float(np.sum(np.linalg.norm(np.diff(self.path(), axis=0), axis=1)))
 
 
-def _mission(name: str, start: Sequence[float], *wps: Sequence[float]) -> Mission:
-    return Mission(name, tuple(float(v) for v in start), tuple(tuple(float(v) for v in w) for w in wps))
+FIXED_LEG_M: float = 5.0
+"""Longest leg of a fixed mission, m: its corners are joined by evenly spaced waypoints at most this far apart,
+inside the 3-6 m legs the policies train on. Measured with 25 m legs (the corners alone): the goal offset g_t - p_t
+lay far outside the training distribution, and every deployed student crashed into the ground on Fig. 4's
+mission, two of them before the attack began, while flying 96-100 % of the random missions under the same attack."""
+
+
+def _mission(name: str, start: Sequence[float], *corners: Sequence[float]) -> Mission:
+    points = [np.asarray(start, float)] + [np.asarray(c, float) for c in corners]
+    wps: list[tuple[float, ...]] = []
+    for a, b in itertools.pairwise(points):
+        k = max(1, math.ceil(float(np.linalg.norm(b - a)) / FIXED_LEG_M - 1e-9))
+        wps += [tuple(float(v) for v in a + (b - a) * (i / k)) for i in range(1, k + 1)]
+    return Mission(name, tuple(float(v) for v in start), tuple(wps))
 
 
 FIXED_MISSIONS: dict[str, Mission] = {
-    # the paper's trajectory figure (Fig. 4): fly straight ahead, then turn right (x forward, y left)
+    # the paper's trajectory figure (Fig. 4): fly straight ahead, then turn right (x forward, y left); the
+    # corners are given, the waypoints between them are at most FIXED_LEG_M apart
     "straight-then-right": _mission("straight-then-right", (0, 0, 1), (25, 0, 1), (25, -25, 1)),
     "square": _mission("square", (0, 0, 1), (12, 0, 1), (12, 12, 1), (0, 12, 1), (0, 0, 1)),
     "climb-and-turn": _mission("climb-and-turn", (0, 0, 1), (15, 0, 3), (15, 15, 3), (30, 15, 1.5)),
