@@ -19,5 +19,8 @@ if [ -d "$R/sb3_nominal_seed0" ]; then
 fi
 
 # issues 5-7: the reproduction (resumable; rerun to continue, --report-only to rebuild the report from what exists)
-PAPER="--preset paper --seeds 3 --only table2 --only fig3a --only fig3b --only fig4 --only fig5"
+PAPER="--preset paper --seeds 3 --only table2 --only fig3a --only fig3b --only fig4 --only fig5 --only stealthy"
+ZEROSHOT="--only zeroshot-pitch --only zeroshot-gain"
 $A reproduce $PAPER --workers 2 --no-progress
+$A reproduce --preset paper --seeds 1 $ZEROSHOT --workers 2 --no-progress
+$A reproduce $PAPER $ZEROSHOT --report-only --no-progress
