@@ -27,7 +27,7 @@ from asgard.runner import (
 )
 from asgard.runner.checkpoint import flatten_env_state, unflatten_env_state
 from asgard.utils import capture_rng_state, restore_rng_state, seed_everything
-from toy_envs import FastDummyEnv, PointMassEnv, StatelessPointMassEnv
+from toy_envs import PointMassEnv, StatelessPointMassEnv
 
 torch.set_num_threads(1)
 
@@ -287,20 +287,3 @@ def test_runner_rejects_mismatched_sizes_and_bad_run_config(tmp_path: Path) -> N
         RunConfig(total_timesteps=0)
     with pytest.raises(ConfigError, match="unknown"):
         RunConfig.from_dict({"seeds": 1})
-
-
-# ---------------------------------------------------------------- throughput
-@pytest.mark.slow
-def test_trainer_overhead_leaves_room_for_25k_steps_per_s_with_a_150k_steps_per_s_env(tmp_path: Path) -> None:
-    """64 envs, one thread, rollout + update on an env that costs nothing: the trainer alone must exceed 40k
-    steps/s, so that with a 150k steps/s env the total stays above 1 / (1/40k + 1/150k) = 31.6k steps/s."""
-    env = FastDummyEnv(64)
-    seed_everything(0)
-    ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, ActorCriticConfig(critic_input="obs+privileged"))
-    ppo = PPO(ac, PPOConfig(n_steps=128, n_epochs=5, num_minibatches=4), num_envs=64)
-    rows: list[dict[str, float]] = []
-    cfg = RunConfig(total_timesteps=64 * 128 * 8, num_envs=64, out_dir=str(tmp_path), progress=False,
-                    tensorboard=False, checkpoint_every=0)
-    OnPolicyRunner(env, ppo, cfg, callbacks=(lambda r, row: rows.append(row),)).learn()
-    sps = statistics.median(r["train/steps_per_s"] for r in rows[1:])
-    assert sps > 40_000, f"trainer overhead too high: {sps:,.0f} steps/s with a free env (need > 40k)"

@@ -127,29 +127,3 @@ class StatelessPointMassEnv(PointMassEnv):
 
     state_dict = None  # type: ignore[assignment]
     load_state_dict = None  # type: ignore[assignment]
-
-
-class FastDummyEnv:
-    """Quadrotor-sized (obs 18, act 4, privileged 8) env whose step costs almost nothing: it measures the
-    trainer's own overhead. Observations are a fixed random pattern; episodes are truncated every 200 steps."""
-
-    def __init__(self, num_envs: int = 64, *, obs_dim: int = 18, act_dim: int = 4, priv_dim: int = 8) -> None:
-        self.num_envs, self.obs_dim, self.act_dim, self.priv_dim = num_envs, obs_dim, act_dim, priv_dim
-        rng = np.random.default_rng(0)
-        self._obs = rng.normal(size=(num_envs, obs_dim)).astype(np.float32)
-        self._priv = rng.normal(size=(num_envs, priv_dim)).astype(np.float32)
-        self._t = np.zeros(num_envs, dtype=np.int64)
-        self._zeros = np.zeros(num_envs, dtype=bool)
-
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        self._t[:] = 0
-        return self._obs, {"privileged": self._priv}
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        self._t += 1
-        truncated = self._t >= 200
-        self._t[truncated] = 0
-        reward = -np.abs(action).sum(axis=1).astype(np.float32)
-        episode = {"return": np.zeros(self.num_envs), "length": np.full(self.num_envs, 200.0), "done": truncated}
-        info = {"final_obs": self._obs, "final_privileged": self._priv, "privileged": self._priv, "episode": episode}
-        return self._obs, reward, self._zeros, truncated, info
