@@ -421,3 +421,21 @@ def test_the_posterior_is_recomputed_after_a_weight_or_input_change_and_a_graph_
     with torch.no_grad():
         d = enc(obs, priv)
     assert not d.requires_grad and enc(obs, priv).requires_grad, "a no-grad latent never enters a graph"
+
+
+def test_an_elu_mlp_with_in_place_activations_matches_the_plain_one_in_value_and_gradient():
+    from asgard.nets.actor_critic import Activation, mlp
+
+    torch.manual_seed(0)
+    fast = mlp(31, (64, 64), 30, Activation.ELU)
+    plain = torch.nn.Sequential(*[torch.nn.ELU() if isinstance(m, torch.nn.ELU) else m for m in fast])
+    assert any(isinstance(m, torch.nn.ELU) and m.inplace for m in fast), "the ELUs run in place"
+    x = torch.randn(256, 31) * 3
+    grads = []
+    for net in (fast, plain):
+        net.zero_grad()
+        out = net(x)
+        out.pow(2).sum().backward()
+        grads.append((out.detach(), [p.grad.clone() for p in net.parameters()]))
+    assert torch.equal(grads[0][0], grads[1][0]), "the same forward values"
+    assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-6) for a, b in zip(grads[0][1], grads[1][1], strict=True))
