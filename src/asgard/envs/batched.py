@@ -133,8 +133,8 @@ class WaypointEnv:
             both = SimState.stack((self.state, self.state))
             faults = self.sim.step(both, np.concatenate([np.where(bad[:, None], 0.0, action), executed]),
                                    on_nonfinite="flag")
-            info["clean_next_state"] = both.select(np.s_[:n]).kinematics().astype(np.float32)
-            self.state.reset(np.ones(n, dtype=bool), both.select(np.s_[n:]))
+            info["clean_next_state"] = both.kinematics()[:n].astype(np.float32)
+            self.state = both.select(np.s_[n:])
             fault = faults[n:] | bad
         else:
             fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
