@@ -167,6 +167,11 @@ class AttackSamplerConfig:
         """The presets as :class:`AttackSpec` objects."""
         return tuple(p if isinstance(p, AttackSpec) else get_preset(p) for p in self.presets)
 
+    @property
+    def drawn_specs(self) -> tuple[AttackSpec, ...]:
+        """The attacks an episode can actually draw: :attr:`specs`, or none when ``p_attack`` is 0."""
+        return self.specs if self.p_attack > 0 else ()
+
 
 class AttackSampler:
     """Draws one attack window (or none) per env; see the module docstring for the distribution.

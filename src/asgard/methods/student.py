@@ -233,7 +233,7 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
         monitor = Monitor(student.out_dim, cfg=replace(teacher_cfg.teacher.monitor, detach_inputs=True))
         if cfg.init_monitor_from_teacher:
             monitor.load_state_dict(teacher.monitor.state_dict())
-    specs = cfg.env.attack.specs if cfg.env.attack.p_attack > 0 else ()
+    specs = cfg.env.attack.drawn_specs
     synthetic = SyntheticAttacks(specs, seed=cfg.run.seed) if monitor is not None and specs else None
     alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, student_monitor=monitor,
                        synthetic=synthetic)

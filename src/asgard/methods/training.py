@@ -115,8 +115,8 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     seed_everything(cfg.run.seed)
     env = WaypointEnv(cfg.env)
     if cfg.method in TEACHER_METHODS:
-        specs = cfg.env.attack.specs if cfg.env.attack.p_attack > 0 else ()
-        parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher, specs, cfg.run.seed)
+        parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher, cfg.env.attack.drawn_specs,
+                              cfg.run.seed)
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, actor_features=parts["encoder"])
         for aux in parts["aux_losses"]:
             aux.bind(ac)
