@@ -80,7 +80,8 @@ def cell_metrics(rows: Sequence[Row]) -> list[Row]:
         for kind in CRASH_KINDS[1:]:
             cell[f"crash_{kind}"] = sum(e["crash_kind"] == kind for e in eps) / n
         for m in MEAN_METRICS:
-            cell[m] = _nanmean([e[m] for e in eps])
+            if m != "restore_ratio":  # pooled below, not a mean of episodes
+                cell[m] = _nanmean([e[m] for e in eps])
         cell["restore_ratio"] = (pooled_restore_ratio([e["restore_ratio"] for e in eps],
                                                       [e["attack_bias_sum"] for e in eps])
                                  if all("attack_bias_sum" in e for e in eps) else float("nan"))
