@@ -55,6 +55,11 @@ def test_plan_holds_every_cell_once_with_teachers_first():
     paper = build_plan(get_scale("paper", seeds=3), ["table2"])
     assert {j.seed for j in paper.train} == {0, 1, 2}
     assert {j.timesteps for j in paper.train if not j.is_student} == {10_000_000}
+    assert {j.timesteps for j in paper.train if j.is_student} == {300_000}
+    fig3a = build_plan(get_scale("paper", seeds=1), ["fig3a"])
+    students = [j for j in fig3a.train if j.is_student]
+    assert students and all(j.scenario == "nominal" and j.timesteps == 1_000_000 for j in students), \
+        "nominal students distil over Fig. 3a's whole axis"
 
 
 def _rows(path):
@@ -87,8 +92,8 @@ def test_a_cell_without_its_run_is_refused(tmp_path):
 
 @pytest.mark.slow
 def test_tiny_reproduction_trains_evaluates_and_skips_on_rerun(tmp_path):
-    scale = Scale("tiny", nominal_timesteps=16384, attack_timesteps=16384, student_timesteps=2048, seeds=1,
-                  episodes=2, flights=1)
+    scale = Scale("tiny", nominal_timesteps=16384, attack_timesteps=16384, student_timesteps=2048,
+                  nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1)
     plan = build_plan(scale, ["stealthy", "fig4"])
     jobs = [*plan.train, *plan.evals, *plan.flights]
     run_jobs(jobs, tmp_path, workers=2)

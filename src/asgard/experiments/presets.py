@@ -41,7 +41,13 @@ class Scale:
     attack_timesteps: int
     """Training budget of Baseline-RL and the teachers under attacks, env steps."""
     student_timesteps: int
-    """Distillation budget of every student, env steps."""
+    """Distillation budget of every student trained under attacks, env steps."""
+    nominal_student_timesteps: int
+    """Distillation budget of the students of nominal teachers (Fig. 3a), env steps. A student's training curve
+    is made of the episodes it finishes, and a nominal student that hovers short of its last waypoint finishes
+    an episode only at the time limit (4 800 - 9 000 control steps per env): at 3e5 steps over 64 envs (4 700
+    per env) two of three paper-scale nominal ASGARD students finished 0 and 3 episodes, so their curves were
+    empty or nearly so."""
     seeds: int
     """Training seeds per method (0 .. seeds - 1)."""
     episodes: int
@@ -52,20 +58,22 @@ class Scale:
     """Seed of the evaluation missions (the same for every method)."""
 
     def __post_init__(self) -> None:
-        for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "seeds", "episodes", "flights"):
+        for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "nominal_student_timesteps",
+                     "seeds", "episodes", "flights"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer")
 
 
 SCALES: dict[str, Scale] = {
-    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=61_440, seeds=1,
-                   episodes=16, flights=2),
+    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=61_440,
+                   nominal_student_timesteps=61_440, seeds=1, episodes=16, flights=2),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
-    # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a), so 3e5 here;
-    # 100 episodes per cell (ours)
+    # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a), so 3e5 here, and
+    # Fig. 3a's whole 1e6 axis for the nominal students (see Scale.nominal_student_timesteps); 100 episodes per
+    # cell (ours)
     "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=300_000,
-                   seeds=5, episodes=100, flights=4),
+                   nominal_student_timesteps=1_000_000, seeds=5, episodes=100, flights=4),
 }
 """The reproduction presets."""
 
@@ -117,14 +125,15 @@ class Plan:
 
 def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
     ts = scale.nominal_timesteps if scenario == "nominal" else scale.attack_timesteps
+    sts = scale.nominal_student_timesteps if scenario == "nominal" else scale.student_timesteps
     at = TrainJob("asgard-teacher", scenario, seed, ts)
     rt = TrainJob("armor-teacher", scenario, seed, ts)
     return {
         "baseline-rl": TrainJob("baseline-rl", scenario, seed, ts),
         "asgard-teacher": at,
         "armor-teacher": rt,
-        "asgard-student": TrainJob("asgard-student", scenario, seed, scale.student_timesteps, teacher=at),
-        "armor-student": TrainJob("armor-student", scenario, seed, scale.student_timesteps, teacher=rt),
+        "asgard-student": TrainJob("asgard-student", scenario, seed, sts, teacher=at),
+        "armor-student": TrainJob("armor-student", scenario, seed, sts, teacher=rt),
     }
 
 

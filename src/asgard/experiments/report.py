@@ -70,7 +70,8 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> l
         f"# ASGARD reproduction report: preset `{s.name}`",
         "",
         f"- Training budgets: {s.nominal_timesteps:,} timesteps nominal (Fig. 3a), {s.attack_timesteps:,} under "
-        f"attacks, {s.student_timesteps:,} per student (env steps over all envs)",
+        f"attacks, {s.student_timesteps:,} per student under attacks and {s.nominal_student_timesteps:,} per nominal "
+        "student (env steps over all envs)",
         f"- Seeds: {s.seeds} per method; episodes: {s.episodes} per evaluation cell (evaluation seed {s.eval_seed}); "
         f"Fig. 4 flights: {s.flights} per method",
         f"- Experiments: {', '.join(plan.experiments)}",

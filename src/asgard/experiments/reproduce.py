@@ -61,7 +61,8 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
     echo(f"asgard reproduce --preset {preset}: {len(plan.train)} runs, {len(plan.evals)} cells, "
          f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done already); estimated {est / 60:.0f} min on "
          f"{workers} worker(s) [{scale.attack_timesteps:,} steps under attack, {scale.nominal_timesteps:,} nominal, "
-         f"{scale.student_timesteps:,} per student, {scale.seeds} seed(s), {scale.episodes} episodes per cell]")
+         f"{scale.student_timesteps:,} per student ({scale.nominal_student_timesteps:,} nominal), {scale.seeds} "
+         f"seed(s), {scale.episodes} episodes per cell]")
     from asgard.experiments.report import write_report
 
     if report_only:
