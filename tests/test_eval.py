@@ -8,7 +8,7 @@ import pytest
 from asgard.attacks import AttackWindow
 from asgard.controllers import ScriptedController
 from asgard.envs import EnvConfig
-from asgard.eval import distance_to_path, evaluate, pooled_restore_ratio, summarize
+from asgard.eval import closest_final_approach, distance_to_path, evaluate, pooled_restore_ratio, summarize
 from asgard.tasks import MissionConfig
 
 Scripted = ScriptedController
@@ -19,6 +19,19 @@ def test_distance_to_path_by_hand():
     pos = np.array([[5.0, 2, 0], [12, 5, 0], [-3, -4, 0], [10, 10, 1]])
     d = distance_to_path(pos, path)
     assert np.allclose(d, [2.0, 2.0, 5.0, 1.0]), f"distances {d}"
+
+
+def test_closest_final_approach_counts_only_while_the_final_waypoint_is_the_target_and_not_at_a_crash():
+    final = np.zeros((3, 3))
+    closest = np.full(3, np.inf)
+    pos = np.array([[3.0, 4.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]])
+    closest = closest_final_approach(closest, pos, final, np.array([True, False, True]), np.array([False, False, True]))
+    assert closest[0] == pytest.approx(5.0) and np.isinf(closest[1]) and np.isinf(closest[2]), \
+        "earlier waypoint still the target: not counted; the crash step's position: not counted"
+    closest = closest_final_approach(closest, pos * 0.5, final, np.ones(3, dtype=bool), np.zeros(3, dtype=bool))
+    assert closest == pytest.approx([2.5, 0.5, 1.0])
+    farther = closest_final_approach(closest, pos * 2, final, np.ones(3, dtype=bool), np.zeros(3, dtype=bool))
+    assert farther == pytest.approx([2.5, 0.5, 1.0]), "the closest approach never grows"
 
 
 def test_pooled_restore_ratio_weights_episodes_by_their_bias_by_hand():

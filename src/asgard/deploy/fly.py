@@ -18,7 +18,7 @@ from asgard.attacks import AttackSamplerConfig
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval.evaluate import Controller
-from asgard.eval.metrics import distance_to_path
+from asgard.eval.metrics import closest_final_approach, distance_to_path
 from asgard.tasks import CRASH_KINDS, FIXED_MISSIONS
 
 __all__ = ["Flight", "fly_mission", "load_controller", "plot_flight"]
@@ -113,7 +113,7 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
     positions, active = [env.state.pos[0].copy()], []
     outcome, length, reached = "timeout", 0, 0
     final, last = np.asarray(env.missions.waypoints[0, env.missions.count[0] - 1]), int(env.missions.count[0]) - 1
-    closest = float("nan")
+    closest = np.full(1, np.inf)
     steps = int(env.task.time_limit[0])
     if max_s is not None:
         steps = min(steps, max(1, round(max_s * hz)))
@@ -121,8 +121,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
         obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
         positions.append(info["position"][0].copy())
         active.append(bool(info["attack_active"][0]))
-        if (info["crash_kind"][0] == 0) and (info["success"][0] or env.task.target_idx[0] >= last):
-            closest = float(np.nanmin([closest, np.linalg.norm(info["position"][0] - final)]))
+        closest = closest_final_approach(closest, info["position"], final[None], on_final=info["success"]
+                                         | (env.task.target_idx >= last), crashed=info["crash_kind"] != 0)
         if term[0] or trunc[0]:
             ep = info["episode"]
             kind = int(ep["crash_kind"][0])
@@ -133,7 +133,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
         length = len(active)
     return Flight(mission=mission, attack=attack, path=FIXED_MISSIONS[mission].path(), positions=np.array(positions),
                   attack_active=np.array(active, dtype=bool), outcome=outcome, length_s=length / hz,
-                  waypoints_reached=reached, window_s=window, closest_final_m=closest)
+                  waypoints_reached=reached, window_s=window,
+                  closest_final_m=float(closest[0]) if np.isfinite(closest[0]) else float("nan"))
 
 
 def plot_flight(flight: Flight, out: Path | str, title: str | None = None) -> Path:

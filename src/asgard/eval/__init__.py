@@ -9,11 +9,12 @@ from asgard.eval.evaluate import (
     summarize,
     write_records,
 )
-from asgard.eval.metrics import distance_to_path, pooled_restore_ratio
+from asgard.eval.metrics import closest_final_approach, distance_to_path, pooled_restore_ratio
 
 __all__ = [
     "Controller",
     "EpisodeRecord",
+    "closest_final_approach",
     "distance_to_path",
     "evaluate",
     "evaluate_seeds",

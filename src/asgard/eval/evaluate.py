@@ -16,7 +16,7 @@ import numpy as np
 
 from asgard.envs import ActionFilter, EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
-from asgard.eval.metrics import distance_to_path, pooled_restore_ratio
+from asgard.eval.metrics import closest_final_approach, distance_to_path, pooled_restore_ratio
 from asgard.tasks.waypoint import CRASH_KINDS
 
 
@@ -135,8 +135,7 @@ def evaluate(
         sums["n_all"] += live
         max_drift = np.where(live, np.maximum(max_drift, d), max_drift)
         on_last = live & (env.task.target_idx >= missions.count - 1) | (live & info["success"])
-        dist_final = np.linalg.norm(info["position"] - final_wp, axis=1)
-        min_final = np.where(on_last, np.minimum(min_final, dist_final), min_final)
+        min_final = closest_final_approach(min_final, info["position"], final_wp, on_last, info["crash_kind"] != 0)
         done = (term | trunc) & live
         if on_step is not None:
             on_step(step, obs, info, live & ~done)

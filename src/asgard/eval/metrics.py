@@ -1,4 +1,5 @@
-"""Metric primitives: distance from drones to their mission paths; the pooled restore ratio."""
+"""Metric primitives: distance from drones to their mission paths; the closest approach to the final waypoint;
+the pooled restore ratio."""
 
 from __future__ import annotations
 
@@ -46,3 +47,25 @@ def distance_to_path(pos: np.ndarray, path: np.ndarray, count: np.ndarray | None
         seg = np.arange(d.shape[1])[None]
         d = np.where(seg < (np.asarray(count)[:, None] - 1).clip(min=1), d, np.inf)
     return d.min(axis=1)
+
+
+def closest_final_approach(closest: np.ndarray, position: np.ndarray, final: np.ndarray, on_final: np.ndarray,
+                           crashed: np.ndarray) -> np.ndarray:
+    """One step's update of each drone's closest approach to its final waypoint (the paper's 5 m success).
+
+    A drone counts while the final waypoint is its target (``on_final``: the earlier ones reached) and not on
+    the step it crashes: a drone's position at its crash (a fall, a numerical blow-up) is not an approach.
+
+    Args:
+        closest: (N,) closest distance so far, m (start from ``inf``).
+        position: (N, 3) drone positions this step, m.
+        final: (N, 3) final waypoints, m.
+        on_final: (N,) whether the final waypoint is the target (or was reached) this step.
+        crashed: (N,) whether the drone crashed on this step.
+
+    Returns:
+        (N,) updated closest distance, m.
+    """
+    d = np.linalg.norm(np.asarray(position, dtype=float) - final, axis=-1)
+    return np.where(np.asarray(on_final) & ~np.asarray(crashed), np.minimum(closest, d), closest)
+
