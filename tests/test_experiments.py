@@ -120,6 +120,8 @@ def test_a_run_key_covers_only_what_its_method_uses():
     assert "teacher" not in records["baseline-rl"], "Baseline-RL has no teacher parts"
     assert set(records["armor-teacher"]["teacher"]) == {"encoder"}, "ARMOR uses only the encoder"
     assert {"monitor", "invariance_weight", "expected_state"} <= set(records["asgard-teacher"]["teacher"])
+    assert "monitor_loss" not in records["asgard-teacher"]["teacher"], \
+        "a field added later, at the default that is the old behaviour, does not rename the runs"
     assert all("out_dir" not in r["run"] and "run_name" not in r["run"] for r in records.values())
 
 

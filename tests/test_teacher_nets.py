@@ -87,6 +87,15 @@ def _monitor_batch(n: int, g: torch.Generator) -> dict[str, torch.Tensor]:
 
 
 # ----------------------------------------------------------------------------- monitor
+def test_monitor_loss_kinds_by_hand():
+    pred, clean = torch.tensor([[0.5, -1.0], [0.0, 2.0]]), torch.tensor([[0.0, 0.0], [0.0, 1.0]])
+    # residuals 0.5, -1, 0, 1
+    assert float(monitor_loss(pred, clean)) == pytest.approx((0.25 + 1 + 0 + 1) / 4)
+    assert float(monitor_loss(pred, clean, "l1")) == pytest.approx((0.5 + 1 + 0 + 1) / 4)
+    with pytest.raises(ConfigError, match=r"kind='huber' is unknown; allowed: \['mse', 'l1'\]"):
+        monitor_loss(pred, clean, "huber")
+
+
 def test_untrained_residual_monitor_passes_actions_through_exactly() -> None:
     torch.manual_seed(0)
     monitor = Monitor(LATENT_DIM)

@@ -9,7 +9,9 @@ import pytest
 import torch
 
 from asgard.attacks import AttackWindow
+from asgard.errors import ConfigError
 from asgard.methods import armor_teacher, asgard_teacher, build
+from asgard.methods.teacher import TeacherConfig
 from asgard.tasks import MissionConfig
 
 torch.set_num_threads(1)
@@ -125,6 +127,25 @@ def test_teacher_trains_and_logs_every_term(factory, tmp_path):
                  "diag/monitor_clean_correction_gain"]
     missing = [k for k in want if k not in row]
     assert not missing, f"{factory.__name__}: metrics missing {missing}"
+
+
+def test_the_teacher_monitor_loss_is_of_the_configured_kind(tmp_path):
+    cfg = asgard_teacher()
+    env, alg, _ = small(replace(cfg, teacher=replace(cfg.teacher, monitor_loss="l1")), tmp_path, PITCH, n_steps=32)
+    collect(env, alg, 32)
+    batch = next(iter(alg.storage.minibatches(1)))
+    torch.nn.init.normal_(alg.extra_modules["monitor"].net[-1].weight, std=0.1)
+    losses = alg.aux_losses[0]
+    with torch.no_grad():
+        latent = alg.ac.actor_features(batch.obs, batch.privileged)
+        pred = losses.monitor(latent, batch.extras["received_action"], losses.head(latent))
+        got = losses(batch)["monitor"]
+    assert float(got) == pytest.approx(float((pred - batch.executed_actions).abs().mean()), rel=1e-5)
+
+
+def test_an_unknown_monitor_loss_is_refused():
+    with pytest.raises(ConfigError, match=r"monitor_loss='huber' is not allowed; choose one of \['mse', 'l1'\]"):
+        TeacherConfig(monitor_loss="huber")
 
 
 def test_synthetic_attacks_stay_inside_the_training_scenario():

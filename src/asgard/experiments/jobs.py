@@ -111,6 +111,8 @@ class TrainJob:
                 record.pop("teacher", None)
             elif self.method == "armor-teacher":
                 record["teacher"] = {"encoder": record["teacher"]["encoder"]}
+            elif record["teacher"].get("monitor_loss") == "mse":  # added later; at its default it is the old loss
+                record["teacher"].pop("monitor_loss")
         return _stable(record)
 
     def run_dir(self, root: Path) -> Path:

@@ -34,8 +34,9 @@ import torch
 from asgard.algos.hooks import StepContext
 from asgard.algos.storage import Batch
 from asgard.attacks import AttackSpec, channel_mask
-from asgard.errors import check_positive
+from asgard.errors import check_choice, check_positive
 from asgard.nets import (
+    MONITOR_LOSSES,
     ExpectedStateConfig,
     ExpectedStateHead,
     Monitor,
@@ -66,6 +67,14 @@ class TeacherConfig:
     """Weight of the expected-state loss."""
     monitor_weight: float = 1.0
     """Weight of the monitor loss."""
+    monitor_loss: str = "mse"
+    """Kind of the monitor loss (real and synthetic attacks): "mse" (the paper's regression) or "l1" (mean
+    absolute error, the restore ratio's own norm; its gradient does not fade as a residual shrinks). Measured
+    at 4.9e6 steps (seed 0, 40 missions per attack), restore ratio MSE -> L1: roll 0.16 -> 0.08, all 0.061 ->
+    0.021, gain 0.012 -> 0.009, clean pass-through 0.009 -> 0.005; but pitch 0.050 -> 0.077, and over 100
+    missions the L1 teacher crashed in 8 % of clean and 9 % of pitch missions (MSE: 0 and 0): L1's gradient
+    has the same size however small the residual, and the monitor loss also trains the encoder the policy
+    reads. Hence MSE by default."""
     invariance_weight: float = 1.0
     """Weight of the policy-invariance loss (ASGARD only; 0 turns it off): mean squared difference between the
     policy's mean action under a synthetic attack's x_t and under a clean x_t for the same state."""
@@ -80,6 +89,7 @@ class TeacherConfig:
         check_positive("TeacherConfig.state_weight", self.state_weight, allow_zero=True)
         check_positive("TeacherConfig.monitor_weight", self.monitor_weight, allow_zero=True)
         check_positive("TeacherConfig.invariance_weight", self.invariance_weight, allow_zero=True)
+        check_choice("TeacherConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
 
 
 class SyntheticAttacks:
@@ -136,7 +146,7 @@ class TeacherLosses:
         received = batch.extras["received_action"]
         clean = batch.executed_actions  # the policy's own action (clipped sample) before the attack point
         corrected = self.monitor(latent, received, pred_state.detach())  # the monitor loss never trains F
-        terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean)
+        terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean, self.cfg.monitor_loss)
         attacked = torch.any(received != clean, dim=-1)
         terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
         terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
@@ -145,7 +155,8 @@ class TeacherLosses:
             priv_syn = self.priv_normalizer(priv_raw).detach()
             latent_syn = self.encoder(batch.obs, priv_syn)
             corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn).detach())
-            terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean)
+            terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean,
+                                                                                self.cfg.monitor_loss)
             ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)
             terms["diag/monitor_synthetic_restore_ratio"] = ratio.detach()
             if self.cfg.invariance_weight > 0 and self.actor_critic is not None:

@@ -16,6 +16,7 @@ from asgard.nets.actor_critic import (
 )
 from asgard.nets.encoder import TeacherEncoder, VAEEncoderConfig, VAELosses, VAEOutput, gaussian_kl, vae_losses
 from asgard.nets.monitor import (
+    MONITOR_LOSSES,
     STATE_DIM,
     ExpectedStateConfig,
     ExpectedStateHead,
@@ -43,6 +44,7 @@ __all__ = [
     "ACTION_BOUND",
     "CURRENT_DIM",
     "HISTORY_LEN",
+    "MONITOR_LOSSES",
     "STATE_DIM",
     "STEP_DIM",
     "Activation",

@@ -12,8 +12,8 @@
   zero-initialised last layer, so an untrained monitor is the identity on actions. Its output is *not*
   clipped: the velocity actuator path caps the commanded speed itself, and a clip at +-1 would make a monitor
   that must undo a +-15 gain bias depend on saturation instead of on the correction.
-* Losses (:func:`monitor_loss`, :meth:`ExpectedStateHead.loss`) return unweighted MSEs; the method preset
-  that sums them into the PPO loss owns their weights. Diagnostics (:func:`monitor_diagnostics` and its
+* Losses (:func:`monitor_loss`: MSE or L1, :meth:`ExpectedStateHead.loss`: MSE) are unweighted; the method
+  preset that sums them into the PPO loss owns their weights. Diagnostics (:func:`monitor_diagnostics` and its
   pieces) are detached and for logging only.
 
 Gradient routing. ``detach_inputs`` (on by default in both configs) cuts the gradient of these heads' losses
@@ -39,6 +39,7 @@ from asgard.nets.encoder import check_activation, check_widths, config_to_dict
 __all__ = [
     "ANGLE_DIMS",
     "DEFAULT_DELTA_SCALE",
+    "MONITOR_LOSSES",
     "STATE_DIM",
     "ExpectedStateConfig",
     "ExpectedStateHead",
@@ -287,15 +288,25 @@ class Monitor(nn.Module):
 
 
 # ----------------------------------------------------------------------------- losses and diagnostics
-def monitor_loss(pred: torch.Tensor, clean_action: torch.Tensor) -> torch.Tensor:
-    """Monitor regression loss: MSE to the policy's clean action, mean over rows and channels (unweighted).
+MONITOR_LOSSES: tuple[str, ...] = ("mse", "l1")
+"""Allowed kinds of :func:`monitor_loss`."""
 
+
+def monitor_loss(pred: torch.Tensor, clean_action: torch.Tensor, kind: str = "mse") -> torch.Tensor:
+    """Monitor regression loss to the policy's clean action, mean over rows and channels (unweighted).
+
+    ``kind`` "mse" (squared error) or "l1" (absolute error: its gradient does not fade as a residual shrinks,
+    so it drives the small errors on unattacked channels to zero; see ``TeacherConfig.monitor_loss``).
     Computed on clean and attacked rows alike (the paper's mixture), so the monitor learns both to pass
     through and to restore.
     """
     if pred.shape != clean_action.shape:
         raise ConfigError(f"monitor_loss: pred {tuple(pred.shape)} != clean_action {tuple(clean_action.shape)}")
-    return nn.functional.mse_loss(pred, clean_action.detach())
+    if kind == "mse":
+        return nn.functional.mse_loss(pred, clean_action.detach())
+    if kind == "l1":
+        return nn.functional.l1_loss(pred, clean_action.detach())
+    raise ConfigError(f"monitor_loss: kind={kind!r} is unknown; allowed: {list(MONITOR_LOSSES)}")
 
 
 def _rows(attacked: torch.Tensor, n: int) -> torch.Tensor:
