@@ -52,8 +52,9 @@ from asgard.algos.state import (
     module_tensors,
     optimizer_tensors,
 )
-from asgard.errors import ConfigError, check_known_keys
+from asgard.errors import ConfigError, check_choice, check_known_keys
 from asgard.nets.encoder import check_positive_int, check_weight, gaussian_kl
+from asgard.nets.monitor import MONITOR_LOSSES, monitor_loss
 from asgard.nets.student import CURRENT_DIM, STATE_DIM, STEP_DIM, HistoryBuffer, StudentEncoder
 from asgard.utils.config import to_plain
 
@@ -107,6 +108,10 @@ class DistillConfig:
     x_t. Measured without it: real attacks cover about 7 % of the distillation steps (p_attack 0.5, most
     windows start after the mission ends), about 1.4 % per channel, and the student monitor left 45-115 % of
     the bias (teacher: 5-32 %). The teacher monitor's own synthetic loss is the same idea."""
+    monitor_loss: str = "mse"
+    """Kind of both student-monitor losses: "mse" or "l1" (``asgard.nets.monitor_loss``). Unlike the teacher's,
+    these losses train the student monitor only (its latent input is detached), so an L1 loss cannot bend the
+    latent the policy reads."""
     sample_latent: bool = True
     """Compute L_feat on the reparameterised sample ``z = mu + eps exp(logvar / 2)`` (as the teacher VAE's
     reconstruction does), so the log-variance is trained by L_feat against the KL and carries the student's
@@ -126,6 +131,7 @@ class DistillConfig:
         for name in ("feat_weight", "act_weight", "attack_weight", "kl_weight", "monitor_weight",
                      "monitor_synthetic_weight"):
             object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
+        check_choice("DistillConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
         if not isinstance(self.sample_latent, bool):
             raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")
 
@@ -396,7 +402,7 @@ class Distillation:
             assert self.teacher.head is not None
             latent = out.mu.detach()  # the monitor loss trains the monitor only
             pred = self.student_monitor(latent, batch["received"], self.teacher.head(latent))
-            terms["monitor"] = F.mse_loss(pred, batch["monitor_target"])
+            terms["monitor"] = monitor_loss(pred, batch["monitor_target"], self.cfg.monitor_loss)
             if self.synthetic is not None:
                 terms["monitor_synthetic"] = self._synthetic_monitor_loss(batch, latent)
         with torch.no_grad():
@@ -406,8 +412,9 @@ class Distillation:
         return terms
 
     def _synthetic_monitor_loss(self, batch: DistillData, latent: torch.Tensor) -> torch.Tensor:
-        """MSE between the student monitor and the teacher monitor on the student's action plus a synthetic
-        bias; the teacher latent is re-encoded from the stored o_t with the synthetic x_t."""
+        """Loss (``DistillConfig.monitor_loss``) between the student monitor and the teacher monitor on the
+        student's action plus a synthetic bias; the teacher latent is re-encoded from the stored o_t with the
+        synthetic x_t."""
         assert self.synthetic is not None and self.student_monitor is not None
         model, head, teacher_monitor = self.teacher.model, self.teacher.head, self.teacher.monitor
         assert head is not None and teacher_monitor is not None
@@ -416,7 +423,7 @@ class Distillation:
         with torch.no_grad():
             l_bar = model.actor_features(batch["teacher_obs"], model.priv_normalizer(priv_raw))
             target = teacher_monitor(l_bar, received, head(l_bar))
-        return F.mse_loss(self.student_monitor(latent, received, head(latent)), target)
+        return monitor_loss(self.student_monitor(latent, received, head(latent)), target, self.cfg.monitor_loss)
 
     def _weighted(self, terms: Mapping[str, torch.Tensor]) -> torch.Tensor:
         c = self.cfg

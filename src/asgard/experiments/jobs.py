@@ -104,6 +104,8 @@ class TrainJob:
             record.update(teacher=self.teacher.key(), scenario=self.scenario)
             if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
                 record["distill"].pop("monitor_synthetic_weight", None)
+            if record["distill"].get("monitor_loss") == "mse":  # added later; at its default it is the old loss
+                record["distill"].pop("monitor_loss")
         else:
             record = self.config(Path("."), run_name="x").resolved().to_dict()
             # only what the method uses: a field added later to the ASGARD parts must not rename other runs
