@@ -219,6 +219,21 @@ def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):
         assert touched == should, f"the {name} loss {'must' if should else 'must not'} train {type(module).__name__}"
 
 
+def test_the_student_monitor_loss_is_of_the_configured_kind(teachers, tmp_path):
+    cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
+    cfg = replace(cfg, distill=replace(cfg.distill, monitor_loss="l1"))
+    env, alg, _ = build_student(cfg)
+    collect(env, alg, 16)
+    data = alg.storage.flat()
+    with torch.no_grad():
+        latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu
+        pred = alg.student_monitor(latent, data["received"], alg.teacher.head(latent))
+        got = alg.loss_terms(data)["monitor"]
+    assert float(got) == pytest.approx(float((pred - data["monitor_target"]).abs().mean()), rel=1e-5)
+    with pytest.raises(ConfigError, match=r"DistillConfig.monitor_loss='huber' is not allowed"):
+        replace(cfg.distill, monitor_loss="huber")
+
+
 def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_attack_and_falls(teachers, tmp_path):
     cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
     env, alg, _ = build_student(cfg)
