@@ -140,7 +140,8 @@ def test_the_teacher_monitor_loss_is_of_the_configured_kind(tmp_path):
         latent = alg.ac.actor_features(batch.obs, batch.privileged)
         pred = losses.monitor(latent, batch.extras["received_action"], losses.head(latent))
         got = losses(batch)["monitor"]
-    assert float(got) == pytest.approx(float((pred - batch.executed_actions).abs().mean()), rel=1e-5)
+    want = cfg.teacher.monitor_weight * (pred - batch.executed_actions).abs().mean()
+    assert float(got) == pytest.approx(float(want), rel=1e-5), "the weighted mean absolute error"
 
 
 def test_an_unknown_monitor_loss_is_refused():
