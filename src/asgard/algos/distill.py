@@ -111,7 +111,9 @@ class DistillConfig:
     monitor_loss: str = "mse"
     """Kind of both student-monitor losses: "mse" or "l1" (``asgard.nets.monitor_loss``). Unlike the teacher's,
     these losses train the student monitor only (its latent input is detached), so an L1 loss cannot bend the
-    latent the policy reads."""
+    latent the policy reads. Measured on the paper-scale seed-0 student (3e5 steps, 100 missions each), MSE ->
+    L1: clean success at 0.5 m 13 -> 35 %, clean pass-through 0.042 either way, crashes under thrust 9 -> 11 %
+    and under gain 14 -> 10 %; MSE is kept, since the pass-through error it was meant to cut did not move."""
     sample_latent: bool = True
     """Compute L_feat on the reparameterised sample ``z = mu + eps exp(logvar / 2)`` (as the teacher VAE's
     reconstruction does), so the log-variance is trained by L_feat against the KL and carries the student's
