@@ -26,6 +26,14 @@ BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher")
 STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
+ADDED_LATER: dict[str, dict[str, Any]] = {
+    "teacher": {"monitor_loss": "mse"},
+    "distill": {"monitor_loss": "mse"},
+}
+"""Config fields added after runs were made, per config section, with the value that gives the behaviour from
+before the field: at that value a run key leaves the field out, so the earlier runs keep their names."""
+
+
 def config_hash(record: dict[str, Any]) -> str:
     """sha256 (hex) of a JSON-ready config, keys sorted."""
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
@@ -104,8 +112,6 @@ class TrainJob:
             record.update(teacher=self.teacher.key(), scenario=self.scenario)
             if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
                 record["distill"].pop("monitor_synthetic_weight", None)
-            if record["distill"].get("monitor_loss") == "mse":  # added later; at its default it is the old loss
-                record["distill"].pop("monitor_loss")
         else:
             record = self.config(Path("."), run_name="x").resolved().to_dict()
             # only what the method uses: a field added later to the ASGARD parts must not rename other runs
@@ -113,8 +119,11 @@ class TrainJob:
                 record.pop("teacher", None)
             elif self.method == "armor-teacher":
                 record["teacher"] = {"encoder": record["teacher"]["encoder"]}
-            elif record["teacher"].get("monitor_loss") == "mse":  # added later; at its default it is the old loss
-                record["teacher"].pop("monitor_loss")
+        for section, fields in ADDED_LATER.items():
+            part = record.get(section)
+            for name, old in fields.items():
+                if isinstance(part, dict) and part.get(name) == old:
+                    del part[name]
         return _stable(record)
 
     def run_dir(self, root: Path) -> Path:

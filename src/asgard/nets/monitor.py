@@ -288,7 +288,8 @@ class Monitor(nn.Module):
 
 
 # ----------------------------------------------------------------------------- losses and diagnostics
-MONITOR_LOSSES: tuple[str, ...] = ("mse", "l1")
+_MONITOR_LOSS_FNS = {"mse": nn.functional.mse_loss, "l1": nn.functional.l1_loss}
+MONITOR_LOSSES: tuple[str, ...] = tuple(_MONITOR_LOSS_FNS)
 """Allowed kinds of :func:`monitor_loss`."""
 
 
@@ -302,11 +303,9 @@ def monitor_loss(pred: torch.Tensor, clean_action: torch.Tensor, kind: str = "ms
     """
     if pred.shape != clean_action.shape:
         raise ConfigError(f"monitor_loss: pred {tuple(pred.shape)} != clean_action {tuple(clean_action.shape)}")
-    if kind == "mse":
-        return nn.functional.mse_loss(pred, clean_action.detach())
-    if kind == "l1":
-        return nn.functional.l1_loss(pred, clean_action.detach())
-    raise ConfigError(f"monitor_loss: kind={kind!r} is unknown; allowed: {list(MONITOR_LOSSES)}")
+    if kind not in _MONITOR_LOSS_FNS:
+        raise ConfigError(f"monitor_loss: kind={kind!r} is unknown; allowed: {list(MONITOR_LOSSES)}")
+    return _MONITOR_LOSS_FNS[kind](pred, clean_action.detach())
 
 
 def _rows(attacked: torch.Tensor, n: int) -> torch.Tensor:
