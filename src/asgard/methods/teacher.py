@@ -65,8 +65,14 @@ class TeacherConfig:
     the monitor loss also trains the encoder (the expected state is detached by the teacher's losses)."""
     state_weight: float = 1.0
     """Weight of the expected-state loss."""
-    monitor_weight: float = 1.0
-    """Weight of the monitor loss."""
+    monitor_weight: float = 10.0
+    """Weight of the monitor loss (real and synthetic attacks). 10, not 1: the monitor loss also trains the
+    shared encoder, and its weight sets the monitor's share of the encoder's gradient against the VAE, PPO and
+    expected-state terms; the roll channel's residual was limited by the encoder's precision. Measured at 1e7
+    steps (seed 0, 100 missions per attack), restore ratio weight 1 -> 10: roll 0.136 -> 0.089, pitch 0.041 ->
+    0.034, thrust 0.027 -> 0.018, gain 0.008 -> 0.007, all 0.043 -> 0.026; clean success at 0.5 m 93 -> 97 %,
+    no crashes, clean pass-through 0.006 -> 0.007. Screened against it at 4.9e6 steps and not kept: a wider
+    monitor (128, 128), an L1 loss (see ``monitor_loss``), L1 plus MSE, and L1 on the monitor alone."""
     monitor_loss: str = "mse"
     """Kind of the monitor loss (real and synthetic attacks): "mse" (the paper's regression) or "l1" (mean
     absolute error, the restore ratio's own norm; its gradient does not fade as a residual shrinks). Measured
