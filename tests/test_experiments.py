@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import time
 
 import pytest
@@ -152,3 +153,70 @@ def test_a_sweep_worker_ends_when_its_parent_is_gone():
                            "_exit_with_parent; _exit_with_parent(os.getppid(), period_s=0.05); time.sleep(0.5)"],
                           timeout=25)
     assert keep.returncode == 0, "a worker whose parent lives runs to its end"
+
+
+def _finish_fake_run(job: TrainJob, root, iterations: int = 3) -> None:
+    """A finished run folder as training leaves it (full metrics.csv, config, done.json), no checkpoints."""
+    run = job.run_dir(root)
+    run.mkdir(parents=True)
+    with open(run / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["iteration", "timesteps", "train/episode_return", "loss/policy", "diag/attack_acc"])
+        w.writerows([i, 1000 * i, 10.0 * i, 0.5, 0.9] for i in range(1, iterations + 1))
+    (run / "config.json").write_text(json.dumps({"method": job.method}))
+    (run / "done.json").write_text('{"wall_s": 12.5}')
+
+
+def test_records_carry_cells_and_run_curves_into_a_fresh_root(tmp_path):
+    from asgard.experiments.records import copy_records, import_records
+    from asgard.methods.policy import checkpoint_of
+
+    plan = build_plan(get_scale("quick"), ["table2", "fig3b"])
+    old, new, rec = tmp_path / "old", tmp_path / "new", tmp_path / "records"
+    armor = next(j for j in plan.train if j.method == "armor-teacher")
+    _finish_fake_run(armor, old)
+    cells = [j for j in plan.evals if j.run is armor]
+    for j in cells:
+        j.path(old).parent.mkdir(parents=True, exist_ok=True)
+        j.path(old).write_text("method,success\narmor-teacher,True\n")
+        j.path(old).with_suffix(".json").write_text('{"wall_s": 3.0}')
+    copy_records(plan.train, [j.path(old) for j in cells], [], old, rec)
+    with open(rec / "runs" / armor.run_dir(old).name / "metrics.csv", newline="") as f:
+        kept = list(csv.DictReader(f))
+    assert list(kept[0]) == ["iteration", "timesteps", "train/episode_return"] and len(kept) == 3, \
+        "a run's record keeps only the curve's columns, every row"
+
+    assert not any(j.done(new) for j in plan.train), "a fresh root has nothing"
+    unfinished = next(j for j in plan.train if j.method == "asgard-teacher")
+    unfinished.run_dir(new).mkdir(parents=True)  # a run under way in the new root
+    (rec / "runs" / unfinished.run_dir(new).name).mkdir()
+    for n in ("metrics.csv", "config.json", "done.json"):
+        (rec / "runs" / unfinished.run_dir(new).name / n).write_text("x")
+    got = import_records(plan.train, [j.path(new) for j in plan.evals], [], new, rec)
+    assert got == {"runs": 1, "cells": len(cells), "flights": 0}, got
+    assert armor.done(new) and all(j.done(new) for j in cells), "the run and its cells count as finished"
+    assert not unfinished.done(new), "a run folder the root already has is never overwritten"
+    assert (cells[0].path(new).read_text(), cells[0].path(new).with_suffix(".json").read_text()) == \
+        ("method,success\narmor-teacher,True\n", '{"wall_s": 3.0}'), "records copied unchanged"
+    with pytest.raises(ConfigError, match="imported from records"):
+        checkpoint_of(armor.run_dir(new))
+
+
+def test_a_plan_runs_only_what_something_needs(tmp_path):
+    plan = build_plan(get_scale("quick"), ["table2"])
+    base = next(j for j in plan.train if j.method == "baseline-rl")
+    student = next(j for j in plan.train if j.method == "asgard-student")
+    assert set(plan.todo(tmp_path)) == {*plan.train, *plan.evals}, "nothing done: everything"
+    for j in plan.evals:
+        if j.run is base or j.run is student:
+            j.path(tmp_path).parent.mkdir(parents=True, exist_ok=True)
+            j.path(tmp_path).write_text("x")
+    todo = plan.todo(tmp_path)
+    assert base not in todo, "a run whose every cell has records is not retrained"
+    assert student not in todo and student.teacher in todo, "the ASGARD teacher's own cells still need it"
+    one = next(j for j in plan.evals if j.run is student)
+    one.path(tmp_path).unlink()
+    assert student in plan.todo(tmp_path), "one missing cell brings its run back, teacher first"
+    curves = build_plan(get_scale("quick"), ["fig3b"])
+    assert set(curves.todo(tmp_path)) == set(curves.curves) == set(curves.train), \
+        "Fig. 3b has no cells: its runs are needed for their curves"

@@ -121,6 +121,9 @@ def reproduce(
     out: Path | None = typer.Option(None, help="Report folder (default results/reproduce/PRESET)."),
     progress: bool = typer.Option(True, help="Show one progress bar over the whole reproduction."),
     report_only: bool = typer.Option(False, help="Only write the report from the runs and cells that exist."),
+    records: Path | None = typer.Option(None, help="A report's records/ folder (e.g. results/reproduce/paper/"
+                                                   "records): reuse its cells, flights and run curves, so only what "
+                                                   "it lacks is trained and evaluated."),
 ) -> None:
     """Reproduce the paper's tables and figures: train what is missing (cached by config hash), evaluate every
     cell, and write a Markdown report with the paper's numbers beside ours. Resumable: rerun to continue."""
@@ -129,7 +132,7 @@ def reproduce(
 
     run_reproduction(preset, root=root, out=out, workers=workers, backend=backend, address=address,
                      experiments=tuple(only) if only else EXPERIMENTS, seeds=seeds, episodes=episodes,
-                     progress=progress, report_only=report_only, echo=typer.echo)
+                     progress=progress, report_only=report_only, records=records, echo=typer.echo)
 
 
 @app.command()

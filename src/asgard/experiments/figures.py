@@ -70,7 +70,7 @@ def _curve(label: str, run_dirs: Sequence[Path]) -> Curve | None:
 
 
 def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
-    """Fig. 3a (nominal) and 3b (attack-mix) training curves of the plan's runs that have a ``metrics.csv``.
+    """Fig. 3a (nominal) and 3b (attack-mix) training curves of the plan's curve runs that have a ``metrics.csv``.
 
     Writes ``fig3a_nominal.{csv,png}`` and ``fig3b_attack_mix.{csv,png}`` (a panel with no runs is skipped).
     Returns one row per curve: panel, method, seeds, the plateau (mean episodic return of the last 10 % of each
@@ -82,7 +82,8 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
     for panel, (scenario, methods, stem, title) in FIG3_PANELS.items():
         curves: list[tuple[str, Curve]] = []
         for m in methods:
-            dirs = [j.run_dir(root) for j in plan.runs(m, scenario) if (j.run_dir(root) / "metrics.csv").is_file()]
+            dirs = [j.run_dir(root) for j in plan.curves
+                    if (j.method, j.scenario) == (m, scenario) and (j.run_dir(root) / "metrics.csv").is_file()]
             curve = _curve(CURVE_LABELS[m], dirs)
             if curve is not None:
                 curves.append((m, curve))

@@ -8,6 +8,7 @@ appearing once. ``quick`` covers every table and figure at reduced scale; ``pape
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 from asgard.errors import ConfigError
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
@@ -98,6 +99,8 @@ class Plan:
     """Evaluation cells."""
     flights: list[FlightJob] = field(default_factory=list)
     """Fig. 4 flights."""
+    curves: list[TrainJob] = field(default_factory=list)
+    """Runs whose training curves are reported (Fig. 3)."""
 
     def add_train(self, job: TrainJob) -> TrainJob:
         if job.teacher is not None:
@@ -117,6 +120,27 @@ class Plan:
             self.add_train(job.run)
         if job not in self.flights:
             self.flights.append(job)
+
+    def add_curve(self, job: TrainJob) -> None:
+        self.add_train(job)
+        if job not in self.curves:
+            self.curves.append(job)
+
+    def todo(self, root: Path) -> list[TrainJob | EvalJob | FlightJob]:
+        """The unfinished jobs that something needs: every unfinished cell and flight, every unfinished run whose
+        curve is reported or that such a job (a cell, a flight, a student) needs. A run whose every cell has
+        records (e.g. imported, :mod:`asgard.experiments.records`) is not retrained."""
+        cells = [j for j in [*self.evals, *self.flights] if not j.done(root)]
+        needed: set[TrainJob] = set()
+        stack = [j.run for j in cells if j.run is not None] + [j for j in self.curves]
+        while stack:
+            job = stack.pop()
+            if job in needed or job.done(root):
+                continue
+            needed.add(job)
+            if job.teacher is not None:
+                stack.append(job.teacher)
+        return [*[j for j in self.train if j in needed], *cells]
 
     def runs(self, method: str, scenario: str) -> list[TrainJob]:
         """The plan's training jobs of one method and scenario (one per seed)."""
@@ -153,7 +177,7 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
                     plan.add_eval(EvalJob(mix[m], attack, n, s0, trace=attack == "thrust"))
         if "fig3b" in experiments:
             for m in ("asgard-teacher", "armor-teacher", "asgard-student", "armor-student"):
-                plan.add_train(mix[m])
+                plan.add_curve(mix[m])
         for name, (scenario, attacks) in ZERO_SHOT.items():
             if name in experiments:
                 runs = _methods(scale, scenario, seed)
@@ -168,6 +192,7 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             nom = _methods(scale, "nominal", seed)
             for m in ("baseline-rl", "asgard-teacher", "asgard-student"):
                 plan.add_eval(EvalJob(nom[m], "none", n, s0))
+                plan.add_curve(nom[m])
         if "fig4" in experiments and seed == 0:
             for m in ("baseline-rl", "armor-student", "asgard-student"):
                 for k in range(scale.flights):

@@ -8,7 +8,6 @@ writes ``report.md``. It states numbers only; the captions say how each was comp
 from __future__ import annotations
 
 import math
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,9 @@ from asgard.experiments.cells import read_cells
 from asgard.experiments.figures import FIG4_CSV, FIG4_PNG, FIG5_CSV, FIG5_PNG, fig3, fig4, fig5
 from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import Plan
+from asgard.experiments.records import copy_records
 from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
+from asgard.runner import IMPORTED_MARKER
 from asgard.tasks import TaskConfig
 
 __all__ = ["write_report"]
@@ -42,30 +43,15 @@ def _hms(seconds: float) -> str:
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def _copy_records(plan: Plan, root: Path, cells: Sequence[Path], dest: Path) -> list[Path]:
-    """Copy the cell CSVs (and attitude traces) and the flights (CSV, JSON) into ``dest``; returns the copies.
-
-    ``dest`` is emptied first, so it holds exactly the records this report was built from.
-    """
-    if dest.is_dir():
-        shutil.rmtree(dest)
-    dest.mkdir(parents=True)
-    sources = list(cells) + [t for p in cells if (t := p.with_name(f"{p.stem}_attitude.csv")).is_file()]
-    copies = []
-    for p in sources:
-        copies.append(Path(shutil.copy2(p, dest / p.name)))
-    for job in plan.flights:
-        if job.done(root):
-            (dest / "flights").mkdir(exist_ok=True)
-            for p in (job.path(root), job.path(root).with_suffix(".json")):
-                if p.is_file():
-                    copies.append(Path(shutil.copy2(p, dest / "flights" / p.name)))
-    return copies
-
-
 def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> list[str]:
     s = plan.scale
     done_runs = sum(j.done(root) for j in plan.train)
+    imported = sum(j.done(root) and (j.run_dir(root) / IMPORTED_MARKER).is_file() for j in plan.train)
+    todo = set(plan.todo(root))
+    spared = sum(not j.done(root) and j not in todo for j in plan.train)
+    notes = [f"{imported} of them imported from records, curves only" if imported else "",
+             f"{spared} more not needed: every cell that flies them has records" if spared else ""]
+    note = "; ".join(n for n in notes if n)
     return [
         f"# ASGARD reproduction report: preset `{s.name}`",
         "",
@@ -75,7 +61,8 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> l
         f"- Seeds: {s.seeds} per method; episodes: {s.episodes} per evaluation cell (evaluation seed {s.eval_seed}); "
         f"Fig. 4 flights: {s.flights} per method",
         f"- Experiments: {', '.join(plan.experiments)}",
-        f"- Training runs finished: {done_runs} of {len(plan.train)}; evaluation cells with records: "
+        f"- Training runs finished: {done_runs} of {len(plan.train)}{f' ({note})' if note else ''}; evaluation cells "
+        "with records: "
         f"{len(cells)} of {len(plan.evals)}",
         "",
         f"Ours: mean ± std over training seeds (ddof=0; no ± with one seed); the paper's number in brackets. "
@@ -188,7 +175,8 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     root, out_dir = Path(root), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cells = [j.path(root) for j in plan.evals if j.done(root)]
-    _copy_records(plan, root, cells, out_dir / "records")
+    flights = [j.path(root) for j in plan.flights if j.done(root)]
+    copy_records(plan.train, cells, flights, root, out_dir / "records")
     rows = read_cells(cells)
     radius_m = TaskConfig().success_radius_m
     lines = _header(plan, root, cells, radius_m)
@@ -197,8 +185,9 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     lines += _fig4_section(fig4(plan, root, out_dir))
     lines += _fig5_section(fig5(cells, out_dir))
     lines += _timings_section(timings)
-    lines += ["## Records", "", f"The {len(cells)} cell CSVs (with their attitude traces) and the flights are copied "
-              "into [records/](records/).", ""]
+    lines += ["## Records", "", f"The {len(cells)} cell CSVs (with their attitude traces and worker times), the "
+              "flights and the finished runs' training curves are copied into [records/](records/); `asgard "
+              "reproduce --records` reuses them.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path

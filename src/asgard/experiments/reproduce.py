@@ -10,18 +10,18 @@ import json
 import time
 from pathlib import Path
 
+from asgard.errors import ConfigError
 from asgard.experiments.jobs import EvalJob, TrainJob
 from asgard.experiments.presets import EXPERIMENTS, Plan, build_plan, get_scale
+from asgard.experiments.records import import_records
 from asgard.experiments.sweep import Job, estimate_cost_s, run_jobs
 
 __all__ = ["estimate_s", "reproduce"]
 
 
-def estimate_s(plan: Plan, root: Path, workers: int) -> float:
-    """Rough wall seconds for what is not done yet, spread over ``workers``."""
-    jobs: list[Job] = [*plan.train, *plan.evals, *plan.flights]
-    left = sum(estimate_cost_s(j) for j in jobs if not j.done(root))
-    return left / max(1, workers)
+def estimate_s(todo: list[Job], workers: int) -> float:
+    """Rough wall seconds of the jobs ``todo``, spread over ``workers``."""
+    return sum(estimate_cost_s(j) for j in todo) / max(1, workers)
 
 
 def spent_s(plan: Plan, root: Path) -> dict[str, float]:
@@ -47,19 +47,26 @@ def _phase(job: Job) -> str:
 def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None = None, workers: int = 2,
               backend: str = "local", address: str | None = None, experiments: tuple[str, ...] = EXPERIMENTS,
               seeds: int | None = None, episodes: int | None = None, progress: bool = True,
-              report_only: bool = False, echo=print) -> Path:
+              report_only: bool = False, records: Path | None = None, echo=print) -> Path:
     """Run a reproduction preset end to end (``report_only``: only write the report from what exists); returns
-    the report's path."""
+    the report's path. ``records``: a report's ``records/`` folder whose cells, flights and run curves are
+    imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run."""
     scale = get_scale(preset, seeds=seeds, episodes=episodes)
     plan = build_plan(scale, experiments)
     root = Path(root or Path("runs") / "reproduce" / preset)
     out = Path(out or Path("results") / "reproduce" / preset)
     root.mkdir(parents=True, exist_ok=True)
+    if records is not None:
+        if not Path(records).is_dir():
+            raise ConfigError(f"records={str(records)!r} is not a folder (a report's records/)")
+        got = import_records(plan.train, [j.path(root) for j in plan.evals], [j.path(root) for j in plan.flights],
+                             root, Path(records))
+        echo(f"imported from {records}: {got['runs']} run curves, {got['cells']} cells, {got['flights']} flights")
     jobs: list[Job] = [*plan.train, *plan.evals, *plan.flights]
-    todo = [j for j in jobs if not j.done(root)]
-    est = estimate_s(plan, root, workers)
+    todo = plan.todo(root)
+    est = estimate_s(todo, workers)
     echo(f"asgard reproduce --preset {preset}: {len(plan.train)} runs, {len(plan.evals)} cells, "
-         f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done already); estimated {est / 60:.0f} min on "
+         f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done or not needed); estimated {est / 60:.0f} min on "
          f"{workers} worker(s) [{scale.attack_timesteps:,} steps under attack, {scale.nominal_timesteps:,} nominal, "
          f"{scale.student_timesteps:,} per student ({scale.nominal_student_timesteps:,} nominal), {scale.seeds} "
          f"seed(s), {scale.episodes} episodes per cell]")
@@ -71,13 +78,13 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
         return path
     timings: dict[str, float] = {}
     start = time.time()
-    bar = _Progress(len(jobs), progress, echo)
+    bar = _Progress(len(todo), progress, echo)
     try:
         def done(job: Job, seconds: float) -> None:
             timings[_phase(job)] = timings.get(_phase(job), 0.0) + seconds
             bar.advance(job.label)
 
-        run_jobs(jobs, root, workers=workers, backend=backend, address=address, on_done=done)
+        run_jobs(todo, root, workers=workers, backend=backend, address=address, on_done=done)
     finally:
         bar.close()
     timings["wall"] = time.time() - start

@@ -15,7 +15,7 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
-from asgard.runner import latest_checkpoint, read_checkpoint
+from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
 
@@ -75,6 +75,9 @@ def checkpoint_of(run_dir: Path) -> Path:
     if not (run_dir / "config.json").exists():
         raise ConfigError(f"{run_dir} is not a run directory (no config.json)")
     ckpt = latest_checkpoint(run_dir / "checkpoints")
+    if ckpt is None and (run_dir / IMPORTED_MARKER).is_file():
+        raise ConfigError(f"{run_dir} was imported from records (its curve only) and has no checkpoint; delete the "
+                          "folder to train the run")
     if ckpt is None:
         raise ConfigError(f"{run_dir} has no checkpoint yet (checkpoints/ is empty)")
     return ckpt

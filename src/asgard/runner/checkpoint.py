@@ -26,6 +26,9 @@ from asgard.errors import ConfigError
 FORMAT = "asgard-checkpoint/1"
 """Value of the ``format`` field of every checkpoint's JSON."""
 
+IMPORTED_MARKER = "imported.json"
+"""File in a run folder rebuilt from a report's records (config, curve, ``done.json``; no checkpoints)."""
+
 _STEM_RE = re.compile(r"^iter_(\d+)$")
 
 

@@ -1,0 +1,99 @@
+"""A reproduction's records: what a report folder keeps of its runs and cells, and how a new root reuses them.
+
+The run folders (checkpoints, full metrics) are large and not committed; the records are small and are. A report
+copies into ``<out>/records/``: every finished cell's CSV, attitude trace and JSON (worker time), the flights, and
+for every finished run its training curve and ``done.json`` (``runs/<run name>/``). :func:`import_records` copies
+them back into a reproduction root, so that on a fresh machine a reproduction retrains and re-evaluates only what
+its records lack: a cell, a flight or a run is imported only where the root has none of it. Names carry the config
+hash, so a record is only ever reused by the job that made it. An imported run has its config and curve but no
+checkpoints (its folder holds :data:`asgard.runner.IMPORTED_MARKER`): it counts as finished, and a job that would
+need its weights says so.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+from asgard.experiments.jobs import TrainJob
+from asgard.runner import IMPORTED_MARKER
+
+__all__ = ["CURVE_COLUMNS", "RUN_FILES", "copy_records", "import_records"]
+
+CURVE_COLUMNS: tuple[str, ...] = ("iteration", "timesteps", "train/episode_return", "train/episode_length",
+                                  "train/episodes")
+"""The metrics.csv columns a run's record keeps (what the training curves read)."""
+RUN_FILES: tuple[str, ...] = ("config.json", "done.json")
+"""What a run's record keeps whole besides its curve: the resolved config and the finish record."""
+
+
+def _companions(cell: Path) -> list[Path]:
+    """A cell CSV's attitude trace and JSON, where they exist."""
+    return [p for p in (cell.with_name(f"{cell.stem}_attitude.csv"), cell.with_suffix(".json")) if p.is_file()]
+
+
+def _copy_curve(src: Path, dest: Path) -> None:
+    """``src`` metrics.csv with only :data:`CURVE_COLUMNS` to ``dest``."""
+    with open(src, newline="") as f:
+        reader = csv.DictReader(f)
+        keep = [c for c in CURVE_COLUMNS if c in (reader.fieldnames or [])]
+        rows = [{c: r[c] for c in keep} for r in reader]
+    with open(dest, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keep)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
+                 dest: Path) -> list[Path]:
+    """Copy the finished ``cells`` (with their companions), ``flights`` (CSV and JSON) and ``runs`` (curve and
+    ``done.json``) into ``dest``, emptied first so it holds exactly the records of one report; returns the copies."""
+    if dest.is_dir():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    copies = [Path(shutil.copy2(p, dest / p.name)) for c in cells for p in (c, *_companions(c))]
+    for p in flights:
+        (dest / "flights").mkdir(exist_ok=True)
+        copies += [Path(shutil.copy2(q, dest / "flights" / q.name)) for q in (p, p.with_suffix(".json")) if q.is_file()]
+    for job in runs:
+        run_dir = job.run_dir(root)
+        if not job.done(root) or not (run_dir / "metrics.csv").is_file():
+            continue
+        target = dest / "runs" / run_dir.name
+        target.mkdir(parents=True)
+        _copy_curve(run_dir / "metrics.csv", target / "metrics.csv")
+        copies += [target / "metrics.csv", *(Path(shutil.copy2(run_dir / n, target / n)) for n in RUN_FILES)]
+    return copies
+
+
+def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
+                   src: Path) -> dict[str, int]:
+    """Copy into ``root`` the records under ``src`` of the given jobs that ``root`` lacks; returns how many of
+    each kind were imported. ``cells`` and ``flights`` are the paths the jobs write under ``root``."""
+    src = Path(src)
+    counts = {"runs": 0, "cells": 0, "flights": 0}
+    for kind, paths, folder in (("cells", cells, src), ("flights", flights, src / "flights")):
+        for path in paths:
+            record = folder / path.name
+            if path.is_file() or not record.is_file():
+                continue
+            path.parent.mkdir(parents=True, exist_ok=True)
+            for p in [q for q in (record.with_suffix(".json"),) if q.is_file()] if kind == "flights" else \
+                    _companions(record):
+                shutil.copy2(p, path.parent / p.name)
+            shutil.copy2(record, path)  # the CSV last: a cell is done exactly when its CSV exists
+            counts[kind] += 1
+    for job in runs:
+        run_dir, record = job.run_dir(root), src / "runs" / job.run_dir(root).name
+        if run_dir.exists() or not all((record / n).is_file() for n in ("metrics.csv", *RUN_FILES)):
+            continue  # a run folder in the root (even unfinished) is never overwritten
+        run_dir.mkdir(parents=True)
+        for name in ("metrics.csv", "config.json"):
+            shutil.copy2(record / name, run_dir / name)
+        (run_dir / IMPORTED_MARKER).write_text(json.dumps({"from": str(record)}))
+        shutil.copy2(record / "done.json", run_dir / "done.json")  # last: the run counts as finished from here
+        counts["runs"] += 1
+    return counts
