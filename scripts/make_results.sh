@@ -21,6 +21,9 @@ fi
 # issues 5-7: the reproduction (resumable; rerun to continue, --report-only to rebuild the report from what exists)
 PAPER="--preset paper --seeds 3 --only table2 --only fig3a --only fig3b --only fig4 --only fig5 --only stealthy"
 ZEROSHOT="--only zeroshot-pitch --only zeroshot-gain"
-$A reproduce $PAPER --workers 2 --no-progress
-$A reproduce --preset paper --seeds 1 $ZEROSHOT --workers 2 --no-progress
+# REC: records of an earlier report (e.g. results/archive/paper_monitor_weight_1/records) whose cells and run curves
+# are reused where their config hashes still match; without it everything is run
+REC=${RECORDS:+--records $RECORDS}
+$A reproduce $PAPER --workers 2 --no-progress $REC
+$A reproduce --preset paper --seeds 1 $ZEROSHOT --workers 2 --no-progress $REC
 $A reproduce $PAPER $ZEROSHOT --report-only --no-progress
