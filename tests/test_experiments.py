@@ -168,8 +168,10 @@ def _finish_fake_run(job: TrainJob, root, iterations: int = 3) -> None:
 
 
 def test_records_carry_cells_and_run_curves_into_a_fresh_root(tmp_path):
-    from asgard.experiments.records import copy_records, import_records
+    from asgard.experiments.records import copy_records, import_records, imported
+    from asgard.experiments.report import write_report
     from asgard.methods.policy import checkpoint_of
+    from test_report import _eps, _write_cell
 
     plan = build_plan(get_scale("quick"), ["table2", "fig3b"])
     old, new, rec = tmp_path / "old", tmp_path / "new", tmp_path / "records"
@@ -177,8 +179,7 @@ def test_records_carry_cells_and_run_curves_into_a_fresh_root(tmp_path):
     _finish_fake_run(armor, old)
     cells = [j for j in plan.evals if j.run is armor]
     for j in cells:
-        j.path(old).parent.mkdir(parents=True, exist_ok=True)
-        j.path(old).write_text("method,success\narmor-teacher,True\n")
+        _write_cell(j, old, _eps([1, 0], [1, 1], ["none", "ground"], [0.1, 0.2]))
         j.path(old).with_suffix(".json").write_text('{"wall_s": 3.0}')
     copy_records(plan.train, [j.path(old) for j in cells], [], old, rec)
     with open(rec / "runs" / armor.run_dir(old).name / "metrics.csv", newline="") as f:
@@ -197,9 +198,15 @@ def test_records_carry_cells_and_run_curves_into_a_fresh_root(tmp_path):
     assert armor.done(new) and all(j.done(new) for j in cells), "the run and its cells count as finished"
     assert not unfinished.done(new), "a run folder the root already has is never overwritten"
     assert (cells[0].path(new).read_text(), cells[0].path(new).with_suffix(".json").read_text()) == \
-        ("method,success\narmor-teacher,True\n", '{"wall_s": 3.0}'), "records copied unchanged"
+        (cells[0].path(old).read_text(), '{"wall_s": 3.0}'), "records copied unchanged"
     with pytest.raises(ConfigError, match="imported from records"):
         checkpoint_of(armor.run_dir(new))
+    assert sorted(imported(new)["cells"]) == sorted(j.path(new).name for j in cells)
+    assert import_records(plan.train, [j.path(new) for j in plan.evals], [], new, rec) == \
+        {"runs": 0, "cells": 0, "flights": 0}, "importing again brings nothing"
+    md = write_report(plan, new, tmp_path / "report").read_text()
+    assert "Training runs finished: 1 of 5 (1 of them imported from records, curves only" in md, md[:900]
+    assert f"{len(cells)} of {len(plan.evals)} ({len(cells)} imported from the records" in md, md[:900]
 
 
 def test_a_plan_runs_only_what_something_needs(tmp_path):

@@ -21,11 +21,13 @@ from pathlib import Path
 from asgard.experiments.jobs import TrainJob
 from asgard.runner import IMPORTED_MARKER
 
-__all__ = ["CURVE_COLUMNS", "RUN_FILES", "copy_records", "import_records"]
+__all__ = ["CURVE_COLUMNS", "IMPORT_LOG", "RUN_FILES", "copy_records", "import_records", "imported"]
 
 CURVE_COLUMNS: tuple[str, ...] = ("iteration", "timesteps", "train/episode_return", "train/episode_length",
                                   "train/episodes")
 """The metrics.csv columns a run's record keeps (what the training curves read)."""
+IMPORT_LOG = "imported_records.json"
+"""File in a reproduction root listing what was imported from records (see :func:`imported`)."""
 RUN_FILES: tuple[str, ...] = ("config.json", "done.json")
 """What a run's record keeps whole besides its curve: the resolved config and the finish record."""
 
@@ -69,23 +71,37 @@ def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seque
     return copies
 
 
+def _json_of(flight: Path) -> list[Path]:
+    """A flight CSV's JSON summary, where it exists."""
+    return [p for p in (flight.with_suffix(".json"),) if p.is_file()]
+
+
+def imported(root: Path) -> dict[str, list[str]]:
+    """What :func:`import_records` brought into ``root`` so far: file or folder names per kind (runs, cells,
+    flights) and the record folders they came from (sources)."""
+    log = Path(root) / IMPORT_LOG
+    return json.loads(log.read_text()) if log.is_file() else {"sources": [], "runs": [], "cells": [], "flights": []}
+
+
 def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
                    src: Path) -> dict[str, int]:
     """Copy into ``root`` the records under ``src`` of the given jobs that ``root`` lacks; returns how many of
-    each kind were imported. ``cells`` and ``flights`` are the paths the jobs write under ``root``."""
+    each kind were imported (and adds their names to ``root``'s :data:`IMPORT_LOG`). ``cells`` and ``flights``
+    are the paths the jobs write under ``root``."""
     src = Path(src)
-    counts = {"runs": 0, "cells": 0, "flights": 0}
-    for kind, paths, folder in (("cells", cells, src), ("flights", flights, src / "flights")):
+    log = imported(root)
+    new: dict[str, list[str]] = {"runs": [], "cells": [], "flights": []}
+    for kind, paths, folder, extras in (("cells", cells, src, _companions), ("flights", flights, src / "flights",
+                                                                                _json_of)):
         for path in paths:
             record = folder / path.name
             if path.is_file() or not record.is_file():
                 continue
             path.parent.mkdir(parents=True, exist_ok=True)
-            for p in [q for q in (record.with_suffix(".json"),) if q.is_file()] if kind == "flights" else \
-                    _companions(record):
+            for p in extras(record):
                 shutil.copy2(p, path.parent / p.name)
             shutil.copy2(record, path)  # the CSV last: a cell is done exactly when its CSV exists
-            counts[kind] += 1
+            new[kind].append(path.name)
     for job in runs:
         run_dir, record = job.run_dir(root), src / "runs" / job.run_dir(root).name
         if run_dir.exists() or not all((record / n).is_file() for n in ("metrics.csv", *RUN_FILES)):
@@ -95,5 +111,11 @@ def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seq
             shutil.copy2(record / name, run_dir / name)
         (run_dir / IMPORTED_MARKER).write_text(json.dumps({"from": str(record)}))
         shutil.copy2(record / "done.json", run_dir / "done.json")  # last: the run counts as finished from here
-        counts["runs"] += 1
-    return counts
+        new["runs"].append(run_dir.name)
+    if any(new.values()):
+        for kind, names in new.items():
+            log[kind] = sorted({*log[kind], *names})
+        log["sources"] = sorted({*log["sources"], str(src)})
+        Path(root).mkdir(parents=True, exist_ok=True)
+        (Path(root) / IMPORT_LOG).write_text(json.dumps(log, indent=1))
+    return {kind: len(names) for kind, names in new.items()}
