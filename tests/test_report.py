@@ -114,7 +114,7 @@ def _write_flights(plan: Plan, root: Path) -> None:
 
 def _write_curves(plan: Plan, root: Path) -> None:
     """Baseline-RL nominal runs: returns ramp over 20 iterations, then flat at 4000 (seed 0) and 3000 (seed 1)."""
-    for job in plan.runs("baseline-rl", "nominal"):
+    for job in plan.curve_runs("baseline-rl", "nominal"):
         level = 4000.0 if job.seed == 0 else 3000.0
         run = job.run_dir(root)
         run.mkdir(parents=True, exist_ok=True)

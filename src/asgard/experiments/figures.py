@@ -82,8 +82,7 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
     for panel, (scenario, methods, stem, title) in FIG3_PANELS.items():
         curves: list[tuple[str, Curve]] = []
         for m in methods:
-            dirs = [j.run_dir(root) for j in plan.curves
-                    if (j.method, j.scenario) == (m, scenario) and (j.run_dir(root) / "metrics.csv").is_file()]
+            dirs = [d for j in plan.curve_runs(m, scenario) if ((d := j.run_dir(root)) / "metrics.csv").is_file()]
             curve = _curve(CURVE_LABELS[m], dirs)
             if curve is not None:
                 curves.append((m, curve))

@@ -132,7 +132,7 @@ class Plan:
         records (e.g. imported, :mod:`asgard.experiments.records`) is not retrained."""
         cells = [j for j in [*self.evals, *self.flights] if not j.done(root)]
         needed: set[TrainJob] = set()
-        stack = [j.run for j in cells if j.run is not None] + [j for j in self.curves]
+        stack = [*(j.run for j in cells if j.run is not None), *self.curves]
         while stack:
             job = stack.pop()
             if job in needed or job.done(root):
@@ -142,9 +142,9 @@ class Plan:
                 stack.append(job.teacher)
         return [*[j for j in self.train if j in needed], *cells]
 
-    def runs(self, method: str, scenario: str) -> list[TrainJob]:
-        """The plan's training jobs of one method and scenario (one per seed)."""
-        return [j for j in self.train if j.method == method and j.scenario == scenario]
+    def curve_runs(self, method: str, scenario: str) -> list[TrainJob]:
+        """The runs of one method and scenario whose training curves are reported (one per seed)."""
+        return [j for j in self.curves if j.method == method and j.scenario == scenario]
 
 
 def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:

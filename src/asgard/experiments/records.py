@@ -29,12 +29,18 @@ CURVE_COLUMNS: tuple[str, ...] = ("iteration", "timesteps", "train/episode_retur
 IMPORT_LOG = "imported_records.json"
 """File in a reproduction root listing what was imported from records (see :func:`imported`)."""
 RUN_FILES: tuple[str, ...] = ("config.json", "done.json")
-"""What a run's record keeps whole besides its curve: the resolved config and the finish record."""
+"""What a run's record keeps whole besides its curve: the resolved config and the finish record (last, since a
+run is finished exactly when its ``done.json`` exists)."""
 
 
 def _companions(cell: Path) -> list[Path]:
     """A cell CSV's attitude trace and JSON, where they exist."""
     return [p for p in (cell.with_name(f"{cell.stem}_attitude.csv"), cell.with_suffix(".json")) if p.is_file()]
+
+
+def _json_of(flight: Path) -> list[Path]:
+    """A flight CSV's JSON summary, where it exists."""
+    return [p for p in (flight.with_suffix(".json"),) if p.is_file()]
 
 
 def _copy_curve(src: Path, dest: Path) -> None:
@@ -59,7 +65,7 @@ def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seque
     copies = [Path(shutil.copy2(p, dest / p.name)) for c in cells for p in (c, *_companions(c))]
     for p in flights:
         (dest / "flights").mkdir(exist_ok=True)
-        copies += [Path(shutil.copy2(q, dest / "flights" / q.name)) for q in (p, p.with_suffix(".json")) if q.is_file()]
+        copies += [Path(shutil.copy2(q, dest / "flights" / q.name)) for q in (p, *_json_of(p))]
     for job in runs:
         run_dir = job.run_dir(root)
         if not job.done(root) or not (run_dir / "metrics.csv").is_file():
@@ -69,11 +75,6 @@ def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seque
         _copy_curve(run_dir / "metrics.csv", target / "metrics.csv")
         copies += [target / "metrics.csv", *(Path(shutil.copy2(run_dir / n, target / n)) for n in RUN_FILES)]
     return copies
-
-
-def _json_of(flight: Path) -> list[Path]:
-    """A flight CSV's JSON summary, where it exists."""
-    return [p for p in (flight.with_suffix(".json"),) if p.is_file()]
 
 
 def imported(root: Path) -> dict[str, list[str]]:
@@ -107,10 +108,9 @@ def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seq
         if run_dir.exists() or not all((record / n).is_file() for n in ("metrics.csv", *RUN_FILES)):
             continue  # a run folder in the root (even unfinished) is never overwritten
         run_dir.mkdir(parents=True)
-        for name in ("metrics.csv", "config.json"):
-            shutil.copy2(record / name, run_dir / name)
         (run_dir / IMPORTED_MARKER).write_text(json.dumps({"from": str(record)}))
-        shutil.copy2(record / "done.json", run_dir / "done.json")  # last: the run counts as finished from here
+        for name in ("metrics.csv", *RUN_FILES):  # done.json last: the run counts as finished from there
+            shutil.copy2(record / name, run_dir / name)
         new["runs"].append(run_dir.name)
     if any(new.values()):
         for kind, names in new.items():

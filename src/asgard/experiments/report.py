@@ -18,7 +18,6 @@ from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import Plan
 from asgard.experiments.records import copy_records, imported
 from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
-from asgard.runner import IMPORTED_MARKER
 from asgard.tasks import TaskConfig
 
 __all__ = ["write_report"]
@@ -46,14 +45,15 @@ def _hms(seconds: float) -> str:
 def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> list[str]:
     s = plan.scale
     done_runs = sum(j.done(root) for j in plan.train)
-    imported_runs = sum(j.done(root) and (j.run_dir(root) / IMPORTED_MARKER).is_file() for j in plan.train)
-    from_records = set(imported(root)["cells"])
-    imported_cells = sum(p.name in from_records for p in cells)
+    log = imported(root)
+    imported_runs = sum(j.done(root) and j.run_dir(root).name in log["runs"] for j in plan.train)
+    imported_cells = sum(p.name in log["cells"] for p in cells)
     todo = set(plan.todo(root))
     spared = sum(not j.done(root) and j not in todo for j in plan.train)
     notes = [f"{imported_runs} of them imported from records, curves only" if imported_runs else "",
              f"{spared} more not needed: every cell that flies them has records" if spared else ""]
     note = "; ".join(n for n in notes if n)
+    cells_note = f" ({imported_cells} imported from the records of an earlier invocation)" if imported_cells else ""
     return [
         f"# ASGARD reproduction report: preset `{s.name}`",
         "",
@@ -64,9 +64,7 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> l
         f"Fig. 4 flights: {s.flights} per method",
         f"- Experiments: {', '.join(plan.experiments)}",
         f"- Training runs finished: {done_runs} of {len(plan.train)}{f' ({note})' if note else ''}; evaluation cells "
-        "with records: "
-        f"{len(cells)} of {len(plan.evals)}" + (f" ({imported_cells} imported from the records of an earlier "
-                                                 "invocation)" if imported_cells else ""),
+        f"with records: {len(cells)} of {len(plan.evals)}{cells_note}",
         "",
         f"Ours: mean ± std over training seeds (ddof=0; no ± with one seed); the paper's number in brackets. "
         f"Success ≤{radius_m:g} m: the final waypoint reached within our success radius, no crash, before the time "
