@@ -83,7 +83,7 @@ def main() -> None:
         "history": rng.normal(size=(1, h, 16)).astype(np.float32),
         "length": np.full((1,), h, np.int64),  # a full window: the LSTM runs over all H entries
         "prev_action": np.zeros((1, 4), np.float32),
-        "prev_executed": np.zeros((1, 4), np.float32),
+        "prev_received": np.zeros((1, 4), np.float32),
     }
     tensors = tuple(torch.from_numpy(v) for v in feeds.values())
 

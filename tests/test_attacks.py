@@ -106,7 +106,7 @@ def test_no_attack_leaves_action_exactly() -> None:
     clean = _clean(n)
     for step in (0, 1, 100, 5000):
         res = _at(inj, step, clean)
-        assert np.array_equal(res.corrupted, clean), f"no attack must leave the action unchanged (step {step})"
+        assert np.array_equal(res.received, clean), f"no attack must leave the action unchanged (step {step})"
         assert np.array_equal(res.clean, clean), "clean is a copy of the input"
         assert res.clean is not clean, "clean must be a copy, not the caller's array"
         assert not res.active.any(), "no env is active without an attack"
@@ -130,16 +130,16 @@ def test_single_channel_attack_changes_only_that_channel(c: int) -> None:
     for step in (30, 31, 60, 89):
         res = _at(inj, step, clean)
         assert np.all(res.active), f"window covers step {step}"
-        assert np.array_equal(res.corrupted[:, c], clean[:, c] + np.array([0.7, -0.35])), (
+        assert np.array_equal(res.received[:, c], clean[:, c] + np.array([0.7, -0.35])), (
             f"channel {name} must move by exactly the bias at step {step}"
         )
-        assert np.array_equal(res.corrupted[:, others], clean[:, others]), (
+        assert np.array_equal(res.received[:, others], clean[:, others]), (
             f"channels other than {name} must be untouched at step {step}"
         )
         assert np.all(res.label == c + 1), f"label of a {name} attack is {c + 1}, got {res.label}"
     for step in (0, 29, 90, 1000):
         res = _at(inj, step, clean)
-        assert np.array_equal(res.corrupted, clean), f"outside the window (step {step}) the action is clean"
+        assert np.array_equal(res.received, clean), f"outside the window (step {step}) the action is clean"
         assert not res.active.any(), f"step {step} is outside the window"
         assert np.all(res.label == 0), f"label is 0 outside the window (step {step})"
 
@@ -153,8 +153,8 @@ def test_all_attack_changes_all_four_channels() -> None:
     clean = _clean(n)
     res = inj.apply(clean, windows.start_step.copy())
     assert np.all(res.active), "every env is at its window's first step"
-    assert np.all(res.corrupted != clean), "an 'all' attack changes all four channels"
-    assert np.array_equal(res.corrupted, clean + windows.bias), "each channel moves by its own bias"
+    assert np.all(res.received != clean), "an 'all' attack changes all four channels"
+    assert np.array_equal(res.received, clean + windows.bias), "each channel moves by its own bias"
     assert np.all(res.label == 5), "an 'all' attack is labelled multi (5)"
     assert np.all(np.abs(windows.bias) <= 1.0), "'all' biases are within +-1"
     spread = np.ptp(windows.bias, axis=1)
@@ -264,8 +264,8 @@ def test_privileged_and_labels_step_by_step() -> None:
                 want = full_bias[i]
             assert res.active[i] == active, f"env {i} step {step}: active {res.active[i]} != {active}"
             assert np.allclose(res.bias_now[i], want, atol=1e-12), f"env {i} step {step}: bias {res.bias_now[i]}"
-            assert np.array_equal(res.corrupted[i], clean[i] + res.bias_now[i]), (
-                f"env {i} step {step}: corrupted must be clean + bias_now"
+            assert np.array_equal(res.received[i], clean[i] + res.bias_now[i]), (
+                f"env {i} step {step}: received must be clean + bias_now"
             )
             x = res.privileged[i]
             assert np.allclose(x[0:4], want, atol=1e-6), f"env {i} step {step}: x_t bias {x[0:4]} != {want}"

@@ -88,7 +88,7 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method):
         "state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
         "final": np.array([[0.0], [1.0], [0.0]], np.float32), "attack_bias": np.zeros((3, 4), np.float32),
         "history": np.zeros((3, 80, 16), np.float32), "length": np.zeros(3, np.int64),
-        "prev_action": np.zeros((3, 4), np.float32), "prev_executed": np.zeros((3, 4), np.float32),
+        "prev_action": np.zeros((3, 4), np.float32), "prev_received": np.zeros((3, 4), np.float32),
     }
     out = ort.run(feeds)
     want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS))
@@ -122,7 +122,7 @@ def test_reset_forgets_the_episode_and_attack_callable_equals_bias():
     seq = [inputs(rng) for _ in range(10)]
     first = [ctrl.step(s, g, bias=b) for s, g, b in seq]
     ctrl.reset()
-    assert int(ctrl.length[0]) == 0 and float(ctrl.prev_executed.abs().sum()) == 0.0, "reset clears the state"
+    assert int(ctrl.length[0]) == 0 and float(ctrl.prev_received.abs().sum()) == 0.0, "reset clears the state"
     again = [ctrl.step(s, g, bias=b) for s, g, b in seq]
     assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True)), "same episode, same actions"
     via_callable = [other.step(s, g, attack=lambda a, b=b: a + b.astype(np.float32)) for s, g, b in seq]
@@ -142,13 +142,13 @@ def test_under_the_evaluator_the_history_records_the_action_the_monitor_received
     prev_exec = np.zeros((3, 4))
     attacked = 0
     for t in range(90):
-        action = ctrl.act(obs, info["privileged"])
+        out = ctrl.act(obs, info["privileged"])
         b = ctrl.buffer
         last = b.history[np.arange(3), b.length - 1]  # the entry just pushed for this step
         assert torch.equal(last[:, :12], torch.from_numpy(obs[:, :12])), f"step {t}: entry state is o_t"
         assert torch.equal(last[:, 12:], torch.from_numpy(prev_exec).float()), \
             f"step {t}: the entry's action is the previous step's received (attacked) action"
-        obs, _, term, trunc, info = env.step(action, ctrl.action_filter)
+        obs, _, term, trunc, info = env.step(out.clean, ctrl.defence, out.context)
         attacked += int(info["attack_active"].sum())
         prev_exec = np.where((term | trunc)[:, None], 0.0, info["received_action"])
         if method == "asgard-student" and info["attack_active"].any():
@@ -169,7 +169,8 @@ def test_the_single_drone_controller_flies_like_the_evaluator_adapter():
     for t in range(60):
         bias = info["privileged"][0, :4]  # x_t's bias columns: the bias the env applies at this step
         single = ctrl.step(obs[0, :12], obs[0, 12:15], bias=bias)
-        obs, _, term, trunc, info = env.step(batched.act(obs), batched.action_filter)
+        out = batched.act(obs)
+        obs, _, term, trunc, info = env.step(out.clean, batched.defence, out.context)
         assert np.allclose(single, info["executed_action"][0], atol=1e-6), f"step {t}: single vs batched"
         assert not (term[0] or trunc[0]), "the episode should still run"
     assert info["attack_active"][0], "the pitch attack is on"
@@ -190,13 +191,13 @@ def test_the_deployed_pipeline_acts_as_the_student_did_in_distillation(student_r
     ctrl.reset(np.ones(cfg.env.num_envs, dtype=bool))
     attacked = 0
     for t in range(40):
-        a = alg.act(torch.from_numpy(obs_a), torch.from_numpy(info_a["privileged"])).numpy()
+        a = alg.act(torch.from_numpy(obs_a), torch.from_numpy(info_a["privileged"]))
         b = ctrl.act(obs_b)
-        assert np.allclose(a, b, atol=1e-6), f"step {t}: deployed {b} vs distillation {a}"
-        obs_a, r, term, trunc, info_a = env_a.step(a, alg.env_filter)
+        assert np.allclose(a.clean, b.clean, atol=1e-6), f"step {t}: deployed {b.clean} vs distillation {a.clean}"
+        obs_a, r, term, trunc, info_a = env_a.step(a.clean, alg.defence, a.context)
         alg.process_env_step(r, term, trunc, info_a)
         alg.storage.clear()
-        obs_b, _, _, _, info_b = env_b.step(b, ctrl.action_filter)
+        obs_b, _, _, _, info_b = env_b.step(b.clean, ctrl.defence, b.context)
         assert np.allclose(info_a["executed_action"], info_b["executed_action"], atol=1e-6), f"step {t}: executed"
         attacked += int(info_b["attack_active"].sum())
         if np.any(term | trunc):

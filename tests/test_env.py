@@ -96,7 +96,7 @@ def test_clean_next_state_equals_unattacked_twin():
     ctrl = ScriptedController()
     obs = b_env.task.observe(b_env.state)
     for t in range(31):  # the attack starts at step 30
-        act = ctrl.act(obs)
+        act = ctrl.act(obs).clean
         _, _, _, _, ia = a_env.step(act)
         obs, _, _, _, ib = b_env.step(act)
         b_next = b_env.state.kinematics()
@@ -170,7 +170,7 @@ def test_scripted_controller_completes_fixed_missions_clean():
     ctrl = ScriptedController()
     result = {}
     for _ in range(20000):
-        obs, _, term, trunc, info = env.step(ctrl.act(obs))
+        obs, _, term, trunc, info = env.step(ctrl.act(obs).clean)
         if "episode" in info:
             ep = info["episode"]
             for i in np.flatnonzero(ep["done"]):
@@ -189,7 +189,7 @@ def test_pitch_attack_bites_the_scripted_controller():
         obs, _ = env.reset(seed=0)
         path_y = []
         for _ in range(30 * 70):
-            obs, _, term, trunc, info = env.step(ctrl.act(obs))
+            obs, _, term, trunc, info = env.step(ctrl.act(obs).clean)
             path_y.append(info["position"][0, 1])
             if term[0] or trunc[0]:
                 break

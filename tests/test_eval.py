@@ -7,6 +7,7 @@ import pytest
 
 from asgard.attacks import AttackWindow
 from asgard.controllers import ScriptedController
+from asgard.defences import DefenceContext, PolicyOutput
 from asgard.envs import EnvConfig
 from asgard.eval import closest_final_approach, distance_to_path, evaluate, pooled_restore_ratio, summarize
 from asgard.tasks import MissionConfig
@@ -71,13 +72,13 @@ def test_crash_is_recorded_with_its_kind():
 class _Sideways:
     """Commands full speed along +y, whatever it observes."""
 
-    action_filter = None
+    defence = None
 
     def reset(self, mask: np.ndarray) -> None:
         """No memory."""
 
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        return np.tile([0.0, 1.0, 0.0, 1.0], (len(obs), 1))
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        return PolicyOutput(np.tile([0.0, 1.0, 0.0, 1.0], (len(obs), 1)), DefenceContext(obs=obs))
 
 
 def test_drift_of_a_known_sideways_flight():

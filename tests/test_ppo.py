@@ -10,8 +10,9 @@ import pytest
 import torch
 from torch import nn
 
-from asgard.algos import PPO, Batch, PPOConfig, RolloutStorage, RunningNormalizer, StepContext, compute_gae
+from asgard.algos import PPO, Batch, PPOConfig, RolloutStorage, RunningNormalizer, compute_gae
 from asgard.algos.losses import clipped_surrogate, value_loss
+from asgard.defences import DefenceContext
 from asgard.errors import ConfigError
 from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup, gaussian_entropy, gaussian_log_prob
 from asgard.utils import seed_everything
@@ -216,8 +217,8 @@ def test_custom_features_module_feeds_the_actor_and_is_trained() -> None:
 def _collect(ppo: PPO, env: PointMassEnv) -> None:
     obs, info = env.reset(seed=123)
     for _ in range(ppo.num_steps):
-        action = ppo.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
-        obs, r, term, trunc, info = env.step(action.numpy())
+        out = ppo.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+        obs, r, term, trunc, info = env.step(out.clean, ppo.defence, out.context)
         ppo.process_env_step(r, term, trunc, info)
     ppo.compute_returns(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
 
@@ -254,34 +255,60 @@ def test_extra_module_sharing_parameters_with_the_actor_critic_is_refused() -> N
         PPO(ac, PPOConfig(n_steps=8, num_minibatches=2), num_envs=4, extra_modules={"actor": ac.actor})
 
 
-def test_action_filter_changes_executed_action_but_stores_the_policys_own_action_and_log_prob() -> None:
-    def monitor(action: torch.Tensor, ctx: StepContext) -> torch.Tensor:
-        attacked = action + 0.75
-        ctx.store["attacked"] = attacked
-        return -0.5 * attacked
+class _Halve:
+    """A toy defence: executed = -0.5 * received; counts its resets."""
 
+    def __init__(self) -> None:
+        self.resets: list[np.ndarray] = []
+        self.contexts: list[DefenceContext] = []
+
+    def reset(self, mask: np.ndarray) -> None:
+        self.resets.append(np.asarray(mask).copy())
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        self.contexts.append(context)
+        return -0.5 * received
+
+
+def test_defence_changes_the_executed_action_but_ppo_stores_the_clean_sample_and_its_log_prob() -> None:
     env_kw = {"num_envs": 4, "seed": 5}
     plain = _make_ppo(seed=0)
-    filtered = _make_ppo(seed=0, action_filter=monitor, extras={"attacked": 1})
-    executed = {}
-    for name, ppo in (("plain", plain), ("filtered", filtered)):
+    defended = _make_ppo(seed=0, defence=_Halve())
+    executed, clean = {}, {}
+    for name, ppo in (("plain", plain), ("defended", defended)):
         seed_everything(11)
         env = PointMassEnv(**env_kw)
         obs, info = env.reset(seed=3)
-        executed[name] = ppo.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
-        ppo.process_env_step(*env.step(executed[name].numpy())[1:])
-    st_p, st_f = plain.storage, filtered.storage
-    assert torch.equal(st_p.actions[0], st_f.actions[0]), "stored raw actions must be the policy's own sample"
-    assert torch.equal(st_p.log_probs[0], st_f.log_probs[0]), "stored log-probs must be the policy's own"
-    clean = st_f.actions[0].clamp(-1, 1)
-    assert torch.allclose(executed["filtered"], -0.5 * (clean + 0.75)), "executed action must be the filter's"
-    assert torch.equal(executed["plain"], clean), "without a filter the executed action is the clipped sample"
-    assert torch.equal(st_f.executed_actions[0], executed["filtered"]), "executed action must be stored too"
-    assert torch.allclose(st_f.extras["attacked"][0], clean + 0.75), "ctx.store must land in the storage extras"
+        out = ppo.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+        clean[name] = out.clean
+        step = env.step(out.clean, ppo.defence, out.context)
+        executed[name] = step[4]["executed_action"]
+        ppo.process_env_step(*step[1:])
+    st_p, st_d = plain.storage, defended.storage
+    assert torch.equal(st_p.actions[0], st_d.actions[0]), "stored raw actions must be the policy's own sample"
+    assert torch.equal(st_p.log_probs[0], st_d.log_probs[0]), "stored log-probs must be the policy's own"
+    bounded = st_d.actions[0].clamp(-1, 1)
+    assert torch.equal(torch.from_numpy(clean["defended"]), bounded), "the clean action is the clipped sample"
+    assert torch.equal(st_d.clean_actions[0], bounded), "the storage keeps the clean action"
+    assert np.allclose(executed["defended"], -0.5 * bounded.numpy()), "the env executes the defence's output"
+    assert np.allclose(executed["plain"], bounded.numpy()), "without a defence the clean action executes"
+    ctx = defended.defence.contexts[0]
     with torch.no_grad():
-        mean = filtered.ac.action_mean(st_f.obs[0], st_f.privileged[0])
-        lp = filtered.ac.log_prob(st_f.actions[0], mean)
-    assert torch.allclose(lp, st_f.log_probs[0]), "stored log-prob must be that of the stored raw action"
+        features = defended.ac.actor_features(st_d.obs[0], st_d.privileged[0])
+    assert torch.equal(ctx.latent, features), "the defence reads the actor's features of this step"
+    with torch.no_grad():
+        mean = defended.ac.action_mean(st_d.obs[0], st_d.privileged[0])
+        lp = defended.ac.log_prob(st_d.actions[0], mean)
+    assert torch.allclose(lp, st_d.log_probs[0]), "stored log-prob must be that of the stored raw action"
+
+
+def test_ppo_resets_its_defence_exactly_where_episodes_end() -> None:
+    ppo = _make_ppo(seed=0, defence=_Halve())
+    env = PointMassEnv(num_envs=4, seed=1, max_steps=3)
+    seed_everything(0)
+    _collect(ppo, env)
+    assert len(ppo.defence.resets) == ppo.num_steps // 3, "one reset per time limit (every 3 steps)"
+    assert all(m.all() for m in ppo.defence.resets), "all four envs hit the time limit together"
 
 
 def test_extra_field_missing_from_filter_and_info_is_an_error() -> None:

@@ -56,8 +56,8 @@ def collect(env, alg, steps: int, seed: int = 0) -> list[dict]:
     obs, info = env.reset(seed=seed)
     infos = []
     for _ in range(steps):
-        action = alg.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
-        obs, r, term, trunc, info = env.step(action.numpy(), alg.env_filter)
+        out = alg.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+        obs, r, term, trunc, info = env.step(out.clean, alg.defence, out.context)
         alg.process_env_step(r, term, trunc, info)
         infos.append(info)
     return infos
@@ -132,20 +132,20 @@ def test_wrong_current_or_length_is_a_config_error():
         enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, CURRENT_DIM), torch.tensor([0, 3]))
 
 
-def test_history_buffer_pairs_states_with_the_previous_executed_action_and_resets_by_mask():
+def test_history_buffer_pairs_states_with_the_previous_received_action_and_resets_by_mask():
     buf = HistoryBuffer(3)
     s0, s1 = torch.randn(3, 12), torch.randn(3, 12)
     buf.push(s0)
-    assert torch.equal(buf.history[:, 0, 12:], torch.zeros(3, 4)), "an episode's first entry has no executed action"
-    executed = np.arange(12, dtype=np.float64).reshape(3, 4)
-    buf.record_executed(executed)
+    assert torch.equal(buf.history[:, 0, 12:], torch.zeros(3, 4)), "an episode's first entry has no received action"
+    received = np.arange(12, dtype=np.float64).reshape(3, 4)
+    buf.record_received(received)
     buf.push(s1)
     assert torch.equal(buf.history[:, 1, :12], s1), "entry 1 holds the new state"
-    assert torch.equal(buf.history[:, 1, 12:], torch.from_numpy(executed).float()), "...and the executed action"
+    assert torch.equal(buf.history[:, 1, 12:], torch.from_numpy(received).float()), "...and the received action"
     assert buf.length.tolist() == [2, 2, 2], "two valid entries"
     buf.reset(np.array([False, True, False]))
     assert buf.length.tolist() == [2, 0, 2], "only env 1 is reset"
-    assert float(buf.history[1].abs().sum()) == 0.0 and float(buf.prev_executed[1].abs().sum()) == 0.0, "zeroed"
+    assert float(buf.history[1].abs().sum()) == 0.0 and float(buf.prev_received[1].abs().sum()) == 0.0, "zeroed"
     assert torch.equal(buf.history[0, 1, :12], s1[0]), "other envs keep their windows"
 
 
@@ -194,7 +194,7 @@ def test_student_monitor_target_is_the_teacher_monitor_on_the_same_received_acti
     d = alg.storage.data
     bias = torch.from_numpy(np.stack([i["attack_bias"] for i in infos])).float()  # (T, N, 4)
     assert bool((bias[..., 0] == -3.0).any()), "the pitch attack must be on in the collected steps"
-    assert torch.allclose(d["received"], d["student_action"] + bias, atol=1e-6), "student received = a_s + b_t"
+    assert torch.allclose(d["received"], d["clean_action"] + bias, atol=1e-6), "student received = a_s + b_t"
     t = alg.teacher
     l_bar = d["teacher_latent"].reshape(-1, 15)
     with torch.no_grad():
@@ -242,21 +242,21 @@ def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_att
     privs = []
     for _ in range(16):
         privs.append(torch.from_numpy(info["privileged"]).float())
-        action = alg.act(torch.from_numpy(obs), privs[-1])
-        obs, r, term, trunc, info = env.step(action.numpy(), alg.env_filter)
+        out = alg.act(torch.from_numpy(obs), privs[-1])
+        obs, r, term, trunc, info = env.step(out.clean, alg.defence, out.context)
         alg.process_env_step(r, term, trunc, info)
     d, m, t = alg.storage.data, alg.teacher.model, alg.teacher
     with torch.no_grad():  # the stored o_t re-encodes to the stored teacher latent with the real x_t
         l_real = m.actor_features(d["teacher_obs"].reshape(-1, 20), m.priv_normalizer(torch.cat(privs)))
     assert torch.allclose(l_real, d["teacher_latent"].reshape(-1, 15), atol=1e-5)
     data = alg.storage.flat()
-    n = data["student_action"].shape[0]
+    n = data["clean_action"].shape[0]
     state = alg.synthetic.generator.get_state()
     priv_raw, bias = alg.synthetic.sample(n)
     assert bool((bias.abs().sum(-1) > 0).all()), "every row carries a bias"
     alg.synthetic.generator.set_state(state)
     latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu.detach()
-    received = data["student_action"] + bias
+    received = data["clean_action"] + bias
     with torch.no_grad():
         l_syn = m.actor_features(data["teacher_obs"], m.priv_normalizer(priv_raw))
         want = ((alg.student_monitor(latent, received, t.head(latent))

@@ -31,9 +31,8 @@ def collect(env, alg, steps):
     infos = []
     for _ in range(steps):
         with torch.no_grad():
-            action = alg.act(obs_t, priv_t)
-        env_filter = getattr(alg, "env_filter", None)
-        obs, r, term, trunc, info = env.step(action.numpy(), env_filter)
+            out = alg.act(obs_t, priv_t)
+        obs, r, term, trunc, info = env.step(out.clean, alg.defence, out.context)
         alg.process_env_step(r, term, trunc, info)
         obs_t, priv_t = torch.from_numpy(obs), torch.from_numpy(info["privileged"])
         infos.append(info)
@@ -43,9 +42,9 @@ def collect(env, alg, steps):
 PITCH = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.2, duration_s=5.0)
 
 
-def test_armor_executes_the_corrupted_action(tmp_path):
+def test_armor_executes_the_received_action(tmp_path):
     env, alg, _ = small(armor_teacher(), tmp_path, PITCH)
-    assert alg.env_filter is None, "ARMOR has no monitor"
+    assert alg.defence is None, "ARMOR has no monitor"
     infos = collect(env, alg, 20)
     for t, info in enumerate(infos):
         assert np.array_equal(info["executed_action"], info["received_action"]), f"step {t}: ARMOR changed the action"
@@ -140,7 +139,7 @@ def test_the_teacher_monitor_loss_is_of_the_configured_kind(tmp_path):
         latent = alg.ac.actor_features(batch.obs, batch.privileged)
         pred = losses.monitor(latent, batch.extras["received_action"], losses.head(latent))
         got = losses(batch)["monitor"]
-    want = cfg.teacher.monitor_weight * (pred - batch.executed_actions).abs().mean()
+    want = cfg.teacher.monitor_weight * (pred - batch.clean_actions).abs().mean()
     assert float(got) == pytest.approx(float(want), rel=1e-5), "the weighted mean absolute error"
 
 

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from asgard.defences.protocol import Defence, DefenceContext, apply_defence
+
 
 class PointMassEnv:
     """Reach-the-target point masses with masked auto-reset.
@@ -72,8 +74,11 @@ class PointMassEnv:
         self._reset_where(np.ones(self.num_envs, dtype=bool))
         return self._obs(), {"privileged": self._priv()}
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.num_envs, self.dim), -1.0, 1.0)
+    def step(self, clean: np.ndarray, defence: Defence | None = None, context: DefenceContext | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        received = np.asarray(clean, dtype=np.float64).reshape(self.num_envs, self.dim)  # no attack point
+        executed = apply_defence(defence, received, context)
+        a = np.clip(executed, -1.0, 1.0)
         self.vel += self.dt * (self.max_acc * a + self.wind)
         self.pos += self.dt * self.vel
         self.t += 1
@@ -98,6 +103,7 @@ class PointMassEnv:
             "final_privileged": final_priv,
             "privileged": self._priv(),
             "episode": episode,
+            "executed_action": executed,
         }
         return self._obs(), reward.astype(np.float32), terminated, truncated, info
 

@@ -103,7 +103,7 @@ def _mission_demo(out: Path, plt: object) -> dict[str, float]:
         obs, _ = env.reset(seed=0)
         xy, outcome = [env.state.pos[0, :2].copy()], "timeout"
         while True:
-            obs, _, term, trunc, info = env.step(ctrl.act(obs))
+            obs, _, term, trunc, info = env.step(ctrl.act(obs).clean)
             if term[0] or trunc[0]:
                 ep = info["episode"]
                 outcome = "success" if ep["success"][0] else ("crash" if term[0] else "timeout")

@@ -1,9 +1,11 @@
-"""Learning algorithms: PPO (rollout storage, GAE, update) and its pieces; later, distillation.
+"""Learning algorithms: PPO (rollout storage, GAE, update) and its pieces, and on-policy distillation.
 
-Nothing here imports :mod:`asgard.nets` at runtime (the networks import the normaliser from here).
+The PPO modules import :mod:`asgard.nets` only for type checking (the networks import the normaliser from here);
+distillation (:mod:`asgard.algos.distill`) reads the student encoder and the monitor losses from it at runtime,
+so it is imported from its module, not here.
 """
 
-from asgard.algos.hooks import ActionFilter, AuxLoss, StepContext
+from asgard.algos.hooks import AuxLoss
 from asgard.algos.losses import clipped_surrogate, value_loss
 from asgard.algos.normalizer import RunningNormalizer
 from asgard.algos.ppo import PPO, LrSchedule, PPOConfig
@@ -12,7 +14,6 @@ from asgard.algos.storage import Batch, RolloutStorage, compute_gae
 
 __all__ = [
     "PPO",
-    "ActionFilter",
     "AuxLoss",
     "Batch",
     "LrSchedule",
@@ -20,7 +21,6 @@ __all__ = [
     "PPOConfig",
     "RolloutStorage",
     "RunningNormalizer",
-    "StepContext",
     "clipped_surrogate",
     "compute_gae",
     "value_loss",

@@ -7,10 +7,12 @@ Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) t
 
 * the student's input: its 80-step window, the window's valid length, the current input;
 * the teacher's labels: its latent ``l_bar = E_t(o_t, x_t)`` and its policy's mean action ``pi(l_bar)``;
-* the attack class y_t of the step;
-* (ASGARD) the action the student's monitor received, ``a'_s = pi(l) + b_t``, and the teacher monitor's output
-  on the *same* attack, ``M_t(l_bar, a'_t, F(l_bar))`` with ``a'_t = clip(pi(l_bar)) + b_t`` (``b_t`` the bias
-  the injector applied this step, ``info["attack_bias"]``).
+* the student's clean action ``a_s = clip(pi(l))`` and the attack class y_t of the step;
+* (ASGARD) the action the student's monitor received, ``a'_s = a_s + b_t``, and the teacher monitor's output for
+  that same received action, ``M_t(l_bar, a'_s, F(l_bar))``: the teacher monitor, which knows the attack through
+  x_t, passes a clean ``a'_s`` through and restores an attacked one to ``a_s``. (The paper's literal target,
+  the teacher monitor on the *teacher's* action plus the same bias, ``M_t(l_bar, clip(pi(l_bar)) + b_t, ...)``,
+  also pulled the student monitor's clean actions toward the teacher's; see :meth:`Distillation.process_env_step`.)
 
 :meth:`Distillation.update` then runs a few epochs of minibatch updates over the collected windows (truncated
 BPTT: every sample is one 80-step window, run from a zero LSTM state) on
@@ -52,10 +54,13 @@ from asgard.algos.state import (
     module_tensors,
     optimizer_tensors,
 )
+from asgard.defences.monitor import MonitorDefence
+from asgard.defences.protocol import DefenceContext, PolicyOutput
 from asgard.errors import ConfigError, check_choice, check_known_keys
+from asgard.layout import OBS
 from asgard.nets.encoder import check_positive_int, check_weight, gaussian_kl
 from asgard.nets.monitor import MONITOR_LOSSES, monitor_loss
-from asgard.nets.student import CURRENT_DIM, STATE_DIM, STEP_DIM, HistoryBuffer, StudentEncoder
+from asgard.nets.student import CURRENT_DIM, STEP_DIM, HistoryBuffer, StudentEncoder
 from asgard.utils.config import to_plain
 
 if TYPE_CHECKING:
@@ -211,7 +216,7 @@ class DistillStorage:
             "current": torch.zeros(t, n, CURRENT_DIM),  # raw [target - position, previous action]
             "teacher_latent": torch.zeros(t, n, latent_dim),  # l_bar
             "teacher_mean": torch.zeros(t, n, 4),  # pi(l_bar), unclipped mean
-            "student_action": torch.zeros(t, n, 4),  # clip(pi(l)) the student executed (before the attack)
+            "clean_action": torch.zeros(t, n, 4),  # clip(pi(l)), the student's clean action (before the attack)
             "label": torch.zeros(t, n, dtype=torch.int64),  # y_t
         }
         if monitor:
@@ -293,12 +298,13 @@ class Distillation:
         if student_monitor is not None:
             self._groups.append(list(student_monitor.parameters()))
         self.optimizer = torch.optim.Adam([p for g in self._groups for p in g], lr=self.cfg.lr, eps=self.cfg.adam_eps)
-        self.env_filter = self._monitor_filter if student_monitor is not None else None
-        """The student monitor after the env's attack point (None for ARMOR: the received action executes)."""
+        self.defence = MonitorDefence(teacher.head, student_monitor) if student_monitor is not None else None
+        """The student monitor (reading the student latent) after the env's attack point; None for ARMOR (the
+        received action executes)."""
         self.progress = 0.0
         self.n_updates = 0
         self._training = True
-        self._cache: dict[str, torch.Tensor] = {}
+        self._acted = False
 
     # ---- protocol basics ----
     @property
@@ -328,12 +334,13 @@ class Distillation:
 
     # ---- collection ----
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """The student's action ``(N, 4)`` for raw ``obs (N, 20)``; the teacher labels the state from ``x_t``."""
+    def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> PolicyOutput:
+        """The student's clean action ``(N, 4)`` for raw ``obs (N, 20)`` and its latent as the defence's context;
+        the teacher labels the state from ``x_t``."""
         obs = _as_tensor(obs)
         priv = _as_tensor(privileged)
-        self.buffer.push(obs[:, :STATE_DIM])
-        current = obs[:, STATE_DIM:]
+        self.buffer.push(OBS.get(obs, "state"))
+        current = obs[:, OBS["state"].stop:]  # the observation after o_t (asgard.layout.CURRENT)
         out = self.student.forward_window(self.buffer.history, current, self.buffer.length)
         model = self.teacher.model
         action = model.bound(model.actor(out.mu))  # (N, 4) deterministic student action
@@ -341,31 +348,21 @@ class Distillation:
         l_bar = model.actor_features(obs_n, priv_n)  # (N, D)
         t_mean = model.actor(l_bar)  # (N, 4)
         self.storage.write(history=self.buffer.history, length=self.buffer.length, current=current,
-                           teacher_latent=l_bar, teacher_mean=t_mean, student_action=action)
+                           teacher_latent=l_bar, teacher_mean=t_mean, clean_action=action)
         if self.synthetic is not None:
             self.storage.write(teacher_obs=obs_n)
-        self._cache = {"latent": out.mu, "teacher_latent": l_bar, "teacher_action": model.bound(t_mean)}
-        return action
-
-    @torch.no_grad()
-    def _monitor_filter(self, received: np.ndarray) -> np.ndarray:
-        """Env-side filter: the student monitor's correction of the received (possibly attacked) action."""
-        assert self.student_monitor is not None and self.teacher.head is not None
-        if "latent" not in self._cache:
-            raise RuntimeError("Distillation.env_filter called before act() this step")
-        latent = self._cache["latent"]
-        rec = _as_tensor(received)
-        return self.student_monitor(latent, rec, self.teacher.head(latent)).numpy().astype(np.float64)
+        self._acted = True
+        return PolicyOutput(action.numpy(), DefenceContext(obs=obs.numpy(), latent=out.mu))
 
     @torch.no_grad()
     def process_env_step(self, reward: Any, terminated: Any, truncated: Any, info: dict[str, Any]) -> None:
         """Store the step's attack label (and monitor targets); advance the windows; reset finished envs."""
-        if not self._cache:
+        if not self._acted:
             raise RuntimeError("Distillation.process_env_step called before act()")
         values = {"label": _as_tensor(info["attack_label"], torch.int64)}
         if self.student_monitor is not None:
             assert self.teacher.head is not None and self.teacher.monitor is not None
-            l_bar = self._cache["teacher_latent"]
+            l_bar = self.storage.data["teacher_latent"][self.storage.step]  # written by act() this step
             # the teacher monitor, which knows the attack through x_t, corrects the action the student's monitor
             # received (the student's action plus the attack's bias): on clean steps it passes the student's
             # action through, under attack it restores it. Measured with the paper-literal target (the teacher
@@ -376,11 +373,13 @@ class Distillation:
             values["monitor_target"] = self.teacher.monitor(l_bar, received, self.teacher.head(l_bar))
         self.storage.write(**values)
         self.storage.advance()
-        self.buffer.record_executed(np.asarray(info["received_action"]))  # what the monitor received (see nets.student)
+        self.buffer.record_received(np.asarray(info["received_action"]))  # what the monitor received (nets.student)
         done = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
         if done.any():
             self.buffer.reset(done)
-        self._cache = {}
+            if self.defence is not None:
+                self.defence.reset(done)
+        self._acted = False
 
     def compute_returns(self, last_obs: torch.Tensor, last_privileged: torch.Tensor) -> None:
         """Nothing to bootstrap: distillation is supervised."""
@@ -421,7 +420,7 @@ class Distillation:
         model, head, teacher_monitor = self.teacher.model, self.teacher.head, self.teacher.monitor
         assert head is not None and teacher_monitor is not None
         priv_raw, bias = self.synthetic.sample(latent.shape[0])
-        received = batch["student_action"] + bias
+        received = batch["clean_action"] + bias
         with torch.no_grad():
             l_bar = model.actor_features(batch["teacher_obs"], model.priv_normalizer(priv_raw))
             target = teacher_monitor(l_bar, received, head(l_bar))
@@ -471,7 +470,7 @@ class Distillation:
         metrics = {k: v / max(steps, 1) for k, v in sums.items()}
         if m > 0:
             with torch.no_grad():
-                gap = (data["student_action"] - self.teacher.model.bound(data["teacher_mean"])).abs().mean()
+                gap = (data["clean_action"] - self.teacher.model.bound(data["teacher_mean"])).abs().mean()
                 metrics["diag/rollout_action_gap"] = float(gap)
                 metrics["diag/attacked_fraction"] = float((data["label"] > 0).float().mean())
         metrics.update({"train/lr": cfg.lr, "train/grad_steps": float(steps), "train/samples": float(m)})

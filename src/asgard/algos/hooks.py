@@ -6,21 +6,18 @@
   Parameters they train live either in the actor-critic (e.g. an encoder used as its features
   module) or in ``extra_modules`` given to :class:`~asgard.algos.ppo.PPO`, which adds them to the optimiser and
   to the checkpoint.
-- **Action filter** (:class:`ActionFilter`): a callable between the policy and the env,
-  ``filter(action, ctx) -> executed action``. ``action`` is the policy's clean action (its sample clipped to
-  [-1, 1]); the rollout still stores the policy's own raw sample and its log-probability, so the PPO ratio is
-  the policy's; the executed action is stored separately (``Batch.executed_actions``). A filter may also
-  record per-step tensors for its own loss by writing ``ctx.store[name] = tensor (N, dim)`` for a name
-  registered as an extra of the PPO storage.
-- **Env-side filter**: an algorithm may expose ``env_filter`` (received action (N, 4) numpy -> executed action);
-  the runner passes it to ``env.step(action, env_filter)``, so it acts *after* the env's attack injector (the
-  ASGARD monitor). PPO's own ``action_filter`` acts before the env, i.e. before any attack.
+- **Defence**: a :class:`~asgard.defences.Defence` given to :class:`~asgard.algos.ppo.PPO` acts in the env,
+  after its attack point (the ASGARD monitor): :meth:`~asgard.algos.ppo.PPO.act` returns the clean action with
+  the step's :class:`~asgard.defences.DefenceContext` (the raw observation and the actor's features, the
+  latent), and the runner calls ``env.step(out.clean, alg.defence, out.context)``. The rollout stores the policy's
+  raw sample and its log-probability (the PPO ratio is the policy's) and the clean action
+  (``Batch.clean_actions``); per-step fields a loss needs from the env (the received action, the clean next
+  state) are registered as ``extras`` and read from the env's ``info``.
 - **Features module**: see :mod:`asgard.nets.actor_critic` (the actor's input may be an encoder's output).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Protocol
 
 import torch
@@ -32,25 +29,3 @@ class AuxLoss(Protocol):
     """An extra loss on a PPO minibatch; returns named scalar tensors that are summed into the loss."""
 
     def __call__(self, batch: Batch) -> dict[str, torch.Tensor]: ...
-
-
-@dataclass
-class StepContext:
-    """What an action filter may read (and record) at one rollout step; all tensors ``(N, ...)``."""
-
-    obs: torch.Tensor
-    """Raw observation from the env."""
-    privileged: torch.Tensor
-    """Raw privileged info."""
-    obs_normalized: torch.Tensor
-    """The observation as the policy saw it (normalised)."""
-    privileged_normalized: torch.Tensor
-    """The privileged info as the policy saw it."""
-    store: dict[str, torch.Tensor] = field(default_factory=dict)
-    """Write here per-step tensors to keep in the rollout (names must be registered extras)."""
-
-
-class ActionFilter(Protocol):
-    """Maps the policy's clean action ``(N, act_dim)`` to the action sent to the env (e.g. attack + monitor)."""
-
-    def __call__(self, action: torch.Tensor, ctx: StepContext) -> torch.Tensor: ...

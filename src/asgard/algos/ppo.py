@@ -6,8 +6,9 @@ The minibatch loss is::
 
     loss = L_clip + value_coef * L_value - entropy_coef * H + sum(aux terms)
 
-Hooks (see :mod:`asgard.algos.hooks`): auxiliary losses, an action filter between policy and env, extra
-per-step storage fields, and extra modules trained by the same optimiser and saved in the same checkpoint.
+Hooks (see :mod:`asgard.algos.hooks`): auxiliary losses, a defence after the env's attack point
+(:mod:`asgard.defences`), extra per-step storage fields, and extra modules trained by the same optimiser and
+saved in the same checkpoint.
 Gradient-norm clipping is applied per parameter group (the actor-critic; each extra module on its own), so an
 auxiliary module's gradients never rescale the policy's, and vice versa.
 
@@ -27,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from asgard.algos.hooks import ActionFilter, AuxLoss, StepContext
+from asgard.algos.hooks import AuxLoss
 from asgard.algos.losses import clipped_surrogate, value_loss
 from asgard.algos.normalizer import RewardScaler
 from asgard.algos.state import (
@@ -37,6 +38,7 @@ from asgard.algos.state import (
     optimizer_tensors,
 )
 from asgard.algos.storage import RolloutStorage
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import ConfigError, check_choice, check_known_keys, check_positive
 
 if TYPE_CHECKING:
@@ -137,9 +139,10 @@ class PPO:
         aux_losses: extra loss terms on each minibatch (see :mod:`asgard.algos.hooks`).
         extra_modules: name -> module trained by the same optimiser and saved with the model (e.g. an
             expected-state head, a monitor); must not share parameters with ``actor_critic``.
-        action_filter: callable between the policy's clean action and the env (e.g. attack then monitor).
-        extras: name -> size of further per-step fields to store (filled by the filter via ``ctx.store`` or,
-            failing that, from the env's ``info[name]`` at :meth:`process_env_step`).
+        defence: the defence after the env's attack point during rollouts (the ASGARD teacher's monitor), or
+            None; the runner passes it to ``env.step``, and :meth:`process_env_step` resets it where episodes end.
+        extras: name -> size of further per-step fields to store, read from the env's ``info[name]`` at
+            :meth:`process_env_step`.
     """
 
     def __init__(
@@ -150,7 +153,7 @@ class PPO:
         num_envs: int,
         aux_losses: Sequence[AuxLoss] = (),
         extra_modules: Mapping[str, nn.Module] | None = None,
-        action_filter: ActionFilter | None = None,
+        defence: Defence | None = None,
         extras: Mapping[str, int] | None = None,
     ) -> None:
         self.cfg = cfg or PPOConfig()
@@ -167,7 +170,8 @@ class PPO:
         self.reward_scaler = RewardScaler(self.num_envs, self.cfg.gamma) if self.cfg.normalize_reward else None
         if self.reward_scaler is not None:  # saved and restored with the extra modules (it has no parameters)
             self.extra_modules["reward_scaler"] = self.reward_scaler
-        self.action_filter = action_filter
+        self.defence = defence
+        """The defence after the env's attack point (None: the received action executes)."""
         self.storage = RolloutStorage(
             self.cfg.n_steps, self.num_envs, self.ac.obs_dim, self.ac.priv_dim, self.ac.act_dim, extras
         )
@@ -191,7 +195,6 @@ class PPO:
         self.progress = 0.0
         self.n_updates = 0
         self._training = True
-        self._pending_extras: set[str] = set()
 
     # ---- properties ----
     @property
@@ -231,29 +234,22 @@ class PPO:
 
     # ---- collection ----
     @torch.no_grad()
-    def act(self, obs: torch.Tensor, privileged: torch.Tensor | None = None) -> torch.Tensor:
-        """Sample actions for raw ``obs`` ``(N, obs_dim)``, record the step, return the action to execute.
+    def act(self, obs: torch.Tensor, privileged: torch.Tensor | None = None) -> PolicyOutput:
+        """Sample actions for raw ``obs`` ``(N, obs_dim)``, record the step, return the clean action and context.
 
-        The stored action is the raw Gaussian sample (whose log-prob PPO uses); the returned one is that
-        sample clipped to [-1, 1] and passed through the action filter, if any.
+        The stored action is the raw Gaussian sample (whose log-prob PPO uses); the clean action is that sample
+        clipped to [-1, 1]. The context carries the raw observation and the actor's features (a teacher's
+        latent), which the defence reads.
         """
         obs = _as_tensor(obs)
         priv = self._priv(privileged, obs.shape[0])
         obs_n, priv_n = self.ac.normalize(obs, priv, update=self._training)
-        mean, value = self.ac.mean_and_value(obs_n, priv_n)
+        features, mean, value = self.ac.features_mean_and_value(obs_n, priv_n)
         raw = self.ac.sample(mean)
         log_prob = self.ac.log_prob(raw, mean)
         clean = self.ac.bound(raw)
-        executed = clean
-        self._pending_extras = set(self.storage.extras)
-        if self.action_filter is not None:
-            ctx = StepContext(obs=obs, privileged=priv, obs_normalized=obs_n, privileged_normalized=priv_n)
-            executed = self.action_filter(clean, ctx)
-            for name, value_ in ctx.store.items():
-                self.storage.add_extra(name, value_)
-                self._pending_extras.discard(name)
-        self.storage.add_policy_step(obs_n, priv_n, raw, executed, log_prob, value)
-        return executed
+        self.storage.add_policy_step(obs_n, priv_n, raw, clean, log_prob, value)
+        return PolicyOutput(clean.numpy(), DefenceContext(obs=obs.numpy(), latent=features))
 
     @torch.no_grad()
     def process_env_step(self, reward: Any, terminated: Any, truncated: Any, info: dict[str, Any]) -> None:
@@ -278,15 +274,13 @@ class PPO:
             fo_n, fp_n = self.ac.normalize(final_obs, final_priv)
             bootstrap = torch.zeros(self.num_envs)
             bootstrap[idx] = self.cfg.gamma * self.ac.value(fo_n, fp_n)
-        for name in self._pending_extras:
+        for name in self.storage.extras:
             if name not in info:
-                raise ConfigError(
-                    f"PPO: extra {name!r} was neither written by the action filter (ctx.store) nor found in "
-                    f"the env's info (keys {sorted(info)})"
-                )
+                raise ConfigError(f"PPO: extra {name!r} is not in the env's info (keys {sorted(info)})")
             self.storage.add_extra(name, _as_tensor(info[name]).float())
-        self._pending_extras = set()
         self.storage.add_env_step(reward, term, trunc, bootstrap)
+        if self.defence is not None and bool((term | trunc).any()):
+            self.defence.reset((term | trunc).numpy())
 
     @torch.no_grad()
     def compute_returns(self, last_obs: torch.Tensor, last_privileged: torch.Tensor | None = None) -> None:

@@ -6,6 +6,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import torch
 
+from asgard.defences.protocol import Defence, PolicyOutput
+
 
 @runtime_checkable
 class OnPolicyAlgorithm(Protocol):
@@ -13,14 +15,17 @@ class OnPolicyAlgorithm(Protocol):
 
     cfg: Any
     """The algorithm's (dataclass) config, recorded in the run directory."""
+    defence: Defence | None
+    """The defence after the env's attack point during collection (None: the received action executes)."""
 
     @property
     def num_steps(self) -> int:
         """Rollout length per env, steps."""
         ...
 
-    def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> torch.Tensor:
-        """Choose and record actions for raw ``obs`` ``(N, obs_dim)``; return the action to execute."""
+    def act(self, obs: torch.Tensor, privileged: torch.Tensor) -> PolicyOutput:
+        """Choose and record actions for raw ``obs`` ``(N, obs_dim)``; return the clean action and what the
+        defence may read (``env.step(out.clean, alg.defence, out.context)``)."""
         ...
 
     def process_env_step(

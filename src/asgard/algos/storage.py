@@ -68,8 +68,9 @@ class Batch:
     """``(B, priv_dim)`` normalised privileged info."""
     actions: torch.Tensor
     """``(B, act_dim)`` the policy's raw (unclipped) Gaussian samples."""
-    executed_actions: torch.Tensor
-    """``(B, act_dim)`` what was sent to the env (after clipping and the action filter)."""
+    clean_actions: torch.Tensor
+    """``(B, act_dim)`` the clean actions sent to the env (the raw samples clipped to [-1, 1]; the attack point
+    and the defence act after them, in the env)."""
     old_log_probs: torch.Tensor
     """``(B,)`` log-probabilities of ``actions`` at collection time."""
     old_values: torch.Tensor
@@ -92,8 +93,8 @@ class RolloutStorage:
         num_steps: rollout length T per env.
         num_envs: number of envs N.
         obs_dim, priv_dim, act_dim: sizes.
-        extras: name -> size of further per-step float fields a method wants kept (e.g. the attacked action,
-            the clean next state); they are filled each step by the action filter or from the env's info.
+        extras: name -> size of further per-step float fields a method wants kept (e.g. the received action,
+            the clean next state); they are filled each step from the env's info.
     """
 
     def __init__(
@@ -112,7 +113,7 @@ class RolloutStorage:
         self.obs = torch.zeros(T, N, obs_dim)
         self.privileged = torch.zeros(T, N, priv_dim)
         self.actions = torch.zeros(T, N, act_dim)
-        self.executed_actions = torch.zeros(T, N, act_dim)
+        self.clean_actions = torch.zeros(T, N, act_dim)
         self.log_probs = torch.zeros(T, N)
         self.values = torch.zeros(T, N)
         self.rewards = torch.zeros(T, N)
@@ -143,7 +144,7 @@ class RolloutStorage:
         obs: torch.Tensor,
         privileged: torch.Tensor,
         actions: torch.Tensor,
-        executed_actions: torch.Tensor,
+        clean_actions: torch.Tensor,
         log_probs: torch.Tensor,
         values: torch.Tensor,
     ) -> None:
@@ -156,7 +157,7 @@ class RolloutStorage:
         self.obs[t].copy_(obs)
         self.privileged[t].copy_(privileged)
         self.actions[t].copy_(actions)
-        self.executed_actions[t].copy_(executed_actions)
+        self.clean_actions[t].copy_(clean_actions)
         self.log_probs[t].copy_(log_probs)
         self.values[t].copy_(values)
         self._half = True
@@ -216,7 +217,7 @@ class RolloutStorage:
             "obs": self.obs.view(total, -1),
             "privileged": self.privileged.view(total, -1),
             "actions": self.actions.view(total, -1),
-            "executed_actions": self.executed_actions.view(total, -1),
+            "clean_actions": self.clean_actions.view(total, -1),
             "old_log_probs": self.log_probs.view(total),
             "old_values": self.values.view(total),
             "returns": self.returns.view(total),

@@ -2,7 +2,7 @@
 
 :class:`BatchWindows` holds one attack window (or none) per env, on the control-step grid.
 :class:`AttackInjector` keeps the windows of the running episodes and, each control step, turns the policy's
-clean action into the corrupted one, a_tilde = a + b_t (not clipped: an attacked value may leave [-1, 1]),
+clean action into the received one, a' = a + b_t (not clipped: an attacked value may leave [-1, 1]),
 and reports what it did: the privileged information x_t of the teacher and the attack-class label y_t.
 
 Privileged information x_t (float32, :data:`PRIVILEGED_FIELDS`), per env and step:
@@ -28,6 +28,7 @@ import numpy as np
 from asgard.attacks.channels import CHANNELS, NUM_CHANNELS, attack_class
 from asgard.attacks.spec import PROFILE_CODES, AttackWindow, Profile
 from asgard.errors import ConfigError
+from asgard.layout import PRIVILEGED
 
 __all__ = [
     "PRIVILEGED_DIM",
@@ -37,16 +38,10 @@ __all__ = [
     "InjectionResult",
 ]
 
-PRIVILEGED_FIELDS: tuple[str, ...] = (
-    *(f"bias_{c}" for c in CHANNELS),
-    "active",
-    "elapsed_s",
-    "duration_s",
-    *(f"target_{c}" for c in CHANNELS),
-)
+PRIVILEGED_FIELDS: tuple[str, ...] = PRIVILEGED.names
 """Names of the columns of the privileged information x_t, in order."""
 
-PRIVILEGED_DIM: int = len(PRIVILEGED_FIELDS)
+PRIVILEGED_DIM: int = PRIVILEGED.dim
 """Width of the privileged information x_t (11)."""
 
 _CONSTANT = PROFILE_CODES[Profile.CONSTANT]
@@ -262,8 +257,8 @@ class InjectionResult:
 
     clean: np.ndarray
     """(N, 4) float64: the policy's action, a copy of the input, action units."""
-    corrupted: np.ndarray
-    """(N, 4) float64: clean + bias_now, action units; not clipped (may leave [-1, 1])."""
+    received: np.ndarray
+    """(N, 4) float64: the received action, clean + bias_now, action units; not clipped (may leave [-1, 1])."""
     bias_now: np.ndarray
     """(N, 4) float64: bias applied at this step, action units (0 where not active)."""
     active: np.ndarray
@@ -309,7 +304,7 @@ class AttackInjector:
             step: (N,) integer episode step index of each env (0 at the episode's first control step).
 
         Returns:
-            The clean and corrupted actions, the bias applied, the active flags, x_t and y_t.
+            The clean and received actions, the bias applied, the active flags, x_t and y_t.
 
         Raises:
             ConfigError: wrong shapes or dtypes, non-finite actions, or negative steps.
@@ -341,21 +336,19 @@ class AttackInjector:
             np.where(profile == _STEP, np.minimum(full, step_mag), full),
         )  # (N, 4)
         bias_now = np.where(active[:, None], np.sign(w.bias) * mag, 0.0)  # (N, 4)
-        corrupted = clean + bias_now  # (N, 4)
+        received = clean + bias_now  # (N, 4)
 
         hz = float(self.ctrl_hz)
-        privileged = np.empty((n, PRIVILEGED_DIM), dtype=np.float32)  # (N, 11)
-        privileged[:, 0:4] = bias_now
-        privileged[:, 4] = active
-        privileged[:, 5] = kk / hz
         # duration and target channels only while the window is live: before it starts, an onboard student
         # could never know them, and a teacher that does would leave it a latent it cannot match
-        privileged[:, 6] = np.where(active, w.duration_steps / hz, 0.0)
-        privileged[:, 7:11] = w.channel_mask & active[:, None]
+        privileged = PRIVILEGED.pack(
+            bias=bias_now, active=active, elapsed_s=kk / hz, duration_s=np.where(active, w.duration_steps / hz, 0.0),
+            target_channels=w.channel_mask & active[:, None],
+        )  # (N, 11) float32
         label = np.where(active, w.label, 0)  # (N,)
         return InjectionResult(
             clean=clean,
-            corrupted=corrupted,
+            received=received,
             bias_now=bias_now,
             active=active,
             privileged=privileged,

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import check_positive
+from asgard.layout import OBS
 
 
 @dataclass(frozen=True)
@@ -34,14 +36,14 @@ class ScriptedController:
     def reset(self, mask: np.ndarray | None = None) -> None:
         """No memory to clear (kept for the controller interface)."""
 
-    action_filter = None
+    defence: Defence | None = None
     """No defence."""
 
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """Actions (N, 4) in [-1, 1] for observations (N, 20) (``privileged`` is ignored)."""
-        rel = np.asarray(obs[:, 12:15], dtype=np.float64)
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        """Clean actions (N, 4) in [-1, 1] for observations (N, 20) (``privileged`` is ignored)."""
+        rel = np.asarray(OBS.get(obs, "target_rel"), dtype=np.float64)
         dist = np.linalg.norm(rel, axis=1)
         action = np.zeros((obs.shape[0], 4))
         action[:, :3] = rel / np.maximum(dist, 1e-9)[:, None]
         action[:, 3] = np.minimum(1.0, self.config.gain_per_m * dist)
-        return action
+        return PolicyOutput(action, DefenceContext(obs=obs))

@@ -13,11 +13,11 @@ input               shape / dtype    meaning
 ``history``         (B, H, 16)       recurrent state: the window, oldest first, valid entries first
 ``length``          (B,) int64       recurrent state: valid entries of the window (0 at an episode start)
 ``prev_action``     (B, 4) float32   recurrent state: the policy's previous action
-``prev_executed``   (B, 4) float32   recurrent state: the previous executed action
+``prev_received``   (B, 4) float32   recurrent state: the previous received action (what the monitor received)
 ==================  ===============  ================================================================
 
-Outputs: ``executed_action`` and ``policy_action`` (B, 4), and the new recurrent state ``history_out``,
-``length_out``, ``prev_action_out``, ``prev_executed_out``, to feed back as the next step's state inputs.
+Outputs: ``executed_action`` and ``clean_action`` (B, 4), and the new recurrent state ``history_out``,
+``length_out``, ``prev_action_out``, ``prev_received_out``, to feed back as the next step's state inputs.
 A new episode starts from all-zero state tensors.
 """
 
@@ -35,13 +35,13 @@ from asgard.errors import ConfigError, check_array
 __all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx"]
 
 ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "history", "length", "prev_action",
-                                "prev_executed")
+                                "prev_received")
 """Input names of the exported graph, in order."""
-ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "policy_action", "history_out", "length_out", "prev_action_out",
-                                 "prev_executed_out")
+ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "clean_action", "history_out", "length_out", "prev_action_out",
+                                 "prev_received_out")
 """Output names of the exported graph, in order."""
 ONNX_STATE: tuple[tuple[str, str], ...] = (("history", "history_out"), ("length", "length_out"),
-                                           ("prev_action", "prev_action_out"), ("prev_executed", "prev_executed_out"))
+                                           ("prev_action", "prev_action_out"), ("prev_received", "prev_received_out"))
 """(state input, the output that feeds it on the next step)."""
 
 
@@ -111,7 +111,7 @@ class OnnxOnboard:
             "history": np.zeros((1, self.history_len, 16), np.float32),
             "length": np.zeros((1,), np.int64),
             "prev_action": np.zeros((1, 4), np.float32),
-            "prev_executed": np.zeros((1, 4), np.float32),
+            "prev_received": np.zeros((1, 4), np.float32),
         }
 
     def run(self, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -118,7 +118,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
     if max_s is not None:
         steps = min(steps, max(1, round(max_s * hz)))
     for _ in range(steps):
-        obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
+        out = controller.act(obs, info["privileged"])
+        obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
         positions.append(info["position"][0].copy())
         active.append(bool(info["attack_active"][0]))
         closest = closest_final_approach(closest, info["position"], final[None], on_final=info["success"]

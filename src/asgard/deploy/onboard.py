@@ -1,28 +1,30 @@
 """The onboard pipeline: student encoder -> policy -> [attack point] -> student monitor, as one deployable object.
 
-Per control step of one drone (:meth:`OnboardController.step`):
+Per control step of one drone (:meth:`OnboardController.step`), the action path of :mod:`asgard.defences.protocol`:
 
-1. the new history entry ``[o_t, a^exec_{t-1}]`` is appended to the controller's own 80-step window (the
-   executed action is the one this controller output on the previous step; 0 after :meth:`reset`);
-2. the student encoder reads the window and ``[g_t - p_t, a_{t-1}]`` (target relative to the drone, the
-   policy's previous action) and gives the latent l_t;
-3. the policy gives its deterministic action ``a_t = clip(pi(l_t), -1, 1)``;
+1. the new history entry ``[o_t, a'_{t-1}]`` is appended to the controller's own 80-step window (``a'_{t-1}`` is
+   the action the monitor received on the previous step; 0 after :meth:`reset`);
+2. the student encoder reads the window and ``[g_t - p_t, a_{t-1}, final]`` (target relative to the drone, the
+   policy's previous clean action, the final-target flag) and gives the latent l_t;
+3. the policy gives its clean action ``a_t = clip(pi(l_t), -1, 1)``;
 4. the attack point: by default nothing (``a'_t = a_t``); ``bias=`` adds a bias, ``attack=`` calls any
    function ``a_t -> a'_t`` (to test the defence);
-5. ASGARD: the student monitor outputs the executed action ``M_s(l_t, a'_t, F(l_t))``; ARMOR: ``a'_t`` executes.
+5. the defence turns the received action into the executed one: ASGARD's student monitor
+   ``M_s(l_t, a'_t, F(l_t))`` (:class:`~asgard.defences.monitor.MonitorDefence`), ARMOR none (``a'_t`` executes),
+   or any :class:`~asgard.defences.Defence` given to the controller.
 
-Inputs of :meth:`OnboardController.step`, matching the env's observation layout
-(:mod:`asgard.tasks.waypoint`): ``state`` is the 12-d physical state o_t ``[x, y, z, roll, pitch, yaw, vx, vy,
-vz, wx, wy, wz]`` (world frame; m, rad, m/s, rad/s) and ``target_rel`` the current target waypoint minus the
-drone's position ``g_t - p_t`` (m); :meth:`OnboardController.step_towards` takes the target position instead.
-The previous action and the executed-action history are kept inside.
+Inputs of :meth:`OnboardController.step`, matching the env's observation layout (:data:`asgard.layout.OBS`):
+``state`` is the 12-d physical state o_t ``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz]`` (world frame;
+m, rad, m/s, rad/s) and ``target_rel`` the current target waypoint minus the drone's position ``g_t - p_t`` (m);
+:meth:`OnboardController.step_towards` takes the target position instead. The previous clean action and the
+received-action history are kept inside.
 
 :class:`OnboardBatchController` is the same pipeline for N drones behind the evaluator's
-:class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs, privileged=None)``,
-``action_filter``); ``asgard.eval.evaluate`` then evaluates "ASGARD" and "ARMOR" as deployed. The env's attack
-point sits between ``act`` and the ``action_filter``, so the filter sees the received action, returns the
-executed one (the monitor's output; ARMOR: the received action unchanged) and records it as the next history
-entry's action: the history holds exactly what the env executed.
+:class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs) -> PolicyOutput``, ``defence``);
+``asgard.eval.evaluate`` then evaluates "ASGARD" and "ARMOR" as deployed, and :class:`OnboardController` is a batch
+of one of it, so the evaluator, ``asgard fly`` and the single-drone step run one code path. The env's attack
+point sits between ``act`` and the defence; the controller records the received action as the next history
+entry's action (:meth:`OnboardBatchController.observe_received`, called by its defence wrapper).
 
 One artifact, no pickle: ``onboard.safetensors`` (student encoder with its input statistics, actor, F,
 student monitor) + ``onboard.json`` (the :class:`OnboardSpec`, its source, a SHA-256 of the tensors);
@@ -44,8 +46,10 @@ import torch
 from torch import nn
 
 from asgard.algos.state import load_module_tensors, module_tensors
-from asgard.envs import ActionFilter
+from asgard.defences.monitor import MonitorDefence
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence
 from asgard.errors import ConfigError, check_array
+from asgard.layout import HISTORY_ENTRY, OBS
 from asgard.nets import (
     ACTION_BOUND,
     Activation,
@@ -61,7 +65,6 @@ from asgard.nets import (
     push_history,
 )
 from asgard.nets.monitor import STATE_DIM
-from asgard.nets.student import CURRENT_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
 from asgard.utils.config import from_plain, to_plain
 
@@ -112,7 +115,7 @@ class OnboardPipeline(nn.Module):
     """The onboard networks and one control step of them (batched; the ONNX graph is :meth:`forward`).
 
     Recurrent state per drone: ``history (B, H, 16)``, ``length (B,)`` int64, ``prev_action (B, 4)`` (the
-    policy's previous action), ``prev_executed (B, 4)`` (the previous executed action); all zeros at an
+    policy's previous clean action), ``prev_received (B, 4)`` (the previous received action); all zeros at an
     episode's start.
     """
 
@@ -131,19 +134,19 @@ class OnboardPipeline(nn.Module):
 
     def policy(
         self, state: torch.Tensor, current: torch.Tensor, history: torch.Tensor, length: torch.Tensor,
-        prev_executed: torch.Tensor,
+        prev_received: torch.Tensor,
     ) -> tuple[torch.Tensor, StudentOutput, torch.Tensor, torch.Tensor]:
         """Steps 1-3: append the entry, encode, act.
 
         Args:
             state: ``(B, 12)`` o_t.
             current: ``(B, 8)`` ``[g_t - p_t, a_{t-1}, final]``.
-            history, length, prev_executed: the recurrent state before this step.
+            history, length, prev_received: the recurrent state before this step.
 
         Returns:
-            The policy action ``(B, 4)`` in [-1, 1], the encoder output, the new history and length.
+            The clean action ``(B, 4)`` in [-1, 1], the encoder output, the new history and length.
         """
-        entry = torch.cat((state, prev_executed), dim=-1)  # (B, 16)
+        entry = HISTORY_ENTRY.pack(state=state, prev_received=prev_received)  # (B, 16)
         history, length = push_history(history, length, entry)
         out = self.encoder.forward_window(history, current, length)
         action = self.actor(out.mu).clamp(-ACTION_BOUND, ACTION_BOUND)  # (B, 4)
@@ -157,17 +160,17 @@ class OnboardPipeline(nn.Module):
 
     def forward(
         self, state: torch.Tensor, target_rel: torch.Tensor, final: torch.Tensor, attack_bias: torch.Tensor,
-        history: torch.Tensor, length: torch.Tensor, prev_action: torch.Tensor, prev_executed: torch.Tensor,
+        history: torch.Tensor, length: torch.Tensor, prev_action: torch.Tensor, prev_received: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack); ``final (B, 1)`` is 1
         when the target is the mission's last waypoint.
 
         Returns:
-            ``executed_action, policy_action`` (each ``(B, 4)``) and the new recurrent state
-            ``history, length, prev_action, prev_executed``.
+            ``executed_action, clean_action`` (each ``(B, 4)``) and the new recurrent state
+            ``history, length, prev_action, prev_received``.
         """
         current = torch.cat((target_rel, prev_action, final), dim=-1)  # (B, 8)
-        action, out, history, length = self.policy(state, current, history, length, prev_executed)
+        action, out, history, length = self.policy(state, current, history, length, prev_received)
         received = action + attack_bias
         executed = self.defend(out.mu, received)
         return executed, action, history, length, action, received  # the history records the received action
@@ -176,8 +179,8 @@ class OnboardPipeline(nn.Module):
 class StepRecord(NamedTuple):
     """What the onboard controller did at its last step (one drone)."""
 
-    policy_action: np.ndarray
-    """``(4,)`` the policy's action a_t."""
+    clean_action: np.ndarray
+    """``(4,)`` the policy's clean action a_t."""
     received_action: np.ndarray
     """``(4,)`` after the attack point a'_t."""
     executed_action: np.ndarray
@@ -204,27 +207,52 @@ def _artifact_json(path: Path) -> Path:
 class OnboardController:
     """The deployed pipeline for one drone, with its window and previous actions inside (see module docstring).
 
+    A batch of one of :class:`OnboardBatchController`: the single-drone step and the evaluator fly one function.
+
     Args:
         pipeline: the networks (frozen here).
         source: where they came from (recorded in saved artifacts).
+        defence: the defence after the attack point (default: the pipeline's own, the student monitor for
+            ASGARD and none for ARMOR).
     """
 
-    def __init__(self, pipeline: OnboardPipeline, source: str = "") -> None:
+    def __init__(self, pipeline: OnboardPipeline, source: str = "", defence: Defence | None = None) -> None:
         self.pipeline = _frozen(pipeline)
         self.spec = pipeline.spec
         self.source = source
+        self._batch = OnboardBatchController(self.pipeline, defence=defence)
         self.last: StepRecord | None = None
         """The last step's actions, latent and attack-class probabilities (None after :meth:`reset`)."""
         self.reset()
 
     # ---- control ----
+    @property
+    def defence(self) -> Defence | None:
+        """The defence after the attack point (None: the received action executes)."""
+        return self._batch.inner_defence
+
+    @property
+    def history(self) -> torch.Tensor:
+        """``(1, H, 16)`` the window (recurrent state)."""
+        assert self._batch.buffer is not None
+        return self._batch.buffer.history
+
+    @property
+    def length(self) -> torch.Tensor:
+        """``(1,)`` valid entries of the window."""
+        assert self._batch.buffer is not None
+        return self._batch.buffer.length
+
+    @property
+    def prev_received(self) -> torch.Tensor:
+        """``(1, 4)`` the action received on the previous step (the next entry's action)."""
+        assert self._batch.buffer is not None
+        return self._batch.buffer.prev_received
+
     def reset(self) -> None:
         """Forget the episode: empty window, zero previous actions."""
-        h = self.pipeline.history_len
-        self.history = torch.zeros(1, h, 16)
-        self.length = torch.zeros(1, dtype=torch.int64)
-        self.prev_action = torch.zeros(1, 4)
-        self.prev_executed = torch.zeros(1, 4)
+        self._batch.reset(np.ones(1, dtype=bool))
+        self.prev_action = np.zeros(4)
         self.last = None
 
     @torch.no_grad()
@@ -243,34 +271,34 @@ class OnboardController:
             state: ``(12,)`` physical state o_t (m, rad, m/s, rad/s).
             target_rel: ``(3,)`` target waypoint minus position, m.
             final: the target is the mission's last waypoint (reach it within the success radius and stop).
-            bias: optional ``(4,)`` attack bias added to the policy action at the attack point.
-            attack: optional function policy action ``(4,)`` -> received action ``(4,)`` (instead of ``bias``).
+            bias: optional ``(4,)`` attack bias added to the clean action at the attack point.
+            attack: optional function clean action ``(4,)`` -> received action ``(4,)`` (instead of ``bias``).
         """
-        s = torch.from_numpy(check_array("OnboardController.step: state", state, (STATE_DIM,))).float()[None]
-        g = torch.from_numpy(check_array("OnboardController.step: target_rel", target_rel, (3,))).float()[None]
+        s = check_array("OnboardController.step: state", state, (STATE_DIM,))
+        g = check_array("OnboardController.step: target_rel", target_rel, (3,))
         if bias is not None and attack is not None:
             raise ConfigError("OnboardController.step: give bias= or attack=, not both")
-        flag = torch.full((1, 1), float(bool(final)))
-        current = torch.cat((g, self.prev_action, flag), dim=-1)
-        action, out, self.history, self.length = self.pipeline.policy(s, current, self.history, self.length,
-                                                                      self.prev_executed)
+        obs = OBS.pack(state=s[None], target_rel=g[None], prev_action=self.prev_action[None],
+                       final=np.array([float(bool(final))]))  # (1, 20) float32, the env's observation
+        out = self._batch.act(obs)
+        clean = out.clean[0]
         if attack is not None:
-            got = attack(action[0].numpy().astype(np.float64))
-            received = torch.from_numpy(check_array("attack(action) output", got, (4,))).float()[None]
+            received = check_array("attack(action) output", attack(clean.copy()), (4,))
         elif bias is not None:
-            received = action + torch.from_numpy(check_array("OnboardController.step: bias", bias, (4,))).float()
+            received = clean + check_array("OnboardController.step: bias", bias, (4,))
         else:
-            received = action
-        executed = self.pipeline.defend(out.mu, received)
-        self.prev_action, self.prev_executed = action, received  # the history records what the monitor received
+            received = clean.copy()
+        executed = self._batch.execute(received[None], out.context)[0]
+        self.prev_action = clean
+        logits = self.pipeline.encoder.classifier(out.context.latent)
         self.last = StepRecord(
-            policy_action=action[0].numpy().astype(np.float64),
-            received_action=received[0].numpy().astype(np.float64),
-            executed_action=executed[0].numpy().astype(np.float64),
-            latent=out.mu[0].numpy().copy(),
-            attack_probs=torch.softmax(out.class_logits[0], -1).numpy(),
+            clean_action=clean.copy(),
+            received_action=np.asarray(received, dtype=np.float64),
+            executed_action=executed.copy(),
+            latent=out.context.latent[0].numpy().copy(),
+            attack_probs=torch.softmax(logits[0], -1).numpy(),
         )
-        return self.last.executed_action.copy()
+        return executed.copy()
 
     def step_towards(self, state: np.ndarray, target: np.ndarray, **kwargs: Any) -> np.ndarray:
         """:meth:`step` with the target *position* ``(3,)`` (m, world frame) instead of the relative target."""
@@ -358,19 +386,45 @@ class OnboardController:
         return OnboardController(copy.deepcopy(self.pipeline), self.source)
 
 
+class _RecordingDefence:
+    """Wraps a batch controller's defence: records the received action in the history, then defends."""
+
+    def __init__(self, controller: OnboardBatchController) -> None:
+        self._controller = controller
+
+    def reset(self, mask: np.ndarray) -> None:
+        """New episodes: reset the wrapped defence (the controller clears its own window)."""
+        if self._controller.inner_defence is not None:
+            self._controller.inner_defence.reset(mask)
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        """The executed action ``(N, 4)``; the received one becomes the next history entry's action."""
+        return self._controller.execute(received, context)
+
+
 class OnboardBatchController:
     """The onboard pipeline for N drones as an evaluator :class:`~asgard.eval.evaluate.Controller`.
 
-    ``act(obs)`` reads the env observation ``(N, 20)`` (o_t = columns 0-11, ``[g_t - p_t, a_{t-1}, final]`` =
-    columns 12-18); ``action_filter`` (always set: the monitor for ASGARD, the identity for ARMOR) turns the
-    received action into the executed one and records it in the history. Call ``act`` then let the env call
-    the filter once, every step.
+    ``act(obs)`` reads the env observation ``(N, 20)`` (:data:`asgard.layout.OBS`: o_t, then
+    ``[g_t - p_t, a_{t-1}, final]``) and returns the clean action with the student latent as the context;
+    ``defence`` (always set) records the received action in the history (the next entry's action) and turns it
+    into the executed one with the inner defence (the student monitor for ASGARD; none for ARMOR). Call ``act``,
+    then let the env call the defence once, every step.
+
+    Args:
+        pipeline: the networks (frozen here).
+        defence: the inner defence (default: the pipeline's student monitor; None for ARMOR).
     """
 
-    def __init__(self, pipeline: OnboardPipeline) -> None:
+    def __init__(self, pipeline: OnboardPipeline, defence: Defence | None = None) -> None:
         self.pipeline = _frozen(pipeline)
+        p = self.pipeline
+        own = MonitorDefence(p.head, p.monitor) if p.head is not None and p.monitor is not None else None
+        self.inner_defence: Defence | None = defence if defence is not None else own
+        """The defence proper (student monitor, a user's, or None: the received action executes)."""
+        self.defence: Defence = _RecordingDefence(self)
+        """What the env calls after its attack point: records the received action, then the inner defence."""
         self.buffer: HistoryBuffer | None = None
-        self._latent: torch.Tensor | None = None
 
     def reset(self, mask: np.ndarray) -> None:
         """Empty the windows of the envs in ``mask`` (N,) (allocates them for N envs on first use)."""
@@ -378,38 +432,31 @@ class OnboardBatchController:
         if self.buffer is None or self.buffer.num_envs != mask.shape[0]:
             self.buffer = HistoryBuffer(mask.shape[0], self.pipeline.history_len)
         self.buffer.reset(mask)
+        if self.inner_defence is not None:
+            self.inner_defence.reset(mask)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """Policy actions ``(N, 4)``; ``privileged`` is ignored (the student never reads x_t)."""
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        """Clean actions ``(N, 4)`` and the student latent; ``privileged`` is ignored (the student never reads x_t)."""
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         if self.buffer is None:
             self.reset(np.ones(obs_t.shape[0], dtype=bool))
         b = self.buffer
         assert b is not None
-        if obs_t.shape != (b.num_envs, STATE_DIM + CURRENT_DIM):
+        if obs_t.shape != (b.num_envs, OBS.dim):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
-                              f"({b.num_envs}, {STATE_DIM + 7})")
-        action, out, b.history, b.length = self.pipeline.policy(obs_t[:, :STATE_DIM], obs_t[:, STATE_DIM:],
-                                                                b.history, b.length, b.prev_executed)
-        self._latent = out.mu
-        return action.numpy().astype(np.float64)
-
-    @property
-    def action_filter(self) -> ActionFilter:
-        """Received ``(N, 4)`` -> executed ``(N, 4)``: the student monitor (ARMOR: unchanged), recorded."""
-        return self._filter
+                              f"({b.num_envs}, {OBS.dim}) (asgard.layout.OBS)")
+        action, out, b.history, b.length = self.pipeline.policy(OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
+                                                                b.history, b.length, b.prev_received)
+        return PolicyOutput(action.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=out.mu))
 
     @torch.no_grad()
-    def _filter(self, received: np.ndarray) -> np.ndarray:
-        if self._latent is None or self.buffer is None:
-            raise RuntimeError("OnboardBatchController.action_filter called before act() this step")
-        received_t = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        executed = self.pipeline.defend(self._latent, received_t)
-        self.buffer.record_executed(received_t)  # the history records what the monitor received
-        self._latent = None
-        out = executed.numpy().astype(np.float64)
-        return out if self.pipeline.monitor is not None else np.asarray(received, dtype=np.float64).copy()
+    def execute(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        """Record ``received (N, 4)`` as the next history entry's action and return the executed action."""
+        if self.buffer is None:
+            raise RuntimeError("OnboardBatchController: the defence ran before act()")
+        self.buffer.record_received(np.asarray(received, dtype=np.float32))  # the history records the received
+        return apply_defence(self.inner_defence, received, context)
 
 
 def load_onboard(source: Path | str) -> OnboardController:

@@ -1,6 +1,6 @@
 """Environments: the batched waypoint env and its gymnasium adapters."""
 
-from asgard.envs.batched import ActionFilter, WaypointEnv
+from asgard.envs.batched import WaypointEnv
 from asgard.envs.config import EnvConfig
 
 
@@ -25,4 +25,4 @@ def _register() -> None:
 
 _register()
 
-__all__ = ["ActionFilter", "EnvConfig", "WaypointEnv", "WaypointGymEnv", "WaypointVectorEnv", "env_config", "make"]
+__all__ = ["EnvConfig", "WaypointEnv", "WaypointGymEnv", "WaypointVectorEnv", "env_config", "make"]

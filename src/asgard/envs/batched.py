@@ -1,19 +1,20 @@
 """The batched waypoint env: N drones, one call per control step, masked auto-reset.
 
-Per step: policy action -> attack injector (corrupted action) -> optional filter (the monitor, or any
-defence) -> velocity PID and physics -> task (reward terms, episode ends). Where an episode ends the returned
+Per step (the action path of :mod:`asgard.defences.protocol`): the clean action -> the attack injector (the
+received action) -> an optional :class:`~asgard.defences.Defence` (the executed action) -> velocity PID and
+physics -> task (reward terms, episode ends). Where an episode ends the returned
 observation is already the next episode's first; the finished one's is in ``info["final_obs"]``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from asgard.attacks import PRIVILEGED_DIM, AttackInjector, AttackSampler, BatchWindows, windows_to_batch
+from asgard.defences.protocol import Defence, DefenceContext, apply_defence
 from asgard.envs.config import EnvConfig
 from asgard.errors import ConfigError
 from asgard.sim.simulator import Simulator
@@ -23,10 +24,6 @@ from asgard.tasks.waypoint import CRASH_KINDS, OBS_DIM, REWARD_TERMS, WaypointTa
 
 _TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action", "remaining", "prev_togo")
 _MISSION_ARRAYS = ("start", "waypoints", "count", "volume_low", "volume_high", "nominal_s")
-
-ActionFilter = Callable[[np.ndarray], np.ndarray]
-"""A defence between the injector and the actuators: received action (N, 4) -> executed action (N, 4)."""
-
 
 class WaypointEnv:
     """Batched waypoint-following env under action-space attacks (see the module docstring)."""
@@ -100,31 +97,31 @@ class WaypointEnv:
 
     # ---- stepping ----
     def step(
-        self, action: np.ndarray, action_filter: ActionFilter | None = None
+        self, clean: np.ndarray, defence: Defence | None = None, context: DefenceContext | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Advance every env by one control step.
 
         Args:
-            action: (N, 4) policy actions [pitch, roll, thrust, gain]. A NaN/inf row ends that episode as a
-                numerical crash; the other envs are unaffected.
-            action_filter: optional defence applied to the received (possibly corrupted) action.
+            clean: (N, 4) the policy's clean actions [pitch, roll, thrust, gain]. A NaN/inf row ends that
+                episode as a numerical crash; the other envs are unaffected.
+            defence: optional defence applied to the received (possibly attacked) action; its output executes.
+            context: what the defence may read this step (the controller's ``PolicyOutput.context``); required
+                with a defence.
 
         Returns:
-            obs (N, 20) float32, reward (N,) float32, terminated (N,), truncated (N,), info.
+            obs (N, 20) float32, reward (N,) float32, terminated (N,), truncated (N,), info (``clean_action``,
+            ``received_action``, ``executed_action`` (N, 4), the attack's ``attack_active``, ``attack_bias``,
+            ``attack_label``, ...).
         """
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
-        action = np.asarray(action, dtype=np.float64)
+        action = np.asarray(clean, dtype=np.float64)
         if action.shape != (n, 4):
-            raise ConfigError(f"action has shape {action.shape}; expected ({n}, 4)")
+            raise ConfigError(f"clean action has shape {action.shape}; expected ({n}, 4)")
         bad = ~np.all(np.isfinite(action), axis=1)
         inj = self.injector.apply(np.where(bad[:, None], 0.0, action), self.task.step_count)
-        executed = inj.corrupted
-        if action_filter is not None:
-            executed = np.asarray(action_filter(executed), dtype=np.float64)
-            if executed.shape != (n, 4):
-                raise ConfigError(f"action_filter returned shape {executed.shape}; expected ({n}, 4)")
+        executed = inj.received if defence is None else apply_defence(defence, inj.received, context)
         info: dict[str, Any] = {}
         if self.config.clean_next_state:
             info["state_before"] = self.state.kinematics().astype(np.float32)
@@ -145,8 +142,8 @@ class WaypointEnv:
         obs = self.task.observe(self.state)
         done = out.terminated | out.truncated
         info.update(
-            policy_action=action,
-            received_action=inj.corrupted,
+            clean_action=action,
+            received_action=inj.received,
             executed_action=executed,
             attack_active=inj.active,
             attack_bias=inj.bias_now,

@@ -53,9 +53,10 @@ class BatchedEnv(Protocol):
         ...
 
     def step(
-        self, action: np.ndarray
+        self, clean: np.ndarray, defence: Defence | None = None, context: DefenceContext | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Apply ``action`` ``(N, act_dim)``; return obs, reward (N,) float32, terminated (N,) bool,
+        """Apply the clean action ``(N, act_dim)`` through the env's attack point (if any) and ``defence`` (if
+        given; see :mod:`asgard.defences.protocol`); return obs, reward (N,) float32, terminated (N,) bool,
         truncated (N,) bool and info."""
         ...
 

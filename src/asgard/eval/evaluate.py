@@ -14,24 +14,29 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from asgard.envs import ActionFilter, EnvConfig, WaypointEnv
+from asgard.defences.protocol import Defence, PolicyOutput
+from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval.metrics import closest_final_approach, distance_to_path, pooled_restore_ratio
 from asgard.tasks.waypoint import CRASH_KINDS
 
 
 class Controller(Protocol):
-    """What the evaluator drives: batched, possibly recurrent, possibly with a defence after the attack point."""
+    """What the evaluator drives: batched, possibly recurrent, possibly with a defence after the attack point.
+
+    The same protocol is flown by ``asgard fly`` and the deployed pipeline (:mod:`asgard.deploy.onboard`); the
+    action path is :mod:`asgard.defences.protocol`'s.
+    """
+
+    defence: Defence | None
+    """The defence applied to the received action (the monitor), or None (the received action executes)."""
 
     def reset(self, mask: np.ndarray) -> None:
-        """Clear the memory of the envs in ``mask`` (new episodes)."""
+        """Clear the memory of the envs in ``mask`` (new episodes), the defence's included."""
 
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """(N, 4) policy actions for observations (N, 20); ``privileged`` x_t (N, 11) is for teachers only."""
-
-    @property
-    def action_filter(self) -> ActionFilter | None:
-        """The defence applied to the received action (the monitor), or None."""
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        """The clean actions (N, 4) for observations (N, 20) and the defence's context; ``privileged`` x_t
+        (N, 11) is for teachers only."""
 
 
 StepHook = Callable[[int, np.ndarray, dict[str, Any], np.ndarray], None]
@@ -119,8 +124,9 @@ def evaluate(
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
     for step in range(limit):
-        obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
-        clean, executed, received = info["policy_action"], info["executed_action"], info["received_action"]
+        out = controller.act(obs, info["privileged"])
+        obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
+        clean, executed, received = info["clean_action"], info["executed_action"], info["received_action"]
         attacked_step = info["attack_active"] & live
         clean_step = ~info["attack_active"] & live
         err["restore_num"] += np.where(attacked_step, np.abs(executed - clean).sum(1), 0.0)

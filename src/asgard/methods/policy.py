@@ -10,7 +10,8 @@ from torch import nn
 
 from asgard.algos.state import load_module_tensors
 from asgard.attacks import PRIVILEGED_DIM
-from asgard.envs import ActionFilter
+from asgard.defences.monitor import MonitorDefence
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
@@ -22,20 +23,30 @@ from asgard.tasks.waypoint import OBS_DIM
 class PolicyController:
     """Deterministic actions (clipped mean) of a trained actor-critic; no memory, no defence."""
 
-    action_filter: ActionFilter | None = None
+    defence: Defence | None = None
+    """The defence after the attack point (None: the received action executes)."""
 
     def __init__(self, model: ActorCritic) -> None:
         self.model = model.eval()
 
     def reset(self, mask: np.ndarray) -> None:
-        """No memory to clear."""
+        """Start new episodes in ``mask`` (a stateless policy; the defence, if any, is reset)."""
+        if self.defence is not None:
+            self.defence.reset(mask)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
-        """(N, 4) actions for observations (N, 20) (and x_t (N, 11), which only a teacher's encoder reads)."""
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        """Clean actions (N, 4) for observations (N, 20) (and x_t (N, 11), which only a teacher's encoder reads),
+        with the actor's features as the context's latent."""
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        priv_t = None if privileged is None else torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        return self.model.act_inference(obs_t, priv_t).numpy().astype(np.float64)
+        if privileged is None:
+            priv_t = torch.zeros(obs_t.shape[0], self.model.priv_dim)
+        else:
+            priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
+        obs_n, priv_n = self.model.normalize(obs_t, priv_t)
+        latent = self.model.actor_features(obs_n, priv_n)
+        clean = self.model.bound(self.model.actor(latent))
+        return PolicyOutput(clean.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=latent))
 
 
 class TeacherController(PolicyController):
@@ -44,29 +55,13 @@ class TeacherController(PolicyController):
     def __init__(self, model: ActorCritic, head: nn.Module | None = None, monitor: nn.Module | None = None) -> None:
         super().__init__(model)
         self.head, self.monitor = head, monitor
-        self._latent: torch.Tensor | None = None
+        self.defence = MonitorDefence(head, monitor) if head is not None and monitor is not None else None
 
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
+    def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
+        """As :meth:`PolicyController.act`; a teacher's encoder needs x_t."""
         if privileged is None:
             raise ConfigError("a teacher needs the privileged attack information x_t (pass privileged=)")
-        obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        obs_n, priv_n = self.model.normalize(obs_t, priv_t)
-        self._latent = self.model.actor_features(obs_n, priv_n)
-        return self.model.bound(self.model.action_mean(obs_n, priv_n)).numpy().astype(np.float64)
-
-    @property
-    def action_filter(self) -> ActionFilter | None:
-        if self.monitor is None:
-            return None
-        return self._correct
-
-    @torch.no_grad()
-    def _correct(self, received: np.ndarray) -> np.ndarray:
-        assert self._latent is not None and self.head is not None and self.monitor is not None
-        rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        return self.monitor(self._latent, rec, self.head(self._latent)).numpy().astype(np.float64)
+        return super().act(obs, privileged)
 
 
 def checkpoint_of(run_dir: Path) -> Path:
@@ -91,12 +86,12 @@ def load_policy(run_dir: Path) -> tuple[PolicyController, TrainConfig]:
     source = str(ckpt)
     if cfg.method in TEACHER_METHODS:
         parts = teacher_parts(cfg.method, OBS_DIM, PRIVILEGED_DIM, cfg.teacher)
-        model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, cfg.model, actor_features=parts["encoder"])
+        model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, cfg.model, actor_features=parts.encoder)
         load_module_tensors(model, tensors, "model/", source)
-        for name, module in parts["extra_modules"].items():
+        for name, module in parts.extra_modules.items():
             load_module_tensors(module, tensors, f"extra/{name}.", source)
             module.eval()
-        return TeacherController(model, parts.get("head"), parts.get("monitor")), cfg
+        return TeacherController(model, parts.head, parts.monitor), cfg
     model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, cfg.model)
     load_module_tensors(model, tensors, "model/", source)
     return PolicyController(model), cfg

@@ -4,8 +4,8 @@ Both teachers: a VAE encoder E(o_t, x_t) gives the 15-d latent; the actor acts o
 the observation and x_t); the VAE losses (reconstruction, KL, attack classification) are auxiliary losses of
 the same PPO update. The ASGARD teacher adds the expected-state head F(latent) (regressed on the clean next
 state the env returns) and the monitor M(latent, received action, F(latent)) (regressed on the policy's own
-action); the monitor is the env-side filter during rollouts, so its output is what the drone executes. ARMOR
-has neither: the corrupted action reaches the actuators.
+action); the monitor is the rollouts' defence (:class:`~asgard.defences.monitor.MonitorDefence`, after the env's
+attack point), so its output is what the drone executes. ARMOR has neither: the received action executes.
 
 What each loss updates (``detach_inputs`` of the heads):
 - PPO loss: actor, critic and encoder (the policy gradient flows into the latent, as in ARMOR).
@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from asgard.algos.hooks import StepContext
 from asgard.algos.storage import Batch
 from asgard.attacks import AttackSpec, channel_mask
+from asgard.defences.monitor import MonitorDefence
 from asgard.errors import check_choice, check_positive
+from asgard.layout import PRIVILEGED
 from asgard.nets import (
     MONITOR_LOSSES,
     ExpectedStateConfig,
@@ -117,7 +118,8 @@ class SyntheticAttacks:
         bias = (self.low[k] + u * (self.high[k] - self.low[k])) * mask
         dur = self.dur[k, 0] + torch.rand(n, generator=g) * (self.dur[k, 1] - self.dur[k, 0])
         elapsed = torch.rand(n, generator=g) * dur
-        priv = torch.cat([bias, torch.ones(n, 1), elapsed[:, None], dur[:, None], mask], dim=1)
+        priv = PRIVILEGED.pack(bias=bias, active=torch.ones(n), elapsed_s=elapsed, duration_s=dur,
+                               target_channels=mask)
         return priv, bias
 
 
@@ -150,7 +152,7 @@ class TeacherLosses:
         target = self.head.target(batch.extras["state_before"], batch.extras["clean_next_state"])
         terms["expected_state"] = self.cfg.state_weight * self.head.loss(pred_state, target)
         received = batch.extras["received_action"]
-        clean = batch.executed_actions  # the policy's own action (clipped sample) before the attack point
+        clean = batch.clean_actions  # the policy's clean action (clipped sample) before the attack point
         corrected = self.monitor(latent, received, pred_state.detach())  # the monitor loss never trains F
         terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean, self.cfg.monitor_loss)
         attacked = torch.any(received != clean, dim=-1)
@@ -175,58 +177,52 @@ class TeacherLosses:
         return terms
 
 
-class MonitorInTheLoop:
-    """Puts the monitor between the env's attack point and the actuators during rollouts.
+@dataclass
+class TeacherParts:
+    """What a teacher method adds to the shared actor-critic and PPO (see :func:`teacher_parts`)."""
 
-    As PPO's (pre-env) action filter it only remembers the latent and expected state of this step and passes
-    the action on unchanged; as the env-side filter it corrects whatever action the env received.
-    """
+    encoder: TeacherEncoder
+    """The VAE encoder E(o_t, x_t): the actor's features module."""
+    aux_losses: list[TeacherLosses]
+    """PPO's auxiliary losses (VAE terms; ASGARD: expected state, monitor, invariance)."""
+    extras: dict[str, int]
+    """Per-step rollout fields the losses read from the env's info, name -> size."""
+    head: ExpectedStateHead | None = None
+    """F (ASGARD only)."""
+    monitor: Monitor | None = None
+    """The teacher monitor M (ASGARD only)."""
 
-    def __init__(self, encoder: TeacherEncoder, head: ExpectedStateHead, monitor: Monitor) -> None:
-        self.encoder, self.head, self.monitor = encoder, head, monitor
-        self._latent: torch.Tensor | None = None
-        self._expected: torch.Tensor | None = None
+    @property
+    def extra_modules(self) -> dict[str, torch.nn.Module]:
+        """Modules PPO trains and checkpoints besides the actor-critic (``extra/<name>.``)."""
+        if self.head is None or self.monitor is None:
+            return {}
+        return {"expected_state": self.head, "monitor": self.monitor}
 
-    @torch.no_grad()
-    def __call__(self, action: torch.Tensor, ctx: StepContext) -> torch.Tensor:
-        """PPO hook: cache this step's latent and expected state; the action goes on unchanged."""
-        self._latent = self.encoder(ctx.obs_normalized, ctx.privileged_normalized)
-        self._expected = self.head(self._latent)
-        return action
-
-    @torch.no_grad()
-    def env_filter(self, received: np.ndarray) -> np.ndarray:
-        """Env hook: the corrected action for the received (possibly attacked) one."""
-        if self._latent is None or self._expected is None:
-            raise RuntimeError("MonitorInTheLoop.env_filter called before the policy acted this step")
-        rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        return self.monitor(self._latent, rec, self._expected).numpy().astype(np.float64)
+    @property
+    def defence(self) -> MonitorDefence | None:
+        """The rollouts' defence after the attack point: the monitor (None for ARMOR)."""
+        if self.head is None or self.monitor is None:
+            return None
+        return MonitorDefence(self.head, self.monitor)
 
 
 def teacher_parts(method: str, obs_dim: int, priv_dim: int, cfg: TeacherConfig,
-                  attack_specs: tuple[AttackSpec, ...] = (), seed: int = 0) -> dict[str, Any]:
-    """The networks, auxiliary losses, rollout extras and filters of a teacher method.
+                  attack_specs: tuple[AttackSpec, ...] = (), seed: int = 0) -> TeacherParts:
+    """The networks, auxiliary losses and rollout extras of a teacher method.
 
     ``attack_specs`` are the training scenario's attacks (for the monitor's synthetic attacks).
     """
     encoder = TeacherEncoder(obs_dim, priv_dim, cfg.encoder)
-    parts: dict[str, Any] = {"encoder": encoder, "extras": {"attack_label": 1}, "extra_modules": {},
-                             "action_filter": None, "env_filter": None}
     if method == "armor-teacher":
-        parts["aux_losses"] = [TeacherLosses(encoder, cfg)]
-        return parts
+        return TeacherParts(encoder, [TeacherLosses(encoder, cfg)], {"attack_label": 1})
     head = ExpectedStateHead(encoder.out_dim, cfg.expected_state)
     monitor = Monitor(encoder.out_dim, cfg=cfg.monitor)
-    loop = MonitorInTheLoop(encoder, head, monitor)
-    parts.update(
-        extras={"attack_label": 1, "received_action": 4, "clean_next_state": 12, "state_before": 12},
-        extra_modules={"expected_state": head, "monitor": monitor},
-        aux_losses=[TeacherLosses(encoder, cfg, head, monitor,
-                                  SyntheticAttacks(attack_specs, seed) if cfg.synthetic_attacks and attack_specs
-                                  else None)],
-        action_filter=loop,
-        env_filter=loop.env_filter,
-        head=head,
-        monitor=monitor,
+    synthetic = SyntheticAttacks(attack_specs, seed) if cfg.synthetic_attacks and attack_specs else None
+    return TeacherParts(
+        encoder,
+        [TeacherLosses(encoder, cfg, head, monitor, synthetic)],
+        {"attack_label": 1, "received_action": 4, "clean_next_state": 12, "state_before": 12},
+        head,
+        monitor,
     )
-    return parts

@@ -117,12 +117,11 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     if cfg.method in TEACHER_METHODS:
         parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher, cfg.env.attack.drawn_specs,
                               cfg.run.seed)
-        ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, actor_features=parts["encoder"])
-        for aux in parts["aux_losses"]:
+        ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, actor_features=parts.encoder)
+        for aux in parts.aux_losses:
             aux.bind(ac)
-        alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts["aux_losses"],
-                  extra_modules=parts["extra_modules"], action_filter=parts["action_filter"], extras=parts["extras"])
-        alg.env_filter = parts["env_filter"]  # the monitor, after the env's attack point (None for ARMOR)
+        alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts.aux_losses,
+                  extra_modules=parts.extra_modules, defence=parts.defence, extras=parts.extras)
     else:
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)

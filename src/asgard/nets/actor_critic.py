@@ -283,9 +283,16 @@ class ActorCritic(nn.Module):
 
     def mean_and_value(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Both heads at once (computes a shared features module once)."""
+        _, mean, value = self.features_mean_and_value(obs, privileged)
+        return mean, value
+
+    def features_mean_and_value(
+        self, obs: torch.Tensor, privileged: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The actor's features ``(B, F)`` (an encoder's latent), the action mean ``(B, A)`` and the value ``(B,)``."""
         fa = self.actor_features(obs, privileged)
         fc = fa if self._shared_features else self.critic_features(obs, privileged)
-        return self.actor(fa), self.critic(fc).squeeze(-1)
+        return fa, self.actor(fa), self.critic(fc).squeeze(-1)
 
     # ---- distribution ----
     def sample(self, mean: torch.Tensor) -> torch.Tensor:

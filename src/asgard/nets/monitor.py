@@ -7,7 +7,7 @@
   unbounded and the latent already encodes o_t, so the delta carries the same information at O(1) scale.
   :meth:`ExpectedStateHead.target` builds the regression target from (s_t, s_{t+1}^clean),
   :meth:`ExpectedStateHead.next_state` turns a prediction back into an absolute state.
-* :class:`Monitor`: ``a_tilde = M(l_t, a'_t, s_hat_{t+1})`` maps the received (possibly corrupted) action to
+* :class:`Monitor`: ``a_tilde = M(l_t, a'_t, s_hat_{t+1})`` maps the received (possibly attacked) action to
   the corrected one that is executed. With ``residual=True`` it outputs ``a' + correction`` with a
   zero-initialised last layer, so an untrained monitor is the identity on actions. Its output is *not*
   clipped: the velocity actuator path caps the commanded speed itself, and a clip at +-1 would make a monitor
@@ -16,9 +16,12 @@
   preset that sums them into the PPO loss owns their weights. Diagnostics (:func:`monitor_diagnostics` and its
   pieces) are detached and for logging only.
 
-Gradient routing. ``detach_inputs`` (on by default in both configs) cuts the gradient of these heads' losses
-at their inputs: the monitor's and the expected-state losses train only their own parameters, never the
-encoder or (through it) the policy. Turn it off to let them shape the latent (an ablation).
+Gradient routing. ``detach_inputs`` cuts the gradient of these heads' losses at their inputs, so the loss trains
+only the head's own parameters, never the encoder or (through it) the policy. It is on by default in both
+configs, and the methods choose: the ASGARD teacher turns it *off* for the monitor
+(``TeacherConfig.monitor``: the monitor loss trains the encoder too, end to end as the paper trains it, and its
+weight sets the monitor's share of the encoder's gradient) and keeps the expected-state head's input detached;
+the student monitor keeps it on (its loss never reaches the student encoder).
 """
 
 from __future__ import annotations

@@ -4,14 +4,17 @@ Paper, Student Phase: ``l_t = E_student(H_t)`` from "the UAV's recent physical s
 own previously executed actions", trained to match the teacher's latent ``l_bar_t`` without the privileged
 information x_t. Here:
 
-* **History entry** ``x_k = [o_k (12), a^exec_{k-1} (4)]`` (:data:`STEP_DIM` = 16): the physical state at step
-  k and the action that was *executed* (after the attack point and the monitor) on the step that led to it;
-  ``a^exec_{-1} = 0`` at an episode's first step. Pairing each state with the action that produced it means the
-  entry for the current step exists when the student must act (the current executed action does not yet).
+* **History entry** ``x_k = [o_k (12), a'_{k-1} (4)]`` (:data:`STEP_DIM` = 16, layout
+  :data:`asgard.layout.HISTORY_ENTRY`): the physical state at step k and the action the monitor *received* (after
+  the attack point, before the monitor) on the step that led to it; ``a'_{-1} = 0`` at an episode's first step.
+  The paper's history pairs states with executed actions; ours records the received one, since a monitor that
+  restores the clean action hides the bias from a history of executed actions (see :class:`HistoryBuffer`).
+  Pairing each state with the action of the step that led to it means the entry for the current step exists
+  when the student must act.
   The window at step t holds ``x_{t-79}, ..., x_t``: the paper's 80-step history, plus the current state o_t.
-* **Current input** ``c_t = [g_t - p_t (3), a_{t-1} (4), final (1)]`` (:data:`CURRENT_DIM` = 8): the rest of the policy
-  observation (target relative to the drone, the policy's own previous action), read by the heads next to the
-  LSTM's summary of the window.
+* **Current input** ``c_t = [g_t - p_t (3), a_{t-1} (4), final (1)]`` (:data:`CURRENT_DIM` = 8, layout
+  :data:`asgard.layout.CURRENT`): the rest of the policy observation (target relative to the drone, the policy's
+  own previous clean action, the final-target flag), read by the heads next to the LSTM's summary of the window.
 * **Window form (deployed and trained)**: :meth:`StudentEncoder.forward_window` runs the LSTM over the window
   ``(B, 80, 16)`` from a zero state and reads its output at the last *valid* entry. The window is kept oldest
   first; while an episode is younger than 80 steps its ``length < 80`` valid entries fill the front and the
@@ -24,7 +27,7 @@ information x_t. Here:
   deployed (after 80 steps it would remember further back than the window it was trained on).
 * **Normalisation** (inside the module, so a deployed artifact carries it): ``o_k`` and ``c_t`` with the
   teacher's observation-normaliser statistics (:meth:`StudentEncoder.set_observation_stats`, stored in
-  buffers), executed actions divided by a fixed ``action_scale`` (4: attacked values reach +-16), all
+  buffers), received actions divided by a fixed ``action_scale`` (4: attacked values reach +-16), all
   clipped to ``input_clip`` standard deviations like the teacher's normaliser.
 * **Outputs** (:class:`StudentOutput`): the latent mean ``mu`` (what the policy and the monitor read), a
   log-variance (temporal VAE; a small KL term regularises it) and attack-class logits (linear head on ``mu``,
@@ -47,6 +50,7 @@ from torch import nn
 
 from asgard.attacks.channels import NUM_ATTACK_CLASSES, NUM_CHANNELS
 from asgard.errors import ConfigError, check_known_keys
+from asgard.layout import CURRENT, HISTORY_ENTRY, OBS
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import (
     LOGVAR_RANGE,
@@ -56,7 +60,6 @@ from asgard.nets.encoder import (
     config_to_dict,
 )
 from asgard.nets.monitor import STATE_DIM  # size of the physical state o_t (12)
-from asgard.tasks.waypoint import OBS_DIM
 
 __all__ = [
     "CURRENT_DIM",
@@ -70,10 +73,11 @@ __all__ = [
     "push_history",
 ]
 
-STEP_DIM = STATE_DIM + NUM_CHANNELS
-"""Size of one history entry ``[o_k, a^exec_{k-1}]`` (16)."""
-CURRENT_DIM = OBS_DIM - STATE_DIM  # the observation after o_t: target - position, previous action, final flag
-"""Size of the current input ``[g_t - p_t, a_{t-1}]`` (7): observation entries 12..18."""
+STEP_DIM = HISTORY_ENTRY.dim
+"""Size of one history entry ``[o_k, a'_{k-1}]`` (16, :data:`asgard.layout.HISTORY_ENTRY`)."""
+CURRENT_DIM = CURRENT.dim
+"""Size of the current input ``[g_t - p_t, a_{t-1}, final]`` (8, :data:`asgard.layout.CURRENT`): the
+observation after o_t."""
 HISTORY_LEN = 80
 """The paper's history length, control steps."""
 
@@ -101,7 +105,7 @@ class StudentEncoderConfig:
     num_classes: int = NUM_ATTACK_CLASSES
     """Attack classes y_t predicted from mu (6: none, pitch, roll, thrust, gain, multi)."""
     action_scale: float = 4.0
-    """Executed actions in the history are divided by this, action units (attacked values reach +-16)."""
+    """Received actions in the history are divided by this, action units (attacked values reach +-16)."""
     input_clip: float | None = 10.0
     """Normalised inputs are clipped to +-this many standard deviations (the teacher normaliser's clip)."""
 
@@ -170,7 +174,7 @@ class HistoryBuffer:
     """Per-env student windows of a batch of N drones, and the last recorded action of each.
 
     Per control step: :meth:`push` the new physical state (it is paired with the action recorded by the previous
-    :meth:`record_executed`) before the student acts, then :meth:`record_executed` with the action at the
+    :meth:`record_received`) before the student acts, then :meth:`record_received` with the action at the
     monitor's input (the received, possibly attacked action; for ARMOR, which has no monitor, that is also the
     executed one). Why the received and not the corrected action: when the monitor restores the clean action,
     the states that follow look unattacked, so a history of executed actions hides the very bias the student
@@ -189,23 +193,23 @@ class HistoryBuffer:
         self.num_envs, self.history_len = n, h
         self.history = torch.zeros(n, h, STEP_DIM)  # (N, H, 16) raw entries, valid ones first
         self.length = torch.zeros(n, dtype=torch.int64)  # (N,)
-        self.prev_executed = torch.zeros(n, NUM_CHANNELS)  # (N, 4) executed action of the last step
+        self.prev_received = torch.zeros(n, NUM_CHANNELS)  # (N, 4) received action of the last step
 
     def push(self, state: torch.Tensor) -> None:
-        """Append ``[state (N, 12), previous executed action]`` to every window."""
+        """Append ``[state (N, 12), previous received action]`` to every window."""
         if state.shape != (self.num_envs, STATE_DIM):
             raise ConfigError(f"HistoryBuffer.push: state has shape {tuple(state.shape)}; "
                               f"expected ({self.num_envs}, {STATE_DIM})")
-        entry = torch.cat((state.float(), self.prev_executed), dim=-1)
+        entry = HISTORY_ENTRY.pack(state=state.float(), prev_received=self.prev_received)
         self.history, self.length = push_history(self.history, self.length, entry)
 
-    def record_executed(self, executed: torch.Tensor | np.ndarray) -> None:
-        """Remember the action ``(N, 4)`` that reached the actuators this step (the next entry's action)."""
-        t = torch.as_tensor(np.asarray(executed, dtype=np.float32) if isinstance(executed, np.ndarray) else executed)
+    def record_received(self, received: torch.Tensor | np.ndarray) -> None:
+        """Remember the action ``(N, 4)`` the monitor received this step (the next entry's action)."""
+        t = torch.as_tensor(np.asarray(received, dtype=np.float32) if isinstance(received, np.ndarray) else received)
         if t.shape != (self.num_envs, NUM_CHANNELS):
-            raise ConfigError(f"HistoryBuffer.record_executed: shape {tuple(t.shape)}; "
+            raise ConfigError(f"HistoryBuffer.record_received: shape {tuple(t.shape)}; "
                               f"expected ({self.num_envs}, {NUM_CHANNELS})")
-        self.prev_executed = t.float().clone()
+        self.prev_received = t.float().clone()
 
     def reset(self, mask: np.ndarray | torch.Tensor) -> None:
         """Empty the windows of the envs in ``mask`` (N,) bool."""
@@ -214,16 +218,16 @@ class HistoryBuffer:
             raise ConfigError(f"HistoryBuffer.reset: mask has shape {tuple(m.shape)}; expected ({self.num_envs},)")
         self.history[m] = 0.0
         self.length[m] = 0
-        self.prev_executed[m] = 0.0
+        self.prev_received[m] = 0.0
 
     def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
         """The buffer as named tensors (for checkpoints)."""
         return {f"{prefix}history": self.history.clone(), f"{prefix}length": self.length.clone(),
-                f"{prefix}prev_executed": self.prev_executed.clone()}
+                f"{prefix}prev_received": self.prev_received.clone()}
 
     def load(self, tensors: Mapping[str, torch.Tensor], prefix: str, source: str = "checkpoint") -> None:
         """Restore :meth:`tensors` output; a missing key or a wrong shape raises ConfigError."""
-        for name in ("history", "length", "prev_executed"):
+        for name in ("history", "length", "prev_received"):
             key, want = prefix + name, getattr(self, name)
             if key not in tensors:
                 raise ConfigError(f"{source}: missing key {key!r} (shape {tuple(want.shape)})")
@@ -235,10 +239,10 @@ class HistoryBuffer:
 
 # ----------------------------------------------------------------------------- module
 class StudentEncoder(nn.Module):
-    """LSTM temporal VAE ``(window (B, H, 16), current (B, 7)) -> StudentOutput`` (see the module docstring).
+    """LSTM temporal VAE ``(window (B, H, 16), current (B, 8)) -> StudentOutput`` (see the module docstring).
 
     Inputs are raw (SI units, action units); the module normalises them with its buffers ``step_mean``,
-    ``step_std`` (16) and ``current_mean``, ``current_std`` (7), which are saved with its state.
+    ``step_std`` (16) and ``current_mean``, ``current_std`` (8), which are saved with its state.
 
     Args:
         cfg: architecture and input scaling.
@@ -268,7 +272,7 @@ class StudentEncoder(nn.Module):
     # ---- normalisation ----
     @torch.no_grad()
     def set_observation_stats(self, mean: torch.Tensor, var: torch.Tensor, eps: float = 1e-8) -> None:
-        """Use the (teacher's) 19-d observation statistics for o_t and the current input.
+        """Use the (teacher's) 20-d observation statistics for o_t and the current input.
 
         Args:
             mean: ``(20,)`` observation mean.
@@ -276,7 +280,7 @@ class StudentEncoder(nn.Module):
             eps: added to the variance.
         """
         mean, var = torch.as_tensor(mean, dtype=torch.float64), torch.as_tensor(var, dtype=torch.float64)
-        width = STATE_DIM + CURRENT_DIM
+        width = OBS.dim
         if mean.shape != (width,) or var.shape != (width,):
             raise ConfigError(f"StudentEncoder.set_observation_stats: mean {tuple(mean.shape)} and var "
                               f"{tuple(var.shape)} must both be ({width},), the observation's statistics")
@@ -295,17 +299,17 @@ class StudentEncoder(nn.Module):
         return self._clip((x - self.step_mean) / self.step_std)
 
     def normalize_current(self, current: torch.Tensor) -> torch.Tensor:
-        """Normalised current input ``(B, 7)``."""
+        """Normalised current input ``(B, 8)``."""
         return self._clip((current - self.current_mean) / self.current_std)
 
     # ---- checks ----
     def check_window(self, history: torch.Tensor, current: torch.Tensor, length: torch.Tensor | None) -> None:
-        """Raise :class:`ConfigError` unless the shapes are ``(B, H, 16)``, ``(B, 7)`` and ``(B,)`` in 1..H."""
+        """Raise :class:`ConfigError` unless the shapes are ``(B, H, 16)``, ``(B, 8)`` and ``(B,)`` in 1..H."""
         h = self.history_len
         if history.ndim != 3 or history.shape[1] != h or history.shape[2] != STEP_DIM:
             raise ConfigError(
                 f"StudentEncoder: history has shape {tuple(history.shape)}; expected (B, {h}, {STEP_DIM}): exactly "
-                f"StudentEncoderConfig.history_len={h} steps of [o_t (12), executed action (4)]"
+                f"StudentEncoderConfig.history_len={h} steps of [o_t (12), received action (4)]"
             )
         b = history.shape[0]
         if current.shape != (b, CURRENT_DIM):
@@ -320,7 +324,7 @@ class StudentEncoder(nn.Module):
 
     # ---- forward ----
     def _heads(self, summary: torch.Tensor, current: torch.Tensor) -> StudentOutput:
-        x = torch.cat((summary, self.normalize_current(current)), dim=-1)  # (B, hidden + 7)
+        x = torch.cat((summary, self.normalize_current(current)), dim=-1)  # (B, hidden + 8)
         mu, logvar = self.head(x).chunk(2, dim=-1)  # (B, D), (B, D)
         return StudentOutput(mu=mu, logvar=logvar.clamp(*LOGVAR_RANGE), class_logits=self.classifier(mu))
 
@@ -330,8 +334,8 @@ class StudentEncoder(nn.Module):
         """The windowed form: the LSTM over each window from a zero state, read at its last valid entry.
 
         Args:
-            history: ``(B, H, 16)`` raw entries ``[o_k, a^exec_{k-1}]``, oldest first, valid ones first.
-            current: ``(B, 7)`` raw ``[g_t - p_t, a_{t-1}]``.
+            history: ``(B, H, 16)`` raw entries ``[o_k, a'_{k-1}]``, oldest first, valid ones first.
+            current: ``(B, 8)`` raw ``[g_t - p_t, a_{t-1}, final]``.
             length: ``(B,)`` valid entries per window, 1..H (None: every window is full).
         """
         self.check_window(history, current, length)
@@ -358,8 +362,8 @@ class StudentEncoder(nn.Module):
         """The stateful form: one LSTM step from ``hidden`` (None: zeros).
 
         Args:
-            entry: ``(B, 16)`` raw history entry ``[o_t, a^exec_{t-1}]``.
-            current: ``(B, 7)`` raw current input.
+            entry: ``(B, 16)`` raw history entry ``[o_t, a'_{t-1}]``.
+            current: ``(B, 8)`` raw current input.
             hidden: ``(h, c)`` from the previous call, each ``(layers, B, hidden)``.
 
         Returns:

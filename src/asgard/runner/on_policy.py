@@ -201,12 +201,8 @@ class OnPolicyRunner:
         extra: dict[str, list[np.ndarray]] = {k: [] for k in getattr(env, "episode_keys", ()) if k not in _EPISODE_CORE}
         with torch.no_grad():
             for _ in range(alg.num_steps):
-                action = alg.act(self._obs, self._priv)
-                env_filter = getattr(alg, "env_filter", None)  # a defence after the env's attack point
-                if env_filter is None:
-                    obs, reward, terminated, truncated, info = env.step(action.numpy())
-                else:
-                    obs, reward, terminated, truncated, info = env.step(action.numpy(), env_filter)
+                out = alg.act(self._obs, self._priv)
+                obs, reward, terminated, truncated, info = env.step(out.clean, alg.defence, out.context)
                 alg.process_env_step(reward, terminated, truncated, info)
                 self._set_obs(obs, info)
                 ep = info.get("episode")

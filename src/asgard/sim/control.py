@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from asgard.layout import CHANNELS as LAYOUT_CHANNELS
 from asgard.sim.params import QuadrotorParams
 from asgard.sim.rotations import wrap_angle
 from asgard.sim.state import SimState
 
-CHANNELS: tuple[str, str, str, str] = ("pitch", "roll", "thrust", "gain")
-"""Names of the four action channels, in order."""
+CHANNELS = LAYOUT_CHANNELS
+"""Names of the four action channels, in order (defined with the array layouts, :mod:`asgard.layout`)."""
 
 
 @dataclass(frozen=True)

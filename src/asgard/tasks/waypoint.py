@@ -23,15 +23,13 @@ from enum import IntEnum
 import numpy as np
 
 from asgard.errors import ConfigError, check_positive
+from asgard.layout import OBS
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch
 
-OBS_DIM = 20
-"""Size of the policy observation."""
-OBS_FIELDS: tuple[str, ...] = (
-    "x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz",
-    "dx_target", "dy_target", "dz_target", "prev_pitch", "prev_roll", "prev_thrust", "prev_gain", "final_target",
-)
+OBS_DIM = OBS.dim
+"""Size of the policy observation (20; layout :data:`asgard.layout.OBS`)."""
+OBS_FIELDS: tuple[str, ...] = OBS.names
 """Names of the observation entries, in order."""
 
 
@@ -183,19 +181,15 @@ class WaypointTask:
     def observe(self, state: SimState) -> np.ndarray:
         """(N, 20) float32 policy observation (see module docstring)."""
         assert self.missions is not None
-        obs = np.empty((self.n, OBS_DIM), dtype=np.float32)
-        obs[:, :12] = state.kinematics()
-        obs[:, 12:15] = self.target() - state.pos
-        obs[:, 15:19] = self.prev_action
-        obs[:, 19] = self.target_idx >= self.missions.count - 1
-        return obs
+        return OBS.pack(state=state.kinematics(), target_rel=self.target() - state.pos, prev_action=self.prev_action,
+                        final=self.target_idx >= self.missions.count - 1)
 
-    def evaluate(self, state: SimState, policy_action: np.ndarray, fault: np.ndarray) -> StepOutcome:
+    def evaluate(self, state: SimState, clean: np.ndarray, fault: np.ndarray) -> StepOutcome:
         """Score the step that led to ``state``, advance waypoints, decide episode ends.
 
         Args:
             state: state after the control step.
-            policy_action: (N, 4) the policy's own action this step (before any attack).
+            clean: (N, 4) the policy's clean action this step (before the attack point).
             fault: (N,) bool numerical fault reported by the simulator.
         """
         assert self.missions is not None
@@ -224,7 +218,7 @@ class WaypointTask:
             "goal": w.goal * np.exp(-w.goal_sharpness * dist),
             "position_change": -w.position_change * np.linalg.norm(pos - self.prev_pos, axis=1),
             "tilt": -w.tilt * tilt,
-            "action_change": -w.action_change * np.sum((policy_action - self.prev_action) ** 2, axis=1),
+            "action_change": -w.action_change * np.sum((clean - self.prev_action) ** 2, axis=1),
             "progress": w.progress * progress,
             "waypoint": w.waypoint * advanced,
             "terminal": w.terminal * remaining * success,
@@ -236,5 +230,5 @@ class WaypointTask:
         terminated = success | (crash != CrashKind.NONE)
         truncated = (self.step_count >= self.time_limit) & ~terminated
         self.prev_pos[:] = pos
-        self.prev_action[:] = np.where(np.isfinite(policy_action), policy_action, 0.0)
+        self.prev_action[:] = np.where(np.isfinite(clean), clean, 0.0)
         return StepOutcome(reward, terms, terminated, truncated, success, crash, dist)

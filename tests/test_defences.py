@@ -1,0 +1,107 @@
+"""The defence protocol: a toy defence written here, flown through the same evaluator and the onboard controller
+as the ASGARD monitor, and what a defence may and may not read."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from asgard.attacks import AttackWindow
+from asgard.controllers import ScriptedController
+from asgard.defences import Defence, DefenceContext, PassThrough, PolicyOutput, apply_defence
+from asgard.envs import EnvConfig
+from asgard.errors import ConfigError
+from asgard.eval import evaluate
+from asgard.tasks import MissionConfig
+from test_deploy import random_controller
+
+torch.set_num_threads(1)
+PITCH = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=30.0)
+FIXED = MissionConfig(fixed=("straight-then-right",))
+
+
+class ClipDefence:
+    """A newcomer's defence: clip the received action to the policy's own range [-1, 1]."""
+
+    def __init__(self) -> None:
+        self.resets = 0
+        self.seen: list[DefenceContext] = []
+
+    def reset(self, mask: np.ndarray) -> None:
+        self.resets += int(np.asarray(mask).sum())
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        self.seen.append(context)
+        return np.clip(received, -1.0, 1.0)
+
+
+class DefendedScripted(ScriptedController):
+    """The scripted controller with a defence slot filled."""
+
+    def __init__(self, defence: Defence) -> None:
+        super().__init__()
+        self.defence = defence
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        if mask is not None and self.defence is not None:
+            self.defence.reset(mask)
+
+
+def test_a_toy_defence_runs_in_the_evaluator_and_its_output_is_what_executes():
+    defence = ClipDefence()
+    steps: list[dict] = []
+    recs = evaluate(DefendedScripted(defence), EnvConfig(mission=FIXED, attack_window=PITCH), episodes=2, seed=0,
+                    max_steps=120, on_step=lambda step, obs, info, rec: steps.append(
+                        {k: info[k].copy() for k in ("received_action", "executed_action", "attack_active")}))
+    assert isinstance(defence, Defence), "the toy satisfies the protocol"
+    assert defence.resets == 2, "the evaluator resets the defence of both episodes at the start"
+    attacked = [s for s in steps if s["attack_active"].any()]
+    assert attacked, "the attack must be on during the flight"
+    for s in steps:
+        assert np.array_equal(s["executed_action"], np.clip(s["received_action"], -1, 1)), "the defence's output"
+    assert all(r.restore_ratio < 1.0 for r in recs), "clipping a -3 pitch bias restores part of it"
+    assert all(np.array_equal(c.obs.shape, (2, 20)) for c in defence.seen), "the context holds the observation"
+
+
+def test_a_toy_defence_replaces_the_monitor_in_the_onboard_controller():
+    from asgard.deploy import OnboardController
+
+    pipeline = random_controller("asgard-student").pipeline
+    ctrl = OnboardController(pipeline, defence=ClipDefence())
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        ctrl.step(rng.normal(size=12), rng.normal(size=3) * 5, bias=np.array([3.0, 0.0, 0.0, -2.0]))
+        last = ctrl.last
+        assert last is not None
+        assert np.array_equal(last.received_action, last.clean_action + [3.0, 0.0, 0.0, -2.0]), "the attack point"
+        assert np.array_equal(last.executed_action, np.clip(last.received_action, -1, 1)), "the toy defends"
+    batched = OnboardController(pipeline, defence=ClipDefence()).batched()
+    recs = evaluate(batched, EnvConfig(mission=FIXED, attack_window=PITCH), episodes=2, seed=0, max_steps=60)
+    assert len(recs) == 2 and all(r.restore_ratio < 1.0 for r in recs), "the same defence flies in the evaluator"
+
+
+def test_the_context_offers_no_clean_action_no_label_and_no_privileged_info():
+    names = {f.name for f in dataclasses.fields(DefenceContext)}
+    assert names == {"obs", "latent"}, f"a defence may read the observation and the latent only, not {names}"
+    out = ScriptedController().act(np.zeros((3, 20), np.float32))
+    assert isinstance(out, PolicyOutput) and out.context.latent is None, "the scripted controller has no latent"
+
+
+def test_apply_defence_checks_shapes_and_needs_a_context():
+    received = np.ones((3, 4))
+    assert np.array_equal(apply_defence(None, received, None), received), "no defence: the received action runs"
+    assert np.array_equal(apply_defence(PassThrough(), received, DefenceContext(obs=np.zeros((3, 20)))), received)
+
+    class Wrong:
+        def reset(self, mask: np.ndarray) -> None: ...
+
+        def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+            return received[:, :2]
+
+    with pytest.raises(ConfigError, match="shape"):
+        apply_defence(Wrong(), received, DefenceContext(obs=np.zeros((3, 20))))
+    with pytest.raises(ConfigError, match="DefenceContext"):
+        apply_defence(PassThrough(), received, None)
