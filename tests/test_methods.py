@@ -13,13 +13,12 @@ from typer.testing import CliRunner
 from asgard.cli import app
 from asgard.errors import ConfigError
 from asgard.methods import TrainConfig, baseline_rl
-from asgard.methods.training import train_config_from_dict
 from asgard.utils.config import from_plain, to_plain
 
 
 def test_train_config_json_round_trip_is_exact():
     cfg = baseline_rl("attack-mix", seed=3, privileged_critic=True).resolved()
-    back = train_config_from_dict(json.loads(json.dumps(cfg.to_dict())))
+    back = from_plain(TrainConfig, json.loads(json.dumps(to_plain(cfg))))
     assert back == cfg, "a saved config must rebuild the same config"
     assert back.env.attack.p_attack == 0.5 and back.env.attack.presets == ("pitch", "roll", "thrust", "gain", "all")
     assert back.model.critic_input.value == "obs+privileged", "privileged critic setting survives"

@@ -15,6 +15,7 @@ from asgard.algos.losses import clipped_surrogate, value_loss
 from asgard.errors import ConfigError
 from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup, gaussian_entropy, gaussian_log_prob
 from asgard.utils import seed_everything
+from asgard.utils.config import from_plain
 from toy_envs import PointMassEnv
 
 torch.set_num_threads(1)
@@ -328,7 +329,7 @@ def test_ppo_config_rejects_invalid_values(field: str, value: object) -> None:
 
 def test_ppo_config_rejects_unknown_keys_and_indivisible_minibatches() -> None:
     with pytest.raises(ConfigError, match="lerning_rate"):
-        PPOConfig.from_dict({"lerning_rate": 1e-3})
+        from_plain(PPOConfig, {"lerning_rate": 1e-3})
     with pytest.raises(ConfigError, match="divisible"):
         PPO(ActorCritic(2, 0, 1), PPOConfig(n_steps=5, num_minibatches=4), num_envs=3)
     with pytest.raises(ConfigError, match="activation"):

@@ -27,6 +27,7 @@ from asgard.runner import (
 )
 from asgard.runner.checkpoint import flatten_env_state, unflatten_env_state
 from asgard.utils import capture_rng_state, restore_rng_state, seed_everything
+from asgard.utils.config import from_plain
 from toy_envs import PointMassEnv, StatelessPointMassEnv
 
 torch.set_num_threads(1)
@@ -286,4 +287,4 @@ def test_runner_rejects_mismatched_sizes_and_bad_run_config(tmp_path: Path) -> N
     with pytest.raises(ConfigError, match="total_timesteps"):
         RunConfig(total_timesteps=0)
     with pytest.raises(ConfigError, match="unknown"):
-        RunConfig.from_dict({"seeds": 1})
+        from_plain(RunConfig, {"seeds": 1})

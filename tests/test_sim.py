@@ -9,6 +9,7 @@ import pytest
 
 from asgard.errors import ConfigError
 from asgard.sim import QuadrotorParams, SimConfig, SimState, Simulator
+from asgard.utils.config import from_plain
 
 CTRL_HZ = 30
 
@@ -207,12 +208,12 @@ def test_bad_rates_are_config_errors(kwargs, field):
 
 def test_unknown_parameter_names_are_config_errors():
     with pytest.raises(ConfigError, match=r"unknown field.*masss.*allowed fields"):
-        QuadrotorParams.from_dict({"masss": 0.03})
+        from_plain(QuadrotorParams, {"masss": 0.03})
     with pytest.raises(ConfigError, match="unknown field"):
-        SimConfig.from_dict({"ctrl_rate": 30})
+        from_plain(SimConfig, {"ctrl_rate": 30})
     with pytest.raises(ConfigError, match="mass"):
         QuadrotorParams(mass=-1.0)
-    assert SimConfig.from_dict({"params": {"mass": 0.03}}).params.mass == 0.03
+    assert from_plain(SimConfig, {"params": {"mass": 0.03}}).params.mass == 0.03
 
 
 def test_bad_shapes_and_nonfinite_state_are_config_errors():

@@ -32,6 +32,7 @@ from asgard.nets import (
     vae_losses,
     wrap_angle,
 )
+from asgard.utils.config import from_plain, to_plain
 
 torch.set_num_threads(1)
 
@@ -350,7 +351,7 @@ def test_monitor_and_state_losses_do_not_reach_the_encoder() -> None:
         (lambda: VAEEncoderConfig(class_weight=float("nan")), "class_weight"),
         (lambda: VAEEncoderConfig(num_classes=1), "num_classes"),
         (lambda: VAEEncoderConfig(activation="sigmoid"), "activation"),
-        (lambda: VAEEncoderConfig.from_dict({"latent": 15}), "allowed fields"),
+        (lambda: from_plain(VAEEncoderConfig, {"latent": 15}), "allowed fields"),
         (lambda: TeacherEncoder(OBS_DIM, 0), "use_privileged"),
         (lambda: TeacherEncoder(-3, PRIV_DIM), "obs_dim"),
         (lambda: ExpectedStateConfig(delta_scale=(0.01,) * 11), "delta_scale"),
@@ -374,7 +375,7 @@ def test_configs_round_trip_through_dicts() -> None:
         ExpectedStateConfig(delta_scale=tuple(np.linspace(0.1, 1.2, 12))),
         MonitorConfig(action_scale=2.0, residual=False),
     ):
-        again = type(cfg).from_dict(cfg.to_dict())
+        again = from_plain(type(cfg), to_plain(cfg))
         assert again == cfg, f"{type(cfg).__name__} does not round-trip: {cfg} -> {again}"
 
 

@@ -52,11 +52,10 @@ from asgard.algos.state import (
     module_tensors,
     optimizer_tensors,
 )
-from asgard.errors import ConfigError, check_choice, check_known_keys
+from asgard.errors import ConfigError, check_choice
 from asgard.nets.encoder import check_positive_int, check_weight, gaussian_kl
 from asgard.nets.monitor import MONITOR_LOSSES, monitor_loss
 from asgard.nets.student import CURRENT_DIM, STATE_DIM, STEP_DIM, HistoryBuffer, StudentEncoder
-from asgard.utils.config import to_plain
 
 if TYPE_CHECKING:
     from asgard.nets import ActorCritic, ExpectedStateHead, Monitor
@@ -136,16 +135,6 @@ class DistillConfig:
         check_choice("DistillConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
         if not isinstance(self.sample_latent, bool):
             raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> DistillConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        return to_plain(self)
 
 
 @dataclass

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, Any
 
@@ -37,7 +37,7 @@ from asgard.algos.state import (
     optimizer_tensors,
 )
 from asgard.algos.storage import RolloutStorage
-from asgard.errors import ConfigError, check_choice, check_known_keys, check_positive
+from asgard.errors import ConfigError, check_choice, check_positive
 
 if TYPE_CHECKING:
     from asgard.nets.actor_critic import ActorCritic
@@ -107,18 +107,6 @@ class PPOConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ConfigError(f"PPOConfig.{name}={value!r} must lie in [0, 1]")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> PPOConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        d = asdict(self)
-        d["lr_schedule"] = self.lr_schedule.value
-        return d
 
 
 def _as_tensor(x: Any) -> torch.Tensor:

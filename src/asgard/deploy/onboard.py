@@ -327,11 +327,11 @@ class OnboardController:
         """The deployed pipeline of a student run's latest checkpoint."""
         from asgard.methods.policy import checkpoint_of
         from asgard.methods.student import load_student_config
-        from asgard.methods.training import train_config_from_dict
+        from asgard.methods.training import TrainConfig
 
         run_dir = Path(run_dir)
         scfg = load_student_config(run_dir)
-        teacher = train_config_from_dict(json.loads((run_dir / "config.json").read_text())["teacher"]["train"])
+        teacher = from_plain(TrainConfig, json.loads((run_dir / "config.json").read_text())["teacher"]["train"])
         asgard = scfg.method == "asgard-student"
         spec = OnboardSpec(
             method=scfg.method,

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 
 from asgard.errors import ConfigError
 from asgard.runner.config import VOLATILE_RUN_FIELDS
+from asgard.utils.config import to_plain
 
 __all__ = ["EvalJob", "FlightJob", "TrainJob", "config_hash"]
 
@@ -108,12 +109,12 @@ class TrainJob:
         the method does not use."""
         if self.teacher is not None:
             cfg = self.config(Path("."), run_name="x")
-            record = {k: v for k, v in cfg.to_dict().items() if k not in ("teacher", "env")}
+            record = {k: v for k, v in to_plain(cfg).items() if k not in ("teacher", "env")}
             record.update(teacher=self.teacher.key(), scenario=self.scenario)
             if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
                 record["distill"].pop("monitor_synthetic_weight", None)
         else:
-            record = self.config(Path("."), run_name="x").resolved().to_dict()
+            record = to_plain(self.config(Path("."), run_name="x").resolved())
             # only what the method uses: a field added later to the ASGARD parts must not rename other runs
             if self.method == "baseline-rl":
                 record.pop("teacher", None)

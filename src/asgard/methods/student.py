@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -123,15 +122,6 @@ class StudentConfig:
         run = replace(run, experiment=self.method)
         return replace(self, scenario=scenario, env=env, run=run)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (inverse: :func:`student_config_from_dict`)."""
-        return to_plain(self)
-
-
-def student_config_from_dict(d: Mapping[str, Any]) -> StudentConfig:
-    """Inverse of :meth:`StudentConfig.to_dict`."""
-    return from_plain(StudentConfig, dict(d))
-
 
 def student_preset(method: str, teacher: str | Path, seed: int = 0, timesteps: int = 1_000_000,
                    out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5, num_envs: int = 32,
@@ -178,7 +168,7 @@ def load_student_config(run_dir: Path | str) -> StudentConfig:
     data = _read_run_config(Path(run_dir))
     if "student" not in data:
         raise ConfigError(f"{run_dir} is not a student run (its config.json has no 'student' section)")
-    return student_config_from_dict({**data["student"], "run": data["run"]})
+    return from_plain(StudentConfig, {**data["student"], "run": data["run"]})
 
 
 def load_teacher_config(teacher_run: Path | str, method: str | None = None) -> TrainConfig:
@@ -239,9 +229,9 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
                        synthetic=synthetic)
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
-                    "sha256": alg.fingerprint, "train": teacher_cfg.to_dict()}
+                    "sha256": alg.fingerprint, "train": to_plain(teacher_cfg)}
     # the run section is recorded (and checked on resume, less its volatile fields) by the runner itself
-    student = {k: v for k, v in cfg.to_dict().items() if k != "run"}
+    student = {k: v for k, v in to_plain(cfg).items() if k != "run"}
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"student": student, "teacher": teacher_info})
     return env, alg, runner
 

@@ -7,7 +7,6 @@ shares the env, PPO, runner and checkpoint code paths.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -81,10 +80,6 @@ class TrainConfig:
         run = replace(run, experiment=self.method)
         return replace(self, env=env, model=model, run=run)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (inverse: :func:`train_config_from_dict`)."""
-        return to_plain(self)
-
 
 def preset(method: str, scenario: str = "nominal", seed: int = 0, timesteps: int = 1_000_000,
            out_dir: str = "runs", privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
@@ -126,7 +121,7 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     else:
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
-    record = cfg.to_dict()
+    record = to_plain(cfg)
     for name in VOLATILE_RUN_FIELDS:  # may change on resume without changing results
         record["run"].pop(name, None)
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": record})
@@ -144,9 +139,5 @@ def train(cfg: TrainConfig) -> Path:
 def load_train_config(run_dir: Path) -> TrainConfig:
     """The resolved :class:`TrainConfig` saved in a run directory."""
     data = json.loads((Path(run_dir) / "config.json").read_text())
-    return train_config_from_dict(data.get("train", data))
+    return from_plain(TrainConfig, data.get("train", data))
 
-
-def train_config_from_dict(d: Mapping[str, Any]) -> TrainConfig:
-    """Inverse of :meth:`TrainConfig.to_dict`."""
-    return from_plain(TrainConfig, dict(d))

@@ -23,7 +23,7 @@ and a deployed policy (``act_inference``) normalises exactly as in training.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Protocol, runtime_checkable
@@ -32,7 +32,7 @@ import torch
 from torch import nn
 
 from asgard.algos.normalizer import RunningNormalizer
-from asgard.errors import ConfigError, check_choice, check_known_keys
+from asgard.errors import ConfigError, check_choice
 
 ACTION_BOUND = 1.0
 """Actions leave the policy clipped to [-ACTION_BOUND, ACTION_BOUND]."""
@@ -113,18 +113,6 @@ class ActorCriticConfig:
             raise ConfigError(f"ActorCriticConfig.init_log_std={self.init_log_std} must be finite")
         if self.normalizer_clip is not None and not self.normalizer_clip > 0:
             raise ConfigError(f"ActorCriticConfig.normalizer_clip={self.normalizer_clip} must be > 0 or None")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> ActorCriticConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (enums as their values)."""
-        from asgard.utils.config import to_plain
-
-        return to_plain(self)
 
 
 @runtime_checkable

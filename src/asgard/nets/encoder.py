@@ -20,7 +20,7 @@ the reconstruction target is the same normalised input (:meth:`TeacherEncoder.en
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from asgard.attacks.channels import NUM_ATTACK_CLASSES
-from asgard.errors import ConfigError, check_choice, check_known_keys
+from asgard.errors import ConfigError, check_choice
 from asgard.nets.actor_critic import Activation, mlp
 
 __all__ = [
@@ -47,13 +47,6 @@ collapse the sample early in training; the KL term keeps it well inside the rang
 
 
 # ----------------------------------------------------------------------------- config helpers (shared)
-def config_to_dict(cfg: Any) -> dict[str, Any]:
-    """JSON-ready dict of a config dataclass (enums as their values, tuples as lists)."""
-    from asgard.utils.config import to_plain
-
-    return to_plain(cfg)
-
-
 def check_widths(field: str, value: Sequence[int], *, allow_empty: bool = True) -> tuple[int, ...]:
     """Return ``value`` as a tuple of positive ints, or raise :class:`ConfigError` naming ``field``."""
     try:
@@ -140,16 +133,6 @@ class VAEEncoderConfig:
     def decoder_widths(self) -> tuple[int, ...]:
         """The decoder's hidden widths (``decoder_hidden`` or ``hidden`` reversed)."""
         return self.decoder_hidden if self.decoder_hidden is not None else tuple(reversed(self.hidden))
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> VAEEncoderConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (enums as their values)."""
-        return config_to_dict(self)
 
 
 # ----------------------------------------------------------------------------- outputs

@@ -24,7 +24,6 @@ encoder or (through it) the policy. Turn it off to let them shape the latent (an
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,9 +31,9 @@ import torch
 from torch import nn
 
 from asgard.attacks.channels import CHANNELS, NUM_CHANNELS
-from asgard.errors import ConfigError, check_known_keys
+from asgard.errors import ConfigError
 from asgard.nets.actor_critic import Activation, mlp
-from asgard.nets.encoder import check_activation, check_widths, config_to_dict
+from asgard.nets.encoder import check_activation, check_widths
 
 __all__ = [
     "ANGLE_DIMS",
@@ -126,16 +125,6 @@ class ExpectedStateConfig:
         if not isinstance(self.detach_inputs, bool):
             raise ConfigError(f"ExpectedStateConfig.detach_inputs={self.detach_inputs!r} must be True or False")
 
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> ExpectedStateConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (enums as their values)."""
-        return config_to_dict(self)
-
 
 class ExpectedStateHead(nn.Module):
     """F: latent ``(N, latent_dim)`` -> normalised clean state change ``(N, 12)``.
@@ -223,16 +212,6 @@ class MonitorConfig:
         for name in ("residual", "detach_inputs"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"MonitorConfig.{name}={getattr(self, name)!r} must be True or False")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> MonitorConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (enums as their values)."""
-        return config_to_dict(self)
 
 
 class Monitor(nn.Module):

@@ -39,21 +39,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
 from asgard.attacks.channels import NUM_ATTACK_CLASSES, NUM_CHANNELS
-from asgard.errors import ConfigError, check_known_keys
+from asgard.errors import ConfigError
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import (
     LOGVAR_RANGE,
     check_activation,
     check_positive_int,
     check_widths,
-    config_to_dict,
 )
 from asgard.nets.monitor import STATE_DIM  # size of the physical state o_t (12)
 from asgard.tasks.waypoint import OBS_DIM
@@ -119,16 +118,6 @@ class StudentEncoderConfig:
         c = self.input_clip
         if c is not None and (isinstance(c, bool) or not isinstance(c, int | float) or not c > 0):
             raise ConfigError(f"StudentEncoderConfig.input_clip={c!r} must be a number > 0 or None")
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> StudentEncoderConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (enums as their values)."""
-        return config_to_dict(self)
 
 
 class StudentOutput(NamedTuple):

@@ -7,7 +7,7 @@ from asgard.runner.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from asgard.runner.config import RunConfig, config_to_dict
+from asgard.runner.config import RunConfig
 from asgard.runner.logger import MetricsLog, ProgressBar, git_info
 from asgard.runner.on_policy import IterationCallback, OnPolicyRunner
 
@@ -18,7 +18,6 @@ __all__ = [
     "OnPolicyRunner",
     "ProgressBar",
     "RunConfig",
-    "config_to_dict",
     "git_info",
     "latest_checkpoint",
     "load_model_weights",

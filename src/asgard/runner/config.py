@@ -1,14 +1,11 @@
-"""Configuration of an on-policy training run, and the JSON form of any config dataclass."""
+"""Configuration of an on-policy training run (its JSON form: :func:`asgard.utils.config.to_plain`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, fields, is_dataclass
-from enum import Enum
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from asgard.errors import ConfigError, check_known_keys
+from asgard.errors import ConfigError
 
 VOLATILE_RUN_FIELDS = frozenset(
     {"resume", "progress", "tensorboard", "log_every", "checkpoint_every", "out_dir", "torch_threads", "save_git"}
@@ -66,39 +63,6 @@ class RunConfig:
         """``out_dir / run_name``."""
         return Path(self.out_dir) / str(self.run_name)
 
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> RunConfig:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        return config_to_dict(self)
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, Enum):
-        return value.value
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    return value
-
-
-def config_to_dict(config: Any) -> dict[str, Any]:
-    """JSON-ready dict of a config dataclass (its ``to_dict`` if it has one) or a mapping."""
-    if is_dataclass(config) and not isinstance(config, type):
-        to_dict = getattr(config, "to_dict", None)
-        if callable(to_dict) and type(config) is not RunConfig:
-            return _plain(to_dict())
-        return _plain({f.name: getattr(config, f.name) for f in fields(config)})
-    if isinstance(config, Mapping):
-        return _plain(dict(config))
-    raise ConfigError(f"cannot record config of type {type(config).__name__}; pass a dataclass or a mapping")
-
-
-__all__ = ["VOLATILE_RUN_FIELDS", "RunConfig", "config_to_dict"]
+__all__ = ["VOLATILE_RUN_FIELDS", "RunConfig"]

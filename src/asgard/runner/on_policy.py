@@ -40,8 +40,9 @@ from asgard.runner.checkpoint import (
     unflatten_env_state,
     write_checkpoint,
 )
-from asgard.runner.config import VOLATILE_RUN_FIELDS, RunConfig, config_to_dict
+from asgard.runner.config import VOLATILE_RUN_FIELDS, RunConfig
 from asgard.runner.logger import MetricsLog, ProgressBar, write_run_files
+from asgard.utils.config import to_plain
 from asgard.utils.seeding import RngState, capture_rng_state, restore_rng_state, seed_everything
 
 if TYPE_CHECKING:  # the runner needs only the contract, not the env package (sim, gymnasium)
@@ -97,8 +98,8 @@ class OnPolicyRunner:
         self.run_dir = cfg.run_dir
         self.checkpoint_dir = self.run_dir / "checkpoints"
         self.config = {
-            "run": config_to_dict(cfg),
-            "algorithm": config_to_dict(alg.cfg),
+            "run": to_plain(cfg),
+            "algorithm": to_plain(alg.cfg),
             "env": {
                 "class": type(env).__name__,
                 "num_envs": env.num_envs,
@@ -106,7 +107,7 @@ class OnPolicyRunner:
                 "act_dim": env.act_dim,
                 "priv_dim": env.priv_dim,
             },
-            **{name: config_to_dict(c) for name, c in (configs or {}).items()},
+            **{name: to_plain(c) for name, c in (configs or {}).items()},
         }
         self._obs = torch.zeros(cfg.num_envs, env.obs_dim)
         self._priv = torch.zeros(cfg.num_envs, env.priv_dim)

@@ -7,13 +7,11 @@ values (hover RPM, max RPM, max thrust, speed limit) are computed here, never ty
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from asgard.errors import ConfigError, check_known_keys, check_positive
+from asgard.errors import ConfigError, check_positive
 
 
 @dataclass(frozen=True)
@@ -70,12 +68,6 @@ class QuadrotorParams:
             raise ConfigError(
                 f"QuadrotorParams.prop_spin={self.prop_spin} must hold two +1 and two -1 (balanced yaw torque)"
             )
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> QuadrotorParams:
-        """Build from a mapping; an unknown key raises :class:`ConfigError` naming the allowed fields."""
-        check_known_keys(cls, values)
-        return cls(**values)
 
     # ---- derived values (computed, never typed in) ----
     @property

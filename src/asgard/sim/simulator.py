@@ -6,13 +6,12 @@ simulator steps the real state and any copy of it (the clean counterfactual).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
-from asgard.errors import ConfigError, check_array, check_known_keys, check_positive
+from asgard.errors import ConfigError, check_array, check_positive
 from asgard.sim.control import PIDGains, velocity_pid, velocity_target
 from asgard.sim.dynamics import integrate, motor_wrench
 from asgard.sim.params import QuadrotorParams
@@ -47,18 +46,6 @@ class SimConfig:
                 f"SimConfig.physics_hz={self.physics_hz} is not a multiple of ctrl_hz={self.ctrl_hz}; "
                 f"allowed physics rates are k * {self.ctrl_hz} Hz for an integer k >= 1"
             )
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> SimConfig:
-        """Build from a mapping (``params``/``gains`` may be mappings too); unknown keys raise ConfigError."""
-        check_known_keys(cls, values)
-        values = dict(values)
-        if isinstance(values.get("params"), Mapping):
-            values["params"] = QuadrotorParams.from_dict(values["params"])
-        if isinstance(values.get("gains"), Mapping):
-            check_known_keys(PIDGains, values["gains"])
-            values["gains"] = PIDGains(**values["gains"])
-        return cls(**values)
 
     @property
     def substeps(self) -> int:
