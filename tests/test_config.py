@@ -1,0 +1,142 @@
+"""One config mechanism: every config dataclass of the package round-trips exactly through
+``to_plain`` -> JSON -> ``from_plain`` (enums, tuples, Optional fields, nested configs), and unknown keys are a
+ConfigError naming the allowed fields."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import pkgutil
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import asgard
+from asgard.algos import PPOConfig
+from asgard.algos.distill import DistillConfig
+from asgard.attacks import AttackSamplerConfig, AttackWindow, get_mix, get_preset
+from asgard.attacks.presets import PRESET_NAMES
+from asgard.attacks.spec import AttackSpec, Profile
+from asgard.controllers.scripted import ScriptedControllerConfig
+from asgard.deploy.onboard import OnboardSpec
+from asgard.envs import EnvConfig
+from asgard.errors import ConfigError
+from asgard.methods import METHODS, SCENARIOS, TeacherConfig, TrainConfig, preset
+from asgard.methods.student import STUDENT_METHODS, StudentConfig, student_preset
+from asgard.nets import ActorCriticConfig, StudentEncoderConfig
+from asgard.nets.actor_critic import Activation
+from asgard.nets.encoder import VAEEncoderConfig
+from asgard.nets.monitor import ExpectedStateConfig, MonitorConfig
+from asgard.runner import RunConfig
+from asgard.sim import QuadrotorParams, SimConfig
+from asgard.sim.control import PIDGains
+from asgard.tasks.missions import MissionConfig
+from asgard.tasks.waypoint import RewardWeights, TaskConfig
+from asgard.utils.config import from_plain, to_plain
+
+CONFIG_SUFFIXES = ("Config", "Params", "Gains", "Weights", "Spec", "Window")
+"""A dataclass of the package whose name ends so is a config and must be listed in ``EXAMPLES``."""
+
+WINDOW = AttackWindow(channels=("pitch", "thrust"), bias=(-3.0, 0.0, 0.2, 0.0), start_s=0.5, duration_s=4.0,
+                      profile=Profile.RAMP, ramp_rate=0.25)
+MIXED = AttackSamplerConfig(p_attack=0.7, presets=("pitch", get_preset("roll-ramp")), weights=(0.25, 0.75))
+
+EXAMPLES: dict[type, list[Any]] = {
+    ActorCriticConfig: [ActorCriticConfig(), ActorCriticConfig(activation=Activation.TANH, init_action_mean=None,
+                                                               normalizer_clip=None, actor_hidden=(8,))],
+    AttackSamplerConfig: [AttackSamplerConfig(p_attack=0.0, presets=()), MIXED,
+                          AttackSamplerConfig(p_attack=0.5, presets=get_mix("attack-mix"))],
+    AttackSpec: [get_preset(name) for name in PRESET_NAMES],
+    AttackWindow: [WINDOW],
+    DistillConfig: [DistillConfig(), DistillConfig(max_grad_norm=None, sample_latent=True)],
+    EnvConfig: [EnvConfig(), EnvConfig(num_envs=3, attack=MIXED, attack_window=WINDOW, clean_next_state=True)],
+    ExpectedStateConfig: [ExpectedStateConfig(), ExpectedStateConfig(hidden=(), detach_inputs=True)],
+    MissionConfig: [MissionConfig()],
+    MonitorConfig: [MonitorConfig(), MonitorConfig(action_scale=2.0, residual=False)],
+    OnboardSpec: [
+        OnboardSpec("asgard-student", StudentEncoderConfig(), (64, 64), Activation.ELU, ExpectedStateConfig(),
+                    MonitorConfig()),
+        OnboardSpec("armor-student", StudentEncoderConfig(input_clip=None), (32,), Activation.TANH),
+    ],
+    PIDGains: [PIDGains()],
+    PPOConfig: [PPOConfig(), PPOConfig(lr_schedule="constant", target_kl=None, value_clip=None)],
+    QuadrotorParams: [QuadrotorParams(), QuadrotorParams(mass=0.03)],
+    RewardWeights: [RewardWeights(), RewardWeights(crash=5.0)],
+    RunConfig: [RunConfig(), RunConfig(run_name="mine", torch_threads=None)],
+    ScriptedControllerConfig: [ScriptedControllerConfig()],
+    SimConfig: [SimConfig(), SimConfig(params=QuadrotorParams(mass=0.03), ground=False)],
+    StudentConfig: [StudentConfig(teacher="runs/t"), StudentConfig(method="armor-student", teacher="runs/t",
+                                                                   scenario="gain-only")],
+    StudentEncoderConfig: [StudentEncoderConfig(), StudentEncoderConfig(head_hidden=(16,), input_clip=None)],
+    TaskConfig: [TaskConfig()],
+    TeacherConfig: [TeacherConfig()],
+    TrainConfig: [TrainConfig(), *(preset(m, s, privileged_critic=pc).resolved()
+                                   for m in METHODS for s in SCENARIOS for pc in (False, True))],
+    VAEEncoderConfig: [VAEEncoderConfig(), VAEEncoderConfig(latent_dim=8, activation="tanh", decoder_hidden=(4,))],
+}
+"""Instances of every config dataclass: the defaults and values that exercise enums, tuples, Optional fields,
+unions and nested configs."""
+
+
+def _package_dataclasses() -> set[type]:
+    found = set()
+    for info in pkgutil.walk_packages(asgard.__path__, "asgard."):
+        module = importlib.import_module(info.name)
+        for obj in vars(module).values():
+            if isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == module.__name__:
+                found.add(obj)
+    return found
+
+
+def test_every_config_dataclass_of_the_package_has_examples():
+    configs = {c for c in _package_dataclasses() if c.__name__.endswith(CONFIG_SUFFIXES)}
+    missing = sorted(c.__name__ for c in configs - set(EXAMPLES))
+    assert not missing, f"config dataclasses without round-trip examples: {missing}"
+
+
+def _default(cls: type) -> Any:
+    try:
+        return cls()
+    except (TypeError, ConfigError):  # a config with required fields: its first example
+        return EXAMPLES[cls][0]
+
+
+@pytest.mark.parametrize("cls", list(EXAMPLES), ids=lambda c: c.__name__)
+def test_configs_round_trip_exactly_through_json(cls: type):
+    for cfg in [_default(cls), *EXAMPLES[cls]]:
+        assert type(cfg) is cls
+        plain = json.loads(json.dumps(to_plain(cfg)))
+        back = from_plain(cls, plain)
+        assert back == cfg, f"{cls.__name__} does not round-trip: {cfg} -> {back}"
+        assert to_plain(back) == plain, f"{cls.__name__}: the JSON of the rebuilt config differs"
+
+
+@pytest.mark.parametrize("cls", list(EXAMPLES), ids=lambda c: c.__name__)
+def test_unknown_keys_are_config_errors_naming_the_allowed_fields(cls: type):
+    plain = to_plain(_default(cls))
+    with pytest.raises(ConfigError, match=r"unknown field.*no_such_field.*allowed fields"):
+        from_plain(cls, {**plain, "no_such_field": 1})
+
+
+def test_nested_unknown_keys_and_wrong_types_name_the_path():
+    plain = to_plain(TrainConfig())
+    plain["env"]["task"]["reward"]["crashh"] = 1.0
+    with pytest.raises(ConfigError, match=r"RewardWeights.*crashh.*allowed fields"):
+        from_plain(TrainConfig, plain)
+    plain = to_plain(TrainConfig())
+    plain["ppo"]["n_steps"] = "many"
+    with pytest.raises(ConfigError, match=r"TrainConfig\.ppo\.n_steps: expected int"):
+        from_plain(TrainConfig, plain)
+
+
+def test_resolved_student_configs_round_trip(tmp_path: Path):
+    for method in STUDENT_METHODS:
+        teacher = preset(method.replace("student", "teacher"), "pitch-only").resolved()
+        run = tmp_path / method
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"train": to_plain(teacher)}))
+        cfg = student_preset(method, run, seed=2).resolved()
+        assert cfg.scenario == "pitch-only" and cfg.env.attack.presets == ("pitch",)
+        assert from_plain(StudentConfig, json.loads(json.dumps(to_plain(cfg)))) == cfg
