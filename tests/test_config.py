@@ -25,6 +25,7 @@ from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
 from asgard.methods import METHODS, SCENARIOS, TeacherConfig, TrainConfig, preset
 from asgard.methods.student import STUDENT_METHODS, StudentConfig, student_preset
+from asgard.methods.training import PRESETS, TRAIN_CRASH_PENALTY
 from asgard.nets import ActorCriticConfig, StudentEncoderConfig
 from asgard.nets.actor_critic import Activation
 from asgard.nets.encoder import VAEEncoderConfig
@@ -34,7 +35,7 @@ from asgard.sim import QuadrotorParams, SimConfig
 from asgard.sim.control import PIDGains
 from asgard.tasks.missions import MissionConfig
 from asgard.tasks.waypoint import RewardWeights, TaskConfig
-from asgard.utils.config import from_plain, to_plain
+from asgard.utils.config import from_plain, to_plain, with_changes
 
 CONFIG_SUFFIXES = ("Config", "Params", "Gains", "Weights", "Spec", "Window")
 """A dataclass of the package whose name ends so is a config and must be listed in ``EXAMPLES``."""
@@ -140,3 +141,43 @@ def test_resolved_student_configs_round_trip(tmp_path: Path):
         cfg = student_preset(method, run, seed=2).resolved()
         assert cfg.scenario == "pitch-only" and cfg.env.attack.presets == ("pitch",)
         assert from_plain(StudentConfig, json.loads(json.dumps(to_plain(cfg)))) == cfg
+
+
+# ----------------------------------------------------------------------------- changes and presets
+def test_with_changes_sets_fields_by_dotted_path_through_from_plain():
+    cfg = with_changes(TrainConfig(), {"ppo.lr": 1e-4, "ppo.lr_schedule": "constant", "model.actor_hidden": [32, 32],
+                                       "env.task.reward.crash": 5, "scenario": "pitch-only"})
+    assert cfg.ppo.lr == 1e-4 and cfg.ppo.lr_schedule.value == "constant"
+    assert cfg.model.actor_hidden == (32, 32) and cfg.env.task.reward.crash == 5.0
+    assert isinstance(cfg.env.task.reward.crash, float) and cfg.scenario == "pitch-only"
+    assert with_changes(cfg, {}) == cfg
+    with pytest.raises(ConfigError, match=r"PPOConfig.*unknown field.*lerning_rate.*allowed fields"):
+        with_changes(cfg, {"ppo.lerning_rate": 1e-3})
+    with pytest.raises(ConfigError, match=r"TrainConfig.*unknown field.*pp\b.*allowed fields"):
+        with_changes(cfg, {"pp.lr": 1e-3})
+    with pytest.raises(ConfigError, match=r"TrainConfig\.ppo\.n_steps: expected int"):
+        with_changes(cfg, {"ppo.n_steps": 1.5})
+    with pytest.raises(ConfigError, match=r"TrainConfig\.ppo\.lr is 0\.0001, not a config"):
+        with_changes(cfg, {"ppo.lr.x": 1})
+    with pytest.raises(ConfigError, match=r"TrainConfig\.env\.attack_window is None, not a config"):
+        with_changes(cfg, {"env.attack_window.start_s": 1.0})
+    with pytest.raises(ConfigError, match="lr"):
+        with_changes(cfg, {"ppo.lr": -1.0})  # the config's own checks still run
+
+
+def test_config_defaults_are_a_real_method_and_presets_are_their_changes():
+    assert set(PRESETS) == {*METHODS, *STUDENT_METHODS}
+    assert TrainConfig() == preset("baseline-rl"), "TrainConfig() is Baseline-RL as trained"
+    assert TrainConfig().env.task.reward.crash == TRAIN_CRASH_PENALTY
+    assert StudentConfig(teacher="runs/t") == student_preset("asgard-student", "runs/t")
+    for method in METHODS:
+        cfg = preset(method)
+        assert cfg.method == method and cfg.env.task.reward.crash == TRAIN_CRASH_PENALTY
+        assert cfg == with_changes(TrainConfig(), PRESETS[method]), f"{method} is its PRESETS row"
+    assert preset("asgard-teacher").scenario == "attack-mix" and preset("baseline-rl").scenario == "nominal"
+    assert preset("armor-teacher", "nominal", num_envs=8).env.num_envs == 8
+    assert student_preset("armor-student", "runs/t").method == "armor-student"
+    with pytest.raises(ConfigError, match="allowed"):
+        preset("asgard-student")
+    with pytest.raises(ConfigError, match="allowed"):
+        student_preset("asgard-teacher", "runs/t")

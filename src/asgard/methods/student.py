@@ -37,10 +37,10 @@ from asgard.errors import ConfigError
 from asgard.methods.policy import TeacherController, checkpoint_of, load_policy
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, SyntheticAttacks
-from asgard.methods.training import TrainConfig, load_train_config
+from asgard.methods.training import PRESETS, TrainConfig, load_train_config
 from asgard.nets import Monitor, StudentEncoder, StudentEncoderConfig
 from asgard.runner import OnPolicyRunner, RunConfig
-from asgard.utils.config import from_plain, to_plain
+from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
 __all__ = [
@@ -82,10 +82,10 @@ class StudentConfig:
     """Rollout length, epochs, minibatches, learning rate and loss weights."""
     init_monitor_from_teacher: bool = True
     """Start the student monitor (same architecture as the teacher's) from the teacher monitor's weights."""
-    env: EnvConfig = field(default_factory=EnvConfig)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(num_envs=32))
     """The env; :meth:`resolved` replaces it by the teacher's, with this run's size and attacks."""
-    run: RunConfig = field(default_factory=RunConfig)
-    """Budget, seed, output folder."""
+    run: RunConfig = field(default_factory=lambda: RunConfig(num_envs=32))
+    """Budget, seed, output folder (32 envs)."""
 
     def __post_init__(self) -> None:
         if self.method not in STUDENT_METHODS:
@@ -124,12 +124,16 @@ class StudentConfig:
 
 
 def student_preset(method: str, teacher: str | Path, seed: int = 0, timesteps: int = 1_000_000,
-                   out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5, num_envs: int = 32,
-                   **run_fields: Any) -> StudentConfig:
-    """The default config of student ``method`` distilled from the teacher run ``teacher``."""
+                   out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5,
+                   num_envs: int | None = None, **run_fields: Any) -> StudentConfig:
+    """The config of student ``method`` (its ``PRESETS`` row) distilled from the teacher run ``teacher``, with a
+    :class:`RunConfig` of these fields (``num_envs`` None: the config's default, 32; the env takes it)."""
+    if method not in STUDENT_METHODS:
+        raise ConfigError(f"StudentConfig.method={method!r} is unknown; allowed: {list(STUDENT_METHODS)}")
+    cfg = with_changes(StudentConfig(teacher=str(teacher)), PRESETS[method])
+    num_envs = cfg.run.num_envs if num_envs is None else num_envs
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, num_envs=num_envs, **run_fields)
-    return StudentConfig(method=method, teacher=str(teacher), scenario=scenario, p_attack=p_attack,
-                         env=EnvConfig(num_envs=num_envs), run=run)
+    return replace(cfg, scenario=scenario, p_attack=p_attack, env=replace(cfg.env, num_envs=num_envs), run=run)
 
 
 def asgard_student(teacher: str | Path, **kwargs: Any) -> StudentConfig:

@@ -1,7 +1,7 @@
 """One typed training config for every method, and the function that runs it.
 
-A method is a preset: a :class:`TrainConfig` with a few fields changed (``dataclasses.replace``). Every method
-shares the env, PPO, runner and checkpoint code paths.
+A method is a preset: its row of ``PRESETS``, a few fields changed from the config's defaults (``TrainConfig()`` is
+Baseline-RL as trained). Every method shares the env, PPO, runner and checkpoint code paths.
 """
 
 from __future__ import annotations
@@ -20,15 +20,28 @@ from asgard.nets import ActorCritic, ActorCriticConfig
 from asgard.runner import OnPolicyRunner, RunConfig
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 from asgard.tasks.waypoint import RewardWeights, TaskConfig
-from asgard.utils.config import from_plain, to_plain
+from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
 METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
 """Trainable methods (the students come with the student phase)."""
 
 TRAIN_CRASH_PENALTY: float = 1000.0
-"""``RewardWeights.crash`` of every training preset, reward units: above the discounted reward a drone can
-still earn (about 2 per step over a 1 / (1 - gamma) = 100-step horizon), so that crashing never pays."""
+"""``RewardWeights.crash`` of ``TrainConfig``'s default env, so of every method, reward units: above the discounted
+reward a drone can still earn (about 2 per step over a 1 / (1 - gamma) = 100-step horizon), so that crashing
+never pays."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "baseline-rl": {},
+    "asgard-teacher": {"method": "asgard-teacher", "scenario": "attack-mix"},
+    "armor-teacher": {"method": "armor-teacher", "scenario": "attack-mix"},
+    "asgard-student": {},
+    "armor-student": {"method": "armor-student"},
+}
+"""Every method as its changes (``asgard.utils.config.with_changes``: dotted field paths, plain values) from the
+defaults of its config: ``TrainConfig()`` for baseline-rl and the teachers, ``StudentConfig(teacher=RUN)`` for the
+students (asgard-student, :mod:`asgard.methods.student`). A method's parts (encoder, monitor, critic input) follow
+from ``method`` in ``resolved()``; ``scenario`` here is the method's default training scenario."""
 
 
 @dataclass(frozen=True)
@@ -43,8 +56,10 @@ class TrainConfig:
     """Probability that a training episode is attacked (not used by ``nominal``)."""
     privileged_critic: bool = False
     """Give the critic the privileged attack information x_t (the actor never sees it)."""
-    env: EnvConfig = field(default_factory=EnvConfig)
-    """The env (its ``attack`` is set from the scenario)."""
+    env: EnvConfig = field(
+        default_factory=lambda: EnvConfig(task=TaskConfig(reward=RewardWeights(crash=TRAIN_CRASH_PENALTY)))
+    )
+    """The env (its ``attack`` is set from the scenario); a crash costs ``TRAIN_CRASH_PENALTY``."""
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(n_steps=256, n_epochs=5, num_minibatches=8,
                                                              gamma=0.99, normalize_reward=True))
     """PPO hyperparameters."""
@@ -81,27 +96,32 @@ class TrainConfig:
         return replace(self, env=env, model=model, run=run)
 
 
-def preset(method: str, scenario: str = "nominal", seed: int = 0, timesteps: int = 1_000_000,
+def preset(method: str, scenario: str | None = None, seed: int = 0, timesteps: int = 1_000_000,
            out_dir: str = "runs", privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
-    """The default config of ``method`` (see ``METHODS``) trained under ``scenario``."""
+    """The config of ``method`` (its ``PRESETS`` row; see ``METHODS``) trained under ``scenario`` (None: the
+    method's default), with a :class:`RunConfig` of these fields (the env takes its ``num_envs``)."""
+    if method not in METHODS:
+        raise ConfigError(f"TrainConfig.method={method!r} is unknown; allowed: {list(METHODS)}")
+    cfg = with_changes(TrainConfig(), PRESETS[method])
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, **run_fields)
-    task = TaskConfig(reward=RewardWeights(crash=TRAIN_CRASH_PENALTY))
-    return TrainConfig(method=method, scenario=scenario, privileged_critic=privileged_critic,
-                       env=EnvConfig(num_envs=run.num_envs, task=task), run=run)
+    return replace(cfg, scenario=scenario or cfg.scenario, privileged_critic=privileged_critic,
+                   env=replace(cfg.env, num_envs=run.num_envs), run=run)
 
 
-def baseline_rl(scenario: str = "nominal", **kwargs: Any) -> TrainConfig:
-    """The paper's Baseline-RL: PPO on (state, target), no encoder, no monitor."""
+def baseline_rl(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
+    """The paper's Baseline-RL: PPO on (state, target), no encoder, no monitor (default scenario: nominal)."""
     return preset("baseline-rl", scenario, **kwargs)
 
 
-def asgard_teacher(scenario: str = "attack-mix", **kwargs: Any) -> TrainConfig:
-    """The ASGARD teacher: VAE encoder with x_t, policy on the latent, expected-state head, monitor in the loop."""
+def asgard_teacher(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
+    """The ASGARD teacher: VAE encoder with x_t, policy on the latent, expected-state head, monitor in the loop
+    (default scenario: attack-mix)."""
     return preset("asgard-teacher", scenario, **kwargs)
 
 
-def armor_teacher(scenario: str = "attack-mix", **kwargs: Any) -> TrainConfig:
-    """The ARMOR teacher: the same encoder and PPO under the same attacks, no expected-state head, no monitor."""
+def armor_teacher(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
+    """The ARMOR teacher: the same encoder and PPO under the same attacks, no expected-state head, no monitor
+    (default scenario: attack-mix)."""
     return preset("armor-teacher", scenario, **kwargs)
 
 

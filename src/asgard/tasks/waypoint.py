@@ -74,10 +74,11 @@ class RewardWeights:
     terminal: float = 1.0
     """Bonus per remaining step of the time limit when the mission is completed, reward units/step."""
     crash: float = 0.0
-    """Penalty when the episode ends in a crash, reward units (ours; 0 is the paper's reward, the training
-    presets use ``TRAIN_CRASH_PENALTY``). Without it, a drone that an attack pushes away from its path earns
-    negative progress every step, and with gamma = 0.99 ending the episode on the ground is worth more than
-    flying on: measured, an ASGARD teacher learned to descend into the ground under the roll attack."""
+    """Penalty when the episode ends in a crash, reward units (ours; 0 is the paper's reward; training, i.e.
+    ``TrainConfig``'s default env, uses ``TRAIN_CRASH_PENALTY``). Without it, a drone that an attack pushes away
+    from its path earns negative progress every step, and with gamma = 0.99 ending the episode on the ground is
+    worth more than flying on: measured, an ASGARD teacher learned to descend into the ground under the roll
+    attack."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

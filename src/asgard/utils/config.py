@@ -2,7 +2,8 @@
 
 ``to_plain`` turns nested (frozen) dataclasses, tuples, enums and paths into JSON values; ``from_plain`` rebuilds
 the dataclass from them using the type hints, so a run's saved config is enough to rebuild the run. Unknown keys
-are a :class:`ConfigError` naming the allowed fields.
+are a :class:`ConfigError` naming the allowed fields. ``with_changes`` changes fields by dotted path (``"ppo.lr"``)
+through the same two functions: the method presets and ``asgard train --set`` are such changes.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
@@ -37,6 +39,36 @@ def to_plain(value: Any) -> Any:
 def from_plain(cls: type[T], data: Any, where: str = "") -> T:
     """Rebuild an instance of dataclass ``cls`` from :func:`to_plain` output."""
     return _build(cls, data, where or cls.__name__)
+
+
+def with_changes(cfg: T, changes: Mapping[str, Any], where: str = "") -> T:
+    """``cfg`` with some fields changed, rebuilt (and so validated) by :func:`from_plain`.
+
+    Args:
+        cfg: a config dataclass instance.
+        changes: ``{"field": value}`` or ``{"section.field": value}`` (any depth, e.g. ``"env.task.reward.crash"``);
+            values are plain JSON values as :func:`to_plain` writes them (enums by value, tuples as lists). A
+            value replaces the field whole, nested configs included.
+        where: prefix of error messages (default: the class name).
+
+    Raises:
+        ConfigError: an unknown field (naming the allowed ones), a value of the wrong type, or a path through a
+            field that is not a config.
+
+    Fields that a config fills in from others on construction (``RunConfig.run_name``) keep their old value.
+    """
+    where = where or type(cfg).__name__
+    plain = to_plain(cfg)
+    for key, value in changes.items():
+        *path, name = key.split(".")
+        node = plain
+        for i, part in enumerate(path):
+            node = node.setdefault(part, {})  # an unknown part: from_plain names the allowed fields
+            if not isinstance(node, dict):
+                at = ".".join([where, *path[: i + 1]])
+                raise ConfigError(f"{at} is {node!r}, not a config with fields: cannot set {key!r}")
+        node[name] = value
+    return from_plain(type(cfg), plain, where)
 
 
 def _build(hint: Any, data: Any, where: str) -> Any:
