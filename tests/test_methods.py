@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from asgard.cli import app
 from asgard.errors import ConfigError
-from asgard.methods import TrainConfig, baseline_rl
+from asgard.methods import TrainConfig, baseline_rl, load_train_config
 from asgard.utils.config import from_plain, to_plain
 
 
@@ -54,6 +54,23 @@ def test_cli_train_then_eval(tmp_path: Path):
     assert "success_rate" in res.output and "crash_rate" in res.output
     res = runner.invoke(app, ["train", "nonsense"])
     assert res.exit_code != 0 and "unknown method" in res.output
+
+
+def test_cli_train_sets_any_config_field_and_checks_names_and_types(tmp_path: Path):
+    runner = CliRunner()
+    base = ["train", "baseline-rl", "--timesteps", "128", "--num-envs", "4", "--out", str(tmp_path), "--no-progress"]
+    res = runner.invoke(app, [*base, "--set", "ppo.n_steps=32", "--set", "ppo.num_minibatches=2", "--set",
+                              "ppo.n_epochs=1", "--set", "ppo.lr_schedule=constant", "--set", "model.actor_hidden=[16]",
+                              "--set", "env.task.reward.crash=5", "--set", "run.seed=2", "--set", "run.save_git=false",
+                              "--set", "run.tensorboard=false"])
+    assert res.exit_code == 0, res.output
+    cfg = load_train_config(tmp_path / "baseline-rl_nominal_seed2")  # the run name follows the set seed
+    assert cfg.ppo.n_steps == 32 and cfg.ppo.lr_schedule.value == "constant" and cfg.model.actor_hidden == (16,)
+    assert cfg.env.task.reward.crash == 5.0 and cfg.run.seed == 2  # (volatile run fields are not saved)
+    for bad, message in (("ppo.lerning_rate=1e-3", "allowed fields"), ("ppo.n_steps=1.5", "expected int"),
+                         ("ppo.lr", "section.field=value"), ("ppo.lr.x=1", "not a config")):
+        res = runner.invoke(app, [*base, "--set", bad])
+        assert res.exit_code != 0 and message in res.output, (bad, res.output)
 
 
 def test_eval_of_a_folder_without_a_run_is_a_clear_error(tmp_path: Path):

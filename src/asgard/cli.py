@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -28,6 +29,33 @@ def demo(
     run_demo(out, drones=drones, seconds=seconds)
 
 
+def _apply_sets(cfg: Any, sets: list[str]) -> Any:
+    """``cfg`` with the ``--set section.field=value`` changes (value: JSON, else a string) through ``with_changes``."""
+    import json
+
+    from asgard.errors import ConfigError
+    from asgard.utils.config import with_changes
+
+    if not sets:
+        return cfg
+    changes: dict[str, Any] = {}
+    for item in sets:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise typer.BadParameter(f"{item!r}: expected section.field=value, e.g. ppo.lr=1e-4", param_hint="--set")
+        try:
+            changes[key.strip()] = json.loads(raw)
+        except ValueError:
+            changes[key.strip()] = raw  # a bare word: a string (an enum's value, a scenario)
+    try:
+        cfg = with_changes(cfg, changes)
+        if any(k.startswith("run.") for k in changes) and "run.run_name" not in changes:
+            cfg = replace(cfg, run=replace(cfg.run, run_name=None))  # re-derived from the new seed
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="--set") from None
+    return cfg
+
+
 @app.command()
 def train(
     method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher, "
@@ -44,6 +72,10 @@ def train(
     progress: bool = typer.Option(True, help="Show a progress bar."),
     teacher: Path | None = typer.Option(None, help="Teacher run directory (students only: asgard-student needs an "
                                                    "asgard-teacher run, armor-student an armor-teacher run)."),
+    sets: list[str] = typer.Option([], "--set", metavar="SECTION.FIELD=VALUE",
+                                   help="Change any config field (repeatable), e.g. --set ppo.lr=1e-4 --set "
+                                        "model.actor_hidden=[128,128] --set env.task.reward.crash=500; the value is "
+                                        "JSON (a bare word is a string); names and types are checked."),
 ) -> None:
     """Train one run; its directory holds the config, metrics, tensorboard logs and checkpoints."""
     from asgard.methods import METHODS, preset
@@ -55,6 +87,7 @@ def train(
             raise typer.BadParameter(f"{method} distils from a teacher run; pass --teacher RUN", param_hint="--teacher")
         scfg = student_preset(method, teacher, seed=seed, timesteps=timesteps, out_dir=str(out), scenario=scenario,
                               p_attack=p_attack, num_envs=num_envs, resume=resume, progress=progress)
+        scfg = _apply_sets(scfg, sets)
         typer.echo(f"run directory: {train_student(scfg)}")
         return
     if method not in METHODS:
@@ -65,7 +98,7 @@ def train(
     scenario = scenario or "nominal"
     cfg = preset(method, scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
                  resume=resume, progress=progress, privileged_critic=privileged_critic)
-    cfg = replace(cfg, p_attack=p_attack)
+    cfg = _apply_sets(replace(cfg, p_attack=p_attack), sets)
     run_dir = run_training(cfg)
     typer.echo(f"run directory: {run_dir}")
 
