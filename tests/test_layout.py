@@ -30,8 +30,8 @@ def test_the_observation_the_task_writes_is_what_the_layout_reads():
     assert np.array_equal(OBS.get(obs, "target_rel"), (target - state.pos).astype(np.float32)), "g_t - p_t"
     assert np.array_equal(OBS.get(obs, "prev_action"), action.astype(np.float32)), "the previous clean action"
     assert np.array_equal(OBS.get(obs, "final")[:, 0], np.zeros(2, np.float32)), "the first target is not the last"
-    assert OBS_FIELDS == OBS.names and obs.shape == (2, OBS.dim), "one list of names"
-    assert CURRENT.names == OBS.names[STATE.dim:] and CURRENT_DIM == CURRENT.dim, "the student's current input"
+    assert OBS.names == OBS_FIELDS and obs.shape == (2, OBS.dim), "one list of names"
+    assert CURRENT.names == OBS.names[STATE.dim:] and CURRENT.dim == CURRENT_DIM, "the student's current input"
     assert STATE["rpy"] == ANGLE_DIMS, "the monitor's angle dims are the state's roll, pitch, yaw"
 
 
@@ -42,7 +42,7 @@ def test_the_privileged_info_the_injector_writes_is_what_the_layout_reads():
     step = np.array([45, 45])  # 0.5 s into the first env's window
     res = inj.apply(np.zeros((2, 4)), step)
     x = res.privileged
-    assert PRIVILEGED_FIELDS == PRIVILEGED.names and x.shape == (2, PRIVILEGED.dim), "one list of names"
+    assert PRIVILEGED.names == PRIVILEGED_FIELDS and x.shape == (2, PRIVILEGED.dim), "one list of names"
     assert np.allclose(PRIVILEGED.get(x, "bias"), res.bias_now), "bias columns are the bias applied now"
     assert PRIVILEGED.get(x, "active")[:, 0].tolist() == [1.0, 0.0], "active flag"
     assert PRIVILEGED.get(x, "elapsed_s")[0, 0] == pytest.approx(0.5), "elapsed seconds"
@@ -68,14 +68,14 @@ def test_the_history_entry_the_buffer_writes_is_what_the_layout_reads():
     state = torch.randn(2, STATE.dim)
     buf.push(state)
     entry = buf.history[:, 0]
-    assert STEP_DIM == HISTORY_ENTRY.dim and torch.equal(HISTORY_ENTRY.get(entry, "state"), state), "o_k"
+    assert HISTORY_ENTRY.dim == STEP_DIM and torch.equal(HISTORY_ENTRY.get(entry, "state"), state), "o_k"
     assert HISTORY_ENTRY.get(entry, "prev_received")[1].tolist() == [5.0, 6.0, 7.0, 8.0], "a'_{k-1}"
 
 
 def test_a_layout_names_its_fields_in_errors():
-    with pytest.raises(ConfigError, match="no field 'speed'.*target_rel"):
+    with pytest.raises(ConfigError, match=r"no field 'speed'.*target_rel"):
         OBS["speed"]
-    with pytest.raises(ConfigError, match="missing fields \\['final'\\]"):
+    with pytest.raises(ConfigError, match=r"missing fields \['final'\]"):
         CURRENT.pack(target_rel=np.zeros((1, 3)), prev_action=np.zeros((1, 4)))
     with pytest.raises(ConfigError, match="19 columns; expected 20"):
         OBS.get(np.zeros((2, 19)), "state")

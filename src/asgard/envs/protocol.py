@@ -29,6 +29,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from asgard.defences.protocol import Defence, DefenceContext
+
 EnvState = Mapping[str, Any]
 """An env's complete state: a nested mapping whose leaves are numpy arrays or JSON values (int, float, str,
 bool, None, lists of those). Arrays are stored bit-exactly in the checkpoint's safetensors file, everything

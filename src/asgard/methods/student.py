@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -38,10 +37,10 @@ from asgard.errors import ConfigError
 from asgard.methods.policy import TeacherController, checkpoint_of, load_policy
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, SyntheticAttacks
-from asgard.methods.training import TrainConfig, load_train_config
+from asgard.methods.training import PRESETS, TrainConfig, load_train_config
 from asgard.nets import Monitor, StudentEncoder, StudentEncoderConfig
 from asgard.runner import OnPolicyRunner, RunConfig
-from asgard.utils.config import from_plain, to_plain
+from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
 __all__ = [
@@ -83,10 +82,10 @@ class StudentConfig:
     """Rollout length, epochs, minibatches, learning rate and loss weights."""
     init_monitor_from_teacher: bool = True
     """Start the student monitor (same architecture as the teacher's) from the teacher monitor's weights."""
-    env: EnvConfig = field(default_factory=EnvConfig)
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(num_envs=32))
     """The env; :meth:`resolved` replaces it by the teacher's, with this run's size and attacks."""
-    run: RunConfig = field(default_factory=RunConfig)
-    """Budget, seed, output folder."""
+    run: RunConfig = field(default_factory=lambda: RunConfig(num_envs=32))
+    """Budget, seed, output folder (32 envs)."""
 
     def __post_init__(self) -> None:
         if self.method not in STUDENT_METHODS:
@@ -123,23 +122,18 @@ class StudentConfig:
         run = replace(run, experiment=self.method)
         return replace(self, scenario=scenario, env=env, run=run)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (inverse: :func:`student_config_from_dict`)."""
-        return to_plain(self)
-
-
-def student_config_from_dict(d: Mapping[str, Any]) -> StudentConfig:
-    """Inverse of :meth:`StudentConfig.to_dict`."""
-    return from_plain(StudentConfig, dict(d))
-
 
 def student_preset(method: str, teacher: str | Path, seed: int = 0, timesteps: int = 1_000_000,
-                   out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5, num_envs: int = 32,
-                   **run_fields: Any) -> StudentConfig:
-    """The default config of student ``method`` distilled from the teacher run ``teacher``."""
+                   out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5,
+                   num_envs: int | None = None, **run_fields: Any) -> StudentConfig:
+    """The config of student ``method`` (its ``PRESETS`` row) distilled from the teacher run ``teacher``, with a
+    :class:`RunConfig` of these fields (``num_envs`` None: the config's default, 32; the env takes it)."""
+    if method not in STUDENT_METHODS:
+        raise ConfigError(f"StudentConfig.method={method!r} is unknown; allowed: {list(STUDENT_METHODS)}")
+    cfg = with_changes(StudentConfig(teacher=str(teacher)), PRESETS[method])
+    num_envs = cfg.run.num_envs if num_envs is None else num_envs
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, num_envs=num_envs, **run_fields)
-    return StudentConfig(method=method, teacher=str(teacher), scenario=scenario, p_attack=p_attack,
-                         env=EnvConfig(num_envs=num_envs), run=run)
+    return replace(cfg, scenario=scenario, p_attack=p_attack, env=replace(cfg.env, num_envs=num_envs), run=run)
 
 
 def asgard_student(teacher: str | Path, **kwargs: Any) -> StudentConfig:
@@ -178,7 +172,7 @@ def load_student_config(run_dir: Path | str) -> StudentConfig:
     data = _read_run_config(Path(run_dir))
     if "student" not in data:
         raise ConfigError(f"{run_dir} is not a student run (its config.json has no 'student' section)")
-    return student_config_from_dict({**data["student"], "run": data["run"]})
+    return from_plain(StudentConfig, {**data["student"], "run": data["run"]})
 
 
 def load_teacher_config(teacher_run: Path | str, method: str | None = None) -> TrainConfig:
@@ -239,9 +233,9 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
                        synthetic=synthetic)
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
-                    "sha256": alg.fingerprint, "train": teacher_cfg.to_dict()}
+                    "sha256": alg.fingerprint, "train": to_plain(teacher_cfg)}
     # the run section is recorded (and checked on resume, less its volatile fields) by the runner itself
-    student = {k: v for k, v in cfg.to_dict().items() if k != "run"}
+    student = {k: v for k, v in to_plain(cfg).items() if k != "run"}
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"student": student, "teacher": teacher_info})
     return env, alg, runner
 
