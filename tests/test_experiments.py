@@ -6,6 +6,7 @@ import csv
 import importlib.util
 import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -227,3 +228,15 @@ def test_a_plan_runs_only_what_something_needs(tmp_path):
     curves = build_plan(get_scale("quick"), ["fig3b"])
     assert set(curves.todo(tmp_path)) == set(curves.curves) == set(curves.train), \
         "Fig. 3b has no cells: its runs are needed for their curves"
+
+
+def test_jobs_describe_and_cells_fly_one_way():
+    import ast
+
+    import asgard.experiments.jobs as jobs
+
+    tree = ast.parse(Path(jobs.__file__).read_text())
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | \
+        {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "asgard.experiments.cells" not in imported, "jobs.py must not import cells.py (cells imports jobs)"
+    assert not hasattr(jobs.EvalJob, "run_cell"), "flying a cell lives in cells.run_cell"

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +20,9 @@ from asgard.attacks import AttackSamplerConfig
 from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.eval.evaluate import Controller
+from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 
-if TYPE_CHECKING:
-    from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
-
-__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells"]
+__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells", "run_cell"]
 
 
 def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvConfig]:
@@ -116,6 +114,14 @@ def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
     summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start}
     path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
     tmp.replace(path)
+
+
+def run_cell(job: EvalJob | FlightJob, root: Path) -> Path:
+    """Fly ``job`` (an evaluation cell or a flight) unless it is done; returns its CSV path."""
+    path = job.path(root)
+    if not job.done(root):
+        (evaluate_cell if isinstance(job, EvalJob) else fly_cell)(job, root, path)
+    return path
 
 
 def read_cells(paths: list[Path]) -> list[dict[str, Any]]:

@@ -4,8 +4,9 @@ A :class:`TrainJob` is one run (a teacher, a baseline or a student with its teac
 ``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers every field of the resolved config
 that changes results (not the output folder, the run name or the runner's volatile fields; a student's teacher
 enters as the teacher job's hash). A finished run holds ``done.json`` (wall time, timesteps); an unfinished one is
-resumed from its latest checkpoint. An :class:`EvalJob` flies one cell (a controller under one attack, one batch
-of missions) and writes ``<root>/evals/<label>.csv``, one record per episode with the cell's keys as columns.
+resumed from its latest checkpoint. An :class:`EvalJob` describes one cell (a controller under one attack, one
+batch of missions) whose records are ``<root>/evals/<label>.csv``, one per episode with the cell's keys as columns;
+:mod:`asgard.experiments.cells` flies it (that module imports this one, never the other way round).
 """
 
 from __future__ import annotations
@@ -155,7 +156,8 @@ class TrainJob:
 
 
 class _CellJob:
-    """What evaluation cells and flights share: the run they fly, their file under ``root/<folder>``, done-ness."""
+    """What evaluation cells and flights share: the run they fly, their file under ``root/<folder>``, done-ness.
+    A job only describes its cell; :func:`asgard.experiments.cells.run_cell` flies it."""
 
     run: TrainJob | None
     folder: ClassVar[str]
@@ -180,16 +182,6 @@ class _CellJob:
     def done(self, root: Path) -> bool:
         """Whether the file exists (written last, so a cut job leaves none)."""
         return self.path(root).is_file()
-
-    def run_cell(self, root: Path) -> Path:
-        """Fly the job unless it is done; returns its CSV path."""
-        path = self.path(root)
-        if not self.done(root):
-            self._fly(root, path)
-        return path
-
-    def _fly(self, root: Path, path: Path) -> None:
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)
@@ -221,11 +213,6 @@ class EvalJob(_CellJob):
                 "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
                 "attack": self.attack}
 
-    def _fly(self, root: Path, path: Path) -> None:
-        from asgard.experiments.cells import evaluate_cell
-
-        evaluate_cell(self, root, path)
-
 
 @dataclass(frozen=True)
 class FlightJob(_CellJob):
@@ -246,8 +233,3 @@ class FlightJob(_CellJob):
     def label(self) -> str:
         """File stem of the flight."""
         return f"{self._who}__{self.mission}_{self.attack}_s{self.seed}"
-
-    def _fly(self, root: Path, path: Path) -> None:
-        from asgard.experiments.cells import fly_cell
-
-        fly_cell(self, root, path)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from asgard.errors import ConfigError
+from asgard.experiments.cells import run_cell
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 
 __all__ = ["BACKENDS", "Job", "estimate_cost_s", "run_job", "run_jobs"]
@@ -76,7 +77,7 @@ def run_job(job: Job, root: str) -> tuple[str, float]:
     if isinstance(job, TrainJob):
         job.run(Path(root))
     else:
-        job.run_cell(Path(root))
+        run_cell(job, Path(root))
     return job.label, time.time() - start
 
 
