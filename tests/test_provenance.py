@@ -46,3 +46,45 @@ def test_every_committed_record_is_named_by_a_job_of_its_preset(preset):
     names = {j.path(Path("r")).name for j in [*plan.evals, *plan.flights]}
     have = {p.name for p in records.rglob("*.csv") if not p.name.endswith("_attitude.csv")}
     assert have and not have - names, f"records no job of the {preset} preset would reuse: {sorted(have - names)[:5]}"
+
+
+def _raw(job: TrainJob) -> dict:
+    cfg = job.config(Path("."), run_name="x")
+    if job.teacher is None:
+        return cfg.resolved().to_dict()
+    return {**cfg.to_dict(), "teacher": job.teacher.key(), "scenario": job.scenario}
+
+
+def test_a_key_leaves_out_exactly_the_declared_fields(monkeypatch):
+    from asgard.errors import ConfigError
+    from asgard.experiments import jobs
+
+    teacher = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    armor = TrainJob("armor-teacher", "attack-mix", 0, 1000)
+    for job, changes_key in ((teacher, True), (armor, False)):
+        raw = _raw(job)
+        raw["teacher"]["monitor_loss"] = "l1"  # away from the old behaviour's value
+        moved = jobs.config_hash(jobs.key_of(raw, job.method, job.scenario)) != job.key()
+        assert moved == changes_key, f"{job.method}: monitor_loss is {'used' if changes_key else 'unused'}"
+    student = TrainJob("asgard-student", "nominal", 0, 1000, teacher=TrainJob("asgard-teacher", "nominal", 0, 1000))
+    raw = _raw(student)
+    raw["distill"]["monitor_synthetic_weight"] = 5.0
+    assert jobs.config_hash(jobs.key_of(raw, student.method, "nominal")) == student.key(), \
+        "no attacks to synthesise in nominal: the weight is not in the key"
+    assert jobs.config_hash(jobs.key_of(raw, student.method, "attack-mix")) != \
+        jobs.config_hash(jobs.key_of(_raw(student), student.method, "attack-mix")), "under attacks it is"
+    monkeypatch.setattr(jobs, "UNUSED", (*jobs.UNUSED, jobs.Unused("teacher.no_such_field", ("asgard-teacher",), "x")))
+    with pytest.raises(ConfigError, match="no_such_field"):
+        teacher.key()
+
+
+def test_the_key_tables_name_real_fields():
+    from asgard.experiments import jobs
+
+    raws = {m: _raw(j) for m, j in {
+        "baseline-rl": TrainJob("baseline-rl", "nominal", 0, 1000),
+        "asgard-teacher": TrainJob("asgard-teacher", "nominal", 0, 1000),
+        "armor-student": TrainJob("armor-student", "nominal", 0, 1000,
+                                  teacher=TrainJob("armor-teacher", "nominal", 0, 1000))}.items()}
+    for path in jobs.ADDED_LATER:
+        assert any((p := jobs._parent(r, path))[0] is not None and p[1] in p[0] for r in raws.values()), path

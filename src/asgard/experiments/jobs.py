@@ -21,18 +21,61 @@ from typing import Any, ClassVar
 from asgard.errors import ConfigError
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 
-__all__ = ["EvalJob", "FlightJob", "TrainJob", "config_hash"]
+__all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
 
 BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher")
 STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
-ADDED_LATER: dict[str, dict[str, Any]] = {
-    "teacher": {"monitor_loss": "mse"},
-    "distill": {"monitor_loss": "mse"},
+ALL_METHODS = (*BASE_METHODS, *STUDENT_METHODS)
+
+
+@dataclass(frozen=True)
+class Unused:
+    """A config field left out of the run keys of some methods, because they never read it."""
+
+    path: str
+    """Dotted path in the config's JSON form (``teacher.monitor``; ``teacher``: the whole section)."""
+    methods: tuple[str, ...]
+    """The methods that do not use it."""
+    why: str
+    """Why they do not."""
+    scenarios: tuple[str, ...] | None = None
+    """Only in these training scenarios (None: in every one)."""
+
+    def applies(self, method: str, scenario: str) -> bool:
+        """Whether a run of ``method`` in ``scenario`` leaves this field out of its key."""
+        return method in self.methods and (self.scenarios is None or scenario in self.scenarios)
+
+
+_ARMOR_TEACHER_UNUSED = ("expected_state", "invariance_weight", "monitor", "monitor_loss", "monitor_weight",
+                         "state_weight", "synthetic_attacks")
+
+UNUSED: tuple[Unused, ...] = (
+    *(Unused(f"run.{name}", ALL_METHODS, "where and how often a run writes, not what it computes")
+      for name in sorted({*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"})),
+    Unused("teacher", ("baseline-rl",), "Baseline-RL has no teacher parts"),
+    *(Unused(f"teacher.{name}", ("armor-teacher",), "ARMOR's teacher is its encoder alone: no monitor, no expected "
+             "state, no synthetic attacks") for name in _ARMOR_TEACHER_UNUSED),
+    Unused("env", STUDENT_METHODS, "a student flies its teacher's env (the teacher's key is in its key) with its own "
+           "scenario, p_attack and run.num_envs, which are in its key"),
+    Unused("distill.monitor_synthetic_weight", ("armor-student",), "ARMOR's student has no monitor"),
+    Unused("distill.monitor_loss", ("armor-student",), "ARMOR's student has no monitor"),
+    Unused("distill.monitor_synthetic_weight", ("asgard-student",), "no attacks to synthesise",
+           scenarios=("nominal",)),
+)
+"""Every config field a method's run key leaves out, with the reason; everything else in the resolved config is
+in the key (a student's ``teacher`` run directory enters as the teacher job's key, its ``scenario`` as the job's).
+A path here must be a field of the method's config: a renamed field fails loudly instead of entering the key."""
+
+ADDED_LATER: dict[str, Any] = {
+    "teacher.monitor_loss": "mse",
+    "distill.monitor_loss": "mse",
 }
-"""Config fields added after runs were made, per config section, with the value that gives the behaviour from
-before the field: at that value a run key leaves the field out, so the earlier runs keep their names."""
+"""Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
+the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
+config enters every key that includes its section (the pinned keys in tests/test_provenance.py then fail):
+declare it here when its default is the old behaviour, or in :data:`UNUSED` for the methods that never read it."""
 
 
 def config_hash(record: dict[str, Any]) -> str:
@@ -40,12 +83,33 @@ def config_hash(record: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _stable(record: dict[str, Any]) -> dict[str, Any]:
-    """A config dict less what never changes results (output folder, run name, volatile runner fields)."""
+def _parent(record: dict[str, Any], path: str) -> tuple[dict[str, Any] | None, str]:
+    *parents, name = path.split(".")
+    part: Any = record
+    for p in parents:
+        part = part.get(p) if isinstance(part, dict) else None
+    return (part if isinstance(part, dict) else None), name
+
+
+def key_of(record: dict[str, Any], method: str, scenario: str) -> dict[str, Any]:
+    """What a run key hashes, from a run's config dict: the config less the :data:`UNUSED` fields of ``method``
+    in ``scenario`` and the :data:`ADDED_LATER` fields at their old-behaviour value.
+
+    Raises:
+        ConfigError: an :data:`UNUSED` entry names a field the config does not have.
+    """
     out = json.loads(json.dumps(record, default=str))
-    run = out.get("run", {})
-    for name in (*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"):
-        run.pop(name, None)
+    for entry in UNUSED:
+        if entry.applies(method, scenario):
+            part, name = _parent(out, entry.path)
+            if part is None or name not in part:
+                raise ConfigError(f"jobs.UNUSED: {entry.path!r}, declared unused by {method}, is not a field of "
+                                  f"its config (fields there: {sorted(part or out)}); mend the table")
+            del part[name]
+    for path, old in ADDED_LATER.items():
+        part, name = _parent(out, path)
+        if part is not None and name in part and part[name] == old:
+            del part[name]
     return out
 
 
@@ -105,27 +169,13 @@ class TrainJob:
         return config_hash(self.key_record())
 
     def key_record(self) -> dict[str, Any]:
-        """What :meth:`key` hashes: the resolved config less output names, volatile runner fields and the parts
-        the method does not use."""
-        if self.teacher is not None:
-            cfg = self.config(Path("."), run_name="x")
-            record = {k: v for k, v in cfg.to_dict().items() if k not in ("teacher", "env")}
-            record.update(teacher=self.teacher.key(), scenario=self.scenario)
-            if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
-                record["distill"].pop("monitor_synthetic_weight", None)
-        else:
-            record = self.config(Path("."), run_name="x").resolved().to_dict()
-            # only what the method uses: a field added later to the ASGARD parts must not rename other runs
-            if self.method == "baseline-rl":
-                record.pop("teacher", None)
-            elif self.method == "armor-teacher":
-                record["teacher"] = {"encoder": record["teacher"]["encoder"]}
-        for section, fields in ADDED_LATER.items():
-            part = record.get(section)
-            for name, old in fields.items():
-                if isinstance(part, dict) and part.get(name) == old:
-                    del part[name]
-        return _stable(record)
+        """What :meth:`key` hashes: the resolved config (a student's teacher by its key) through :func:`key_of`."""
+        cfg = self.config(Path("."), run_name="x")
+        if self.teacher is None:
+            record = cfg.resolved().to_dict()
+        else:  # resolving would read the teacher's run: its key stands for it, and the scenario is the job's
+            record = {**cfg.to_dict(), "teacher": self.teacher.key(), "scenario": self.scenario}
+        return key_of(record, self.method, self.scenario)
 
     def run_dir(self, root: Path) -> Path:
         """``root/runs/<label>_<hash8>``."""
