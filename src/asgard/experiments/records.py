@@ -21,7 +21,8 @@ from pathlib import Path
 from asgard.experiments.jobs import TrainJob
 from asgard.runner import IMPORTED_MARKER
 
-__all__ = ["CURVE_COLUMNS", "IMPORT_LOG", "RUN_FILES", "copy_records", "import_records", "imported"]
+__all__ = ["CURVE_COLUMNS", "IMPORT_LOG", "RUN_FILES", "copy_records", "import_records", "importable",
+           "imported"]
 
 CURVE_COLUMNS: tuple[str, ...] = ("iteration", "timesteps", "train/episode_return", "train/episode_length",
                                   "train/episodes")
@@ -84,34 +85,41 @@ def imported(root: Path) -> dict[str, list[str]]:
     return json.loads(log.read_text()) if log.is_file() else {"sources": [], "runs": [], "cells": [], "flights": []}
 
 
-def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
-                   src: Path) -> dict[str, int]:
-    """Copy into ``root`` the records under ``src`` of the given jobs that ``root`` lacks; returns how many of
-    each kind were imported (and adds their names to ``root``'s :data:`IMPORT_LOG`). ``cells`` and ``flights``
-    are the paths the jobs write under ``root``."""
+def importable(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
+               src: Path) -> list[tuple[str, Path, Path]]:
+    """What :func:`import_records` would copy from ``src`` into ``root``: ``(kind, record, target)`` per cell,
+    flight (record: its CSV under ``src``) and run (record: its folder under ``src/runs``) that ``root`` lacks."""
     src = Path(src)
-    log = imported(root)
-    new: dict[str, list[str]] = {"runs": [], "cells": [], "flights": []}
-    for kind, paths, folder, extras in (("cells", cells, src, _companions), ("flights", flights, src / "flights",
-                                                                                _json_of)):
-        for path in paths:
-            record = folder / path.name
-            if path.is_file() or not record.is_file():
-                continue
-            path.parent.mkdir(parents=True, exist_ok=True)
-            for p in extras(record):
-                shutil.copy2(p, path.parent / p.name)
-            shutil.copy2(record, path)  # the CSV last: a cell is done exactly when its CSV exists
-            new[kind].append(path.name)
+    out: list[tuple[str, Path, Path]] = []
+    for kind, paths, folder in (("cells", cells, src), ("flights", flights, src / "flights")):
+        out += [(kind, folder / p.name, p) for p in paths if not p.is_file() and (folder / p.name).is_file()]
     for job in runs:
         run_dir, record = job.run_dir(root), src / "runs" / job.run_dir(root).name
-        if run_dir.exists() or not all((record / n).is_file() for n in ("metrics.csv", *RUN_FILES)):
-            continue  # a run folder in the root (even unfinished) is never overwritten
-        run_dir.mkdir(parents=True)
-        (run_dir / IMPORTED_MARKER).write_text(json.dumps({"from": str(record)}))
-        for name in ("metrics.csv", *RUN_FILES):  # done.json last: the run counts as finished from there
-            shutil.copy2(record / name, run_dir / name)
-        new["runs"].append(run_dir.name)
+        # a run folder in the root (even unfinished) is never overwritten
+        if not run_dir.exists() and all((record / n).is_file() for n in ("metrics.csv", *RUN_FILES)):
+            out.append(("runs", record, run_dir))
+    return out
+
+
+def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
+                   src: Path) -> dict[str, int]:
+    """Copy into ``root`` the records under ``src`` of the given jobs that ``root`` lacks (:func:`importable`);
+    returns how many of each kind were imported (and adds their names to ``root``'s :data:`IMPORT_LOG`).
+    ``cells`` and ``flights`` are the paths the jobs write under ``root``."""
+    log = imported(root)
+    new: dict[str, list[str]] = {"runs": [], "cells": [], "flights": []}
+    for kind, record, target in importable(runs, cells, flights, root, src):
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if kind == "runs":
+            target.mkdir()
+            (target / IMPORTED_MARKER).write_text(json.dumps({"from": str(record)}))
+            for name in ("metrics.csv", *RUN_FILES):  # done.json last: the run counts as finished from there
+                shutil.copy2(record / name, target / name)
+        else:
+            for p in (_companions if kind == "cells" else _json_of)(record):
+                shutil.copy2(p, target.parent / p.name)
+            shutil.copy2(record, target)  # the CSV last: a cell is done exactly when its CSV exists
+        new[kind].append(target.name)
     if any(new.values()):
         for kind, names in new.items():
             log[kind] = sorted({*log[kind], *names})
