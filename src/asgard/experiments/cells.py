@@ -4,7 +4,8 @@ Every cell's CSV has the cell's keys (method, training scenario and seed, attack
 :class:`~asgard.eval.EpisodeRecord` columns, so any table is a group-by over the concatenated records. A cell
 with ``trace`` also writes ``<label>_attitude.csv``: the roll and pitch error (deg, against level flight, the
 attitude the velocity PID holds at a constant commanded velocity in our drag-free model) of every episode at
-each second since its attack started (the paper's Fig. 5).
+each second since its attack started (the paper's Fig. 5). The JSON beside a cell's or flight's CSV holds its
+worker time and the code version that made it (:mod:`asgard.provenance`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.eval.evaluate import Controller
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+from asgard.provenance import PROVENANCE_KEY, current
 
 __all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells", "run_cell"]
 
@@ -88,7 +90,8 @@ def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
         writer.writerows(rows)
     if trace is not None:
         trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
-    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start}))
+    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start,
+                                                     PROVENANCE_KEY: current().to_dict()}))
     tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
 
 
@@ -111,7 +114,8 @@ def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
         w.writerow(["t_s", "x", "y", "z", "attack_active"])
         for t, (p, a) in enumerate(zip(flight.positions, active, strict=True)):
             w.writerow([t / hz, *map(float, p), bool(a)])
-    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start}
+    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start,
+               PROVENANCE_KEY: current().to_dict()}
     path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
     tmp.replace(path)
 

@@ -1,12 +1,14 @@
 """Training and evaluation jobs of a reproduction, each cached on disk by the hash of its config.
 
 A :class:`TrainJob` is one run (a teacher, a baseline or a student with its teacher job); its directory is
-``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers every field of the resolved config
-that changes results (not the output folder, the run name or the runner's volatile fields; a student's teacher
-enters as the teacher job's hash). A finished run holds ``done.json`` (wall time, timesteps); an unfinished one is
-resumed from its latest checkpoint. An :class:`EvalJob` describes one cell (a controller under one attack, one
-batch of missions) whose records are ``<root>/evals/<label>.csv``, one per episode with the cell's keys as columns;
-:mod:`asgard.experiments.cells` flies it (that module imports this one, never the other way round).
+``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers the resolved config less the fields its
+method never reads (:data:`UNUSED`: the output folder, the run name, the runner's volatile fields, the parts of
+other methods) and the fields added later at their old-behaviour value (:data:`ADDED_LATER`); a student's teacher
+enters as the teacher job's hash. A finished run holds ``done.json`` (wall time, timesteps, the code version that
+made it: :mod:`asgard.provenance`); an unfinished one is resumed from its latest checkpoint. An :class:`EvalJob`
+describes one cell (a controller under one attack, one batch of missions) whose records are
+``<root>/evals/<label>.csv``, one per episode with the cell's keys as columns; :mod:`asgard.experiments.cells`
+flies it (that module imports this one, never the other way round).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from asgard.errors import ConfigError
+from asgard.provenance import PROVENANCE_KEY, Provenance, current, read_provenance
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 
 __all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
@@ -28,6 +31,10 @@ STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
 ALL_METHODS = (*BASE_METHODS, *STUDENT_METHODS)
+STARTED_FILE = "provenance.json"
+"""File a run directory gets when :meth:`TrainJob.run` starts it: the :class:`~asgard.provenance.Provenance` of
+the code that started it (a run resumed by other code descends from it, so its ``done.json`` records this one,
+and the code that finished it as ``finished_under``)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,12 @@ ADDED_LATER: dict[str, Any] = {
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
 config enters every key that includes its section (the pinned keys in tests/test_provenance.py then fail):
 declare it here when its default is the old behaviour, or in :data:`UNUSED` for the methods that never read it."""
+
+
+def started_provenance(run_dir: Path) -> Provenance:
+    """Who started the run in ``run_dir`` (:data:`STARTED_FILE`; legacy where the run predates it)."""
+    path = Path(run_dir) / STARTED_FILE
+    return read_provenance(json.loads(path.read_text()) if path.is_file() else {}, str(path))
 
 
 def config_hash(record: dict[str, Any]) -> str:
@@ -195,12 +208,17 @@ class TrainJob:
             return run_dir
         if self.teacher is not None and not self.teacher.done(root):
             raise ConfigError(f"{self.label}: its teacher {self.teacher.label} has not finished training")
+        resume = run_dir.is_dir()
+        if not resume:  # the code that starts a run is the one its checkpoints descend from
+            run_dir.mkdir(parents=True)
+            (run_dir / STARTED_FILE).write_text(json.dumps({PROVENANCE_KEY: current().to_dict()}, indent=2))
         cfg = self.config(root, run_name=run_dir.name)
-        cfg = replace(cfg, run=replace(cfg.run, resume=run_dir.is_dir()))
+        cfg = replace(cfg, run=replace(cfg.run, resume=resume))
         start = time.time()
         (train_student if self.is_student else train)(cfg)
         info = {"label": self.label, "method": self.method, "scenario": self.scenario, "seed": self.seed,
-                "timesteps": self.timesteps, "wall_s": time.time() - start}
+                "timesteps": self.timesteps, "wall_s": time.time() - start,
+                PROVENANCE_KEY: started_provenance(run_dir).to_dict(), "finished_under": current().to_dict()}
         (run_dir / "done.json").write_text(json.dumps(info, indent=2))
         return run_dir
 

@@ -1,0 +1,111 @@
+"""Which code made a result: the results version and the git commit, stamped on every run, cell and report.
+
+A reproduction caches its runs and cells by config hash (:mod:`asgard.experiments.jobs`), and the hash does not
+know the code: a change that alters numbers would reuse old cells beside new ones. So every finished run
+(``done.json``), every cell and flight (the JSON beside its CSV) and every report carries a :class:`Provenance`:
+:data:`RESULTS_VERSION` and the commit (with a dirty flag) of the asgard sources that made it, and
+``asgard reproduce`` refuses to mix results of different versions (:mod:`asgard.experiments.versions`).
+What was written before versions were recorded reads as :data:`LEGACY_VERSION`, commit unknown.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from asgard.errors import ConfigError
+
+__all__ = ["CHANGELOG", "LEGACY_VERSION", "PROVENANCE_KEY", "RESULTS_VERSION", "Provenance", "current",
+           "describe_version", "read_provenance"]
+
+RESULTS_VERSION = 1
+"""The version of the numbers this code makes. BUMP IT (and add a :data:`CHANGELOG` line) in the commit that
+changes results on purpose: a training, evaluation or metric change that moves any run's or cell's numbers for
+the same config. ``asgard reproduce`` then refuses to reuse the runs and cells of the older version beside new
+ones (unless ``--allow-stale``), instead of silently mixing two codes in one report. Do not bump it for changes
+that keep every number (refactors, new options off by default, docs): the commit already tells those apart. A
+config change needs no bump either: the config hash already renames the runs it changes."""
+
+LEGACY_VERSION = 0
+"""The version of what was written before versions were recorded (no ``provenance`` in its JSON)."""
+
+CHANGELOG: dict[int, str] = {
+    0: "legacy: runs, cells and flights written before asgard recorded a version (up to commit 8dc60f7); the "
+       "code that made them is not recorded, and records of that time are known to mix code versions (ARMOR's "
+       "paper-scale Table 2 cells and Fig. 3b curves, results/README.md)",
+    1: "the first recorded version: the numbers of the code at 8dc60f7 (no change of results)",
+}
+"""Every results version and what changed in it (one entry per bump)."""
+
+PROVENANCE_KEY = "provenance"
+"""The key of the provenance in a ``done.json``, a cell's or flight's JSON and a report's ``provenance.json``."""
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """The code that made a result."""
+
+    results_version: int
+    """:data:`RESULTS_VERSION` of that code (:data:`LEGACY_VERSION`: not recorded)."""
+    commit: str | None
+    """Git commit of the asgard sources (None: not known, e.g. outside a repository or legacy)."""
+    dirty: bool | None
+    """Whether the sources differed from the commit (None: not known)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (inverse: :func:`read_provenance` of ``{PROVENANCE_KEY: this}``)."""
+        return {"results_version": self.results_version, "commit": self.commit, "dirty": self.dirty}
+
+    @property
+    def short(self) -> str:
+        """``<commit[:7]>`` (``+dirty`` when dirty), or ``unknown``."""
+        if self.commit is None:
+            return "unknown"
+        return f"{self.commit[:7]}{'+dirty' if self.dirty else ''}"
+
+    @property
+    def legacy(self) -> bool:
+        """Whether this is a result from before versions were recorded."""
+        return self.results_version == LEGACY_VERSION
+
+
+def describe_version(version: int) -> str:
+    """``results version N``, with what it means when it is the legacy version or unknown to this code."""
+    if version == LEGACY_VERSION:
+        return f"results version {version} (legacy: made before asgard recorded versions, commit unknown)"
+    if version not in CHANGELOG:
+        return f"results version {version} (not in this code's asgard.provenance.CHANGELOG: newer code made it)"
+    return f"results version {version}"
+
+
+def current() -> Provenance:
+    """The provenance of results this process makes now: :data:`RESULTS_VERSION` and the sources' commit."""
+    from asgard.runner.logger import git_info
+
+    info, _ = git_info()
+    if not info.get("available"):
+        return Provenance(RESULTS_VERSION, None, None)
+    return Provenance(RESULTS_VERSION, str(info["commit"]), bool(info["dirty"]))
+
+
+def read_provenance(meta: Mapping[str, Any], where: str) -> Provenance:
+    """The provenance in a result's JSON ``meta`` (a ``done.json``, a cell's JSON), or the legacy one when it has
+    none. ``where`` names the file in errors.
+
+    Raises:
+        ConfigError: the provenance is malformed.
+    """
+    raw = meta.get(PROVENANCE_KEY)
+    if raw is None:
+        return Provenance(LEGACY_VERSION, None, None)
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{where}: {PROVENANCE_KEY}={raw!r} must be an object with results_version, commit, dirty")
+    version, commit, dirty = raw.get("results_version"), raw.get("commit"), raw.get("dirty")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 0:
+        raise ConfigError(f"{where}: {PROVENANCE_KEY}.results_version={version!r} must be an integer >= 0")
+    if commit is not None and not isinstance(commit, str):
+        raise ConfigError(f"{where}: {PROVENANCE_KEY}.commit={commit!r} must be a string or null")
+    if dirty is not None and not isinstance(dirty, bool):
+        raise ConfigError(f"{where}: {PROVENANCE_KEY}.dirty={dirty!r} must be true, false or null")
+    return Provenance(version, commit, dirty)
