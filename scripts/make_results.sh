@@ -24,6 +24,8 @@ ZEROSHOT="--only zeroshot-pitch --only zeroshot-gain"
 # REC: records of an earlier report (e.g. results/archive/paper_monitor_weight_1/records) whose cells and run curves
 # are reused where their config hashes still match; without it everything is run
 REC=${RECORDS:+--records $RECORDS}
-$A reproduce $PAPER --workers 2 --no-progress $REC
-$A reproduce --preset paper --seeds 1 $ZEROSHOT --workers 2 --no-progress $REC
-$A reproduce $PAPER $ZEROSHOT --report-only --no-progress
+# ALLOW_STALE=1: reuse runs, cells and records of another results version (legacy ones included; the report marks them)
+STALE=${ALLOW_STALE:+--allow-stale}
+$A reproduce $PAPER --workers 2 --no-progress $REC $STALE
+$A reproduce --preset paper --seeds 1 $ZEROSHOT --workers 2 --no-progress $REC $STALE
+$A reproduce $PAPER $ZEROSHOT --report-only --no-progress $STALE

@@ -88,3 +88,130 @@ def test_the_key_tables_name_real_fields():
                                   teacher=TrainJob("armor-teacher", "nominal", 0, 1000))}.items()}
     for path in jobs.ADDED_LATER:
         assert any((p := jobs._parent(r, path))[0] is not None and p[1] in p[0] for r in raws.values()), path
+
+
+def _plan():
+    return build_plan(get_scale("quick"), ["table2"])
+
+
+def _stamp(version: int, commit: str) -> dict:
+    from asgard.provenance import PROVENANCE_KEY
+
+    return {PROVENANCE_KEY: {"results_version": version, "commit": commit, "dirty": False}}
+
+
+def _root_with_two_versions(root: Path):
+    """A root holding a cell made by this code's results version N and a finished run made by N + 1."""
+    import json
+
+    from asgard.provenance import RESULTS_VERSION
+    from test_report import _eps, _write_cell
+
+    plan = _plan()
+    scripted = next(j for j in plan.evals if j.run is None and j.attack == "pitch")
+    _write_cell(scripted, root, _eps([1, 0], [1, 1], ["none", "ground"], [0.1, 0.2], 0.5))
+    base = next(j for j in plan.train if j.method == "baseline-rl")
+    run = base.run_dir(root)
+    run.mkdir(parents=True)
+    (run / "done.json").write_text(json.dumps({"wall_s": 1.0, **_stamp(RESULTS_VERSION + 1, "b" * 40)}))
+    cell = next(j for j in plan.evals if j.run is base and j.attack == "roll")
+    _write_cell(cell, root, _eps([1, 1], [1, 1], ["none", "none"], [0.3, 0.4], 0.1))  # this code, from that run
+    return plan, base, cell
+
+
+def test_a_root_mixing_results_versions_is_refused_naming_both(tmp_path):
+    from asgard.experiments.reproduce import reproduce
+    from asgard.experiments.versions import StaleResultsError
+    from asgard.provenance import RESULTS_VERSION
+
+    _, base, _ = _root_with_two_versions(tmp_path / "root")
+    with pytest.raises(StaleResultsError) as err:
+        reproduce("quick", root=tmp_path / "root", out=tmp_path / "out", experiments=("table2",), report_only=True,
+                  echo=lambda *_: None)
+    msg = str(err.value)
+    assert f"this code makes results version {RESULTS_VERSION} " in msg, msg
+    assert f"results version {RESULTS_VERSION + 1} (not in this code's" in msg and "commit(s) bbbbbbb" in msg, msg
+    assert f"1 runs ({base.run_dir(tmp_path / 'root').name})" in msg and "--allow-stale" in msg, msg
+    assert not (tmp_path / "out").exists(), "refused before any report is written"
+
+
+def test_allow_stale_reuses_them_and_the_report_marks_them(tmp_path):
+    import json
+
+    from asgard.experiments.reproduce import reproduce
+    from asgard.provenance import RESULTS_VERSION
+
+    plan, base, cell = _root_with_two_versions(tmp_path / "root")
+    said = []
+    md = reproduce("quick", root=tmp_path / "root", out=tmp_path / "out", experiments=("table2",), report_only=True,
+                   allow_stale=True, echo=said.append).read_text()
+    assert any("--allow-stale" in s and base.run_dir(tmp_path / "root").name in s for s in said), said
+    assert f"## ⚠ STALE RESULTS: not made by this code's results version {RESULTS_VERSION}" in md, md[:1500]
+    assert f"- run `{base.run_dir(tmp_path / 'root').name}`: results version {RESULTS_VERSION + 1}" in md
+    assert f"- `{cell.path(tmp_path / 'root').name}`: flies a stale run" in md, "a current cell of a stale run"
+    assert f"| roll | Baseline-RL ⚠ STALE: results version {RESULTS_VERSION + 1} |" in md, \
+        "the row resting on the stale run is marked"
+    assert "| pitch | scripted (reference) |" in md, "the row made wholly by this code is not"
+    assert f"results version {RESULTS_VERSION}, commit(s) c0ffeec: 0 runs, 2 cells" in md, "header: both versions"
+    assert f"results version {RESULTS_VERSION + 1} (not in" in md.split("## ")[1], "in the header"
+    prov = json.loads((tmp_path / "out" / "provenance.json").read_text())
+    assert prov["stale"] == sorted([base.run_dir(tmp_path / "root").name, cell.path(tmp_path / "root").name])
+    assert prov["report"]["provenance"]["results_version"] == RESULTS_VERSION
+
+
+def test_legacy_records_are_refused_without_the_flag(tmp_path):
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+
+    records = REPO / "results" / "reproduce" / "quick" / "records"
+    if not records.is_dir():
+        pytest.skip(f"no committed records under {records}")
+    args = ["reproduce", "--preset", "quick", "--only", "table2", "--report-only", "--root", str(tmp_path / "root"),
+            "--out", str(tmp_path / "out"), "--records", str(records)]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert "results version 0 (legacy" in res.output and "--allow-stale" in res.output, res.output
+    assert not (tmp_path / "root" / "evals").exists(), "nothing imported"
+    res = CliRunner().invoke(app, [*args, "--allow-stale"])
+    assert res.exit_code == 0, res.output
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "results version 0 (legacy: made before asgard recorded versions, commit unknown)" in md
+    assert "⚠ STALE: results version 0" in md and "## ⚠ STALE RESULTS" in md
+
+
+def test_a_run_and_a_cell_record_the_code_that_made_them(tmp_path, monkeypatch):
+    import json
+
+    import asgard.methods
+    from asgard.experiments.cells import run_cell
+    from asgard.experiments.jobs import STARTED_FILE, EvalJob
+    from asgard.provenance import RESULTS_VERSION
+
+    trained = []
+    monkeypatch.setattr(asgard.methods, "train", lambda cfg: trained.append(cfg.run.resume))  # no training here
+    fresh, resumed = TrainJob("baseline-rl", "nominal", 0, 1000), TrainJob("baseline-rl", "nominal", 1, 1000)
+    resumed.run_dir(tmp_path).mkdir(parents=True)  # begun before versions were recorded
+    for job in (fresh, resumed):
+        job.run(tmp_path)
+    assert trained == [False, True]
+    done = json.loads((fresh.run_dir(tmp_path) / "done.json").read_text())
+    assert done["provenance"]["results_version"] == RESULTS_VERSION == done["finished_under"]["results_version"]
+    assert (fresh.run_dir(tmp_path) / STARTED_FILE).is_file()
+    done = json.loads((resumed.run_dir(tmp_path) / "done.json").read_text())
+    assert (done["provenance"]["results_version"], done["finished_under"]["results_version"]) == \
+        (0, RESULTS_VERSION), "a run resumed by this code descends from the legacy one that began it"
+    cell = EvalJob(None, "none", 1, seed=3)
+    meta = json.loads(run_cell(cell, tmp_path).with_suffix(".json").read_text())
+    assert meta["provenance"]["results_version"] == RESULTS_VERSION and "commit" in meta["provenance"]
+
+
+def test_malformed_provenance_is_an_error_naming_the_field():
+    from asgard.errors import ConfigError
+    from asgard.provenance import read_provenance
+
+    assert read_provenance({}, "x.json").legacy, "none recorded: legacy"
+    with pytest.raises(ConfigError, match="results_version"):
+        read_provenance({"provenance": {"results_version": "1", "commit": None, "dirty": None}}, "x.json")
+    with pytest.raises(ConfigError, match="dirty"):
+        read_provenance({"provenance": {"results_version": 1, "commit": None, "dirty": "no"}}, "x.json")

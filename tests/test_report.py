@@ -20,14 +20,17 @@ import pytest
 from asgard.eval import EpisodeRecord
 from asgard.experiments.cells import read_cells
 from asgard.experiments.figures import FIG4_PNG, FIG5_PNG, fig3, fig4, fig5
-from asgard.experiments.jobs import EvalJob
+from asgard.experiments.jobs import STARTED_FILE, EvalJob
 from asgard.experiments.paper_numbers import FIG3, STEALTHY, TABLE2, ZERO_SHOT
 from asgard.experiments.presets import ATTACKS, Plan, build_plan, get_scale
 from asgard.experiments.presets import ZERO_SHOT as ZERO_SHOT_PLAN
 from asgard.experiments.report import write_report
-from asgard.experiments.tables import cell_metrics, stealthy, table2, zero_shot
+from asgard.experiments.tables import cell_metrics, markdown_table, stealthy, table2, zero_shot
+from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION
 
 NAN = float("nan")
+THIS_CODE = {"results_version": RESULTS_VERSION, "commit": "c0ffee" * 6 + "c0ff", "dirty": False}
+"""The provenance the fixture's cells carry: this code's results version, a made-up commit."""
 _DEFAULTS = {"bool": False, "int": 0, "float": 0.0, "str": "none"}
 
 
@@ -42,8 +45,10 @@ def _cell(plan: Plan, method: str, attack: str, seed: int = -1) -> EvalJob:
                 and (j.run is None or (j.run.seed == seed and j.run.scenario == "attack-mix")))
 
 
-def _write_cell(job: EvalJob, root: Path, episodes: list[dict[str, Any]]) -> Path:
-    """Records of ``episodes`` (overrides of a default record) at ``job.path(root)``, as evaluate_cell writes."""
+def _write_cell(job: EvalJob, root: Path, episodes: list[dict[str, Any]],
+                provenance: dict[str, Any] | None = None) -> Path:
+    """Records of ``episodes`` (overrides of a default record) at ``job.path(root)`` and the JSON beside them, as
+    evaluate_cell writes (made by this code's results version, unless ``provenance`` overrides it)."""
     rows = []
     for i, over in enumerate(episodes):
         rec = {f.name: _DEFAULTS[str(f.type)] for f in fields(EpisodeRecord)}
@@ -58,6 +63,8 @@ def _write_cell(job: EvalJob, root: Path, episodes: list[dict[str, Any]]) -> Pat
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    path.with_suffix(".json").write_text(json.dumps({**job.keys(), "episodes": len(rows), "wall_s": 1.0,
+                                                     PROVENANCE_KEY: {**THIS_CODE, **(provenance or {})}}))
     return path
 
 
@@ -109,7 +116,7 @@ def _write_flights(plan: Plan, root: Path) -> None:
         path.with_suffix(".json").write_text(json.dumps(
             {"method": job.method, "mission": job.mission, "attack": job.attack, "outcome": outcome, "length_s": 4.9,
              "waypoints_reached": 1, "drift_attack_m": 0.25, "drift_all_m": 0.125, "max_drift_m": 0.5,
-             "path": [[0, 0, 2], [10, 0, 2], [10, -10, 2]]}))
+             "path": [[0, 0, 2], [10, 0, 2], [10, -10, 2]], PROVENANCE_KEY: THIS_CODE}))
 
 
 def _write_curves(plan: Plan, root: Path) -> None:
@@ -118,6 +125,7 @@ def _write_curves(plan: Plan, root: Path) -> None:
         level = 4000.0 if job.seed == 0 else 3000.0
         run = job.run_dir(root)
         run.mkdir(parents=True, exist_ok=True)
+        (run / STARTED_FILE).write_text(json.dumps({PROVENANCE_KEY: THIS_CODE}))  # under way, started by this code
         with open(run / "metrics.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["iteration", "timesteps", "train/episode_return"])
@@ -165,9 +173,14 @@ def test_report_has_the_paper_beside_ours_and_leaves_out_missing_experiments(pla
     _write_curves(plan, root)
     md = write_report(plan, root, out, timings={"train": 3725.0, "eval": 61.0}).read_text()
     assert "# ASGARD reproduction report: preset `quick`" in md, md[:200]
+    assert f"- Code: written by asgard of results version {RESULTS_VERSION} " in md, md[:600]
+    assert f"- Built from: results version {RESULTS_VERSION}, commit(s) c0ffeec: 2 runs, 6 cells, 3 flights" in md, \
+        md[:800]
+    assert "STALE" not in md, "everything made by this code's results version: nothing marked"
     assert "75 ± 25 % (paper 95 %)" in md, "5 m success of ASGARD under pitch with the paper's 95 % beside it"
     assert "50 ± 25 % (paper 0 %)" in md, "crash rate of ASGARD under pitch with the paper's 0 % beside it"
-    assert "0.350 ± 0.150 (paper 0.159 ± 0.004)" in md, "drift of ASGARD under pitch beside the paper's"
+    assert "0.350 ± 0.150 [7 of 8 episodes] (paper 0.159 ± 0.004)" in md, \
+        "drift of ASGARD under pitch (seed 0's fourth episode has no attacked step) beside the paper's"
     assert "| 50 ± 25 % |" in md, "success at our own radius"
     assert "ground 25 %, over_tilt 25 %" in md, "crash kinds where nonzero"
     assert "0 % (paper 18 %)" in md, "Baseline-RL (one seed, no ±) beside the paper's 18 %"
@@ -229,3 +242,26 @@ def test_a_cells_restore_ratio_is_pooled_over_its_attacked_steps_and_old_records
     assert cell_metrics(rows)[0]["restore_ratio"] == pytest.approx(0.25), "1 x 1 + 0 x 3 over a bias of 4"
     old = [{k: v for k, v in r.items() if k != "attack_bias_sum"} for r in rows]
     assert math.isnan(cell_metrics(old)[0]["restore_ratio"]), "no bias sums: NaN, not the unweighted mean"
+
+
+def test_a_metric_missing_for_some_seeds_says_how_many_it_rests_on(plan: Plan, tmp_path: Path) -> None:
+    # seed 0: restore ratios with their bias sums (pooled 0.2); seed 1: records from before attack_bias_sum, so its
+    # restore ratio is NaN; drift: seed 0 has one episode without an attacked step (3 of 4), seed 1 all 4
+    _write_cell(_cell(plan, "asgard-student", "roll", 0), tmp_path,
+                _eps([1] * 4, [1] * 4, ["none"] * 4, [0.1, 0.2, 0.3, NAN], 0.2))
+    job = _cell(plan, "asgard-student", "roll", 1)
+    path = _write_cell(job, tmp_path, _eps([1] * 4, [1] * 4, ["none"] * 4, [0.5] * 4, 0.6))
+    with open(path, newline="") as f:
+        old = [{k: v for k, v in r.items() if k != "attack_bias_sum"} for r in csv.DictReader(f)]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(old[0]))
+        w.writeheader()
+        w.writerows(old)
+    row = _row(table2(read_cells(sorted((tmp_path / "evals").glob("*.csv")))), "asgard-student", "roll")
+    assert (row["seeds"], row["episodes"]) == (2, 8)
+    assert (row["restore_ratio_seeds"], row["restore_ratio_episodes"]) == (1, 4), row
+    assert (row["drift_attack_m_seeds"], row["drift_attack_m_episodes"]) == (2, 7), row
+    md = markdown_table([row], 0.5)
+    assert "| 0.200 [1 of 2 seeds, 4 episodes] |" in md, f"restore ratio of one seed, no ±: {md}"
+    assert "0.350 ± 0.150 [7 of 8 episodes]" in md, f"drift over both seeds, 7 episodes: {md}"
+    assert "| 2 × 4 |" in md and "0.000 ± 0.000 |" in md, "the rest rests on every seed and episode, unmarked"

@@ -124,15 +124,25 @@ def reproduce(
     records: Path | None = typer.Option(None, help="A report's records/ folder (e.g. results/reproduce/paper/"
                                                    "records): reuse its cells, flights and run curves, so only what "
                                                    "it lacks is trained and evaluated."),
+    allow_stale: bool = typer.Option(False, help="Reuse runs, cells and records of another results version than "
+                                                 "this code's (asgard.provenance.RESULTS_VERSION; legacy records "
+                                                 "are version 0) instead of refusing; the report marks them."),
 ) -> None:
     """Reproduce the paper's tables and figures: train what is missing (cached by config hash), evaluate every
-    cell, and write a Markdown report with the paper's numbers beside ours. Resumable: rerun to continue."""
+    cell, and write a Markdown report with the paper's numbers beside ours. Resumable: rerun to continue. Refuses
+    to mix results of different code versions (see --allow-stale)."""
     from asgard.experiments.presets import EXPERIMENTS
     from asgard.experiments.reproduce import reproduce as run_reproduction
+    from asgard.experiments.versions import StaleResultsError
 
-    run_reproduction(preset, root=root, out=out, workers=workers, backend=backend, address=address,
-                     experiments=tuple(only) if only else EXPERIMENTS, seeds=seeds, episodes=episodes,
-                     progress=progress, report_only=report_only, records=records, echo=typer.echo)
+    try:
+        run_reproduction(preset, root=root, out=out, workers=workers, backend=backend, address=address,
+                         experiments=tuple(only) if only else EXPERIMENTS, seeds=seeds, episodes=episodes,
+                         progress=progress, report_only=report_only, records=records, allow_stale=allow_stale,
+                         echo=typer.echo)
+    except StaleResultsError as err:
+        typer.echo(f"asgard reproduce: {err}", err=True)
+        raise typer.Exit(2) from None
 
 
 @app.command()

@@ -2,11 +2,15 @@
 
 :func:`write_report` reads the plan's cell CSVs that exist (missing cells are left out), writes the tables as CSV
 and markdown, draws the figures, copies the records into ``<out_dir>/records/`` (so the folder stands alone) and
-writes ``report.md``. It states numbers only; the captions say how each was computed.
+writes ``report.md``. It states numbers only; the captions say how each was computed. Its header states the code
+version that wrote it and the versions of the runs, cells and flights it was built from (``provenance.json``
+lists each); results of another version than this code's (reused with ``--allow-stale``) get a loud section of
+their own and mark the table rows resting on them (:mod:`asgard.experiments.versions`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -18,6 +22,8 @@ from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import Plan
 from asgard.experiments.records import copy_records, imported
 from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
+from asgard.experiments.versions import Made, cell_versions, describe_stale, in_root, stale
+from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION, current, describe_version
 from asgard.tasks import TaskConfig
 
 __all__ = ["write_report"]
@@ -42,7 +48,7 @@ def _hms(seconds: float) -> str:
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> list[str]:
+def _header(plan: Plan, root: Path, cells: Sequence[Path], made: Sequence[Made], radius_m: float) -> list[str]:
     s = plan.scale
     done_runs = sum(j.done(root) for j in plan.train)
     log = imported(root)
@@ -57,6 +63,7 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> l
     return [
         f"# ASGARD reproduction report: preset `{s.name}`",
         "",
+        *_provenance_lines(made),
         f"- Training budgets: {s.nominal_timesteps:,} timesteps nominal (Fig. 3a), {s.attack_timesteps:,} under "
         f"attacks, {s.student_timesteps:,} per student under attacks and {s.nominal_student_timesteps:,} per nominal "
         "student (env steps over all envs)",
@@ -74,6 +81,39 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], radius_m: float) -> l
         "Crash kinds: share of episodes per kind, where nonzero. ARMOR and ASGARD are the deployed students.",
         "",
     ]
+
+
+def _provenance_lines(made: Sequence[Made]) -> list[str]:
+    """The header lines: the code that writes the report, and the versions of what it was built from."""
+    now = current()
+    parts = []
+    for v in sorted({m.provenance.results_version for m in made}):
+        mine = [m for m in made if m.provenance.results_version == v]
+        counts = ", ".join(f"{sum(m.kind == k for m in mine)} {k}" for k in ("runs", "cells", "flights"))
+        parts.append(f"{describe_version(v)}, commit(s) {', '.join(sorted({m.provenance.short for m in mine}))}: "
+                     f"{counts}")
+    return [f"- Code: written by asgard of {describe_version(RESULTS_VERSION)} (asgard.provenance.RESULTS_VERSION), "
+            f"commit {now.short}",
+            f"- Built from: {'; '.join(parts) if parts else 'no runs, cells or flights yet'} (each in "
+            "[provenance.json](provenance.json))"]
+
+
+def _stale_section(bad: Sequence[Made], via_runs: Sequence[str]) -> list[str]:
+    """The loud section on results of another code version, or nothing when there are none."""
+    if not bad and not via_runs:
+        return []
+    kinds = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights") if (n := sum(m.kind == k for m in bad)))
+    made = f"{kinds} were made by another results version (reused with `--allow-stale`)" if bad else ""
+    flown = f"{len(via_runs)} cells or flights were flown by this code from stale runs" if via_runs else ""
+    lines = [f"## ⚠ STALE RESULTS: not made by this code's results version {RESULTS_VERSION}", "",
+             f"This report mixes code versions: {'; '.join(t for t in (made, flown) if t)}. Table rows resting on "
+             "any of them are marked ⚠ STALE with the version; the figures draw them too.",
+             "", *(f"- {line}" for line in describe_stale(bad)), "", "<details><summary>Every stale result</summary>",
+             ""]
+    lines += [f"- {m.kind[:-1]} `{m.name}`: results version {m.provenance.results_version}, commit "
+              f"{m.provenance.short}" for m in sorted(bad, key=lambda m: (m.kind, m.name))]
+    lines += [f"- `{name}`: flies a stale run" for name in sorted(via_runs)]
+    return [*lines, "", "</details>", ""]
 
 
 def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
@@ -175,12 +215,25 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     """
     root, out_dir = Path(root), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cells = [j.path(root) for j in plan.evals if j.done(root)]
+    done = [j for j in plan.evals if j.done(root)]
+    cells = [j.path(root) for j in done]
     flights = [j.path(root) for j in plan.flights if j.done(root)]
     copy_records(plan.train, cells, flights, root, out_dir / "records")
-    rows = read_cells(cells)
+    versions = {j: cell_versions(j, root) for j in [*done, *(j for j in plan.flights if j.done(root))]}
+    rows = [{**r, "results_versions": "+".join(map(str, sorted(versions[j])))} for j in done
+            for r in read_cells([j.path(root)])]
+    made = in_root(plan, root)
+    bad = stale(made)
+    stale_names = {m.name for m in bad}
+    via_runs = [j.path(root).name for j, v in versions.items() if v != {RESULTS_VERSION}
+                and j.path(root).name not in stale_names]
+    (out_dir / "provenance.json").write_text(json.dumps(
+        {"report": {PROVENANCE_KEY: current().to_dict()},
+         "built_from": [{"kind": m.kind, "name": m.name, PROVENANCE_KEY: m.provenance.to_dict()} for m in made],
+         "stale": sorted(stale_names | set(via_runs))}, indent=1))
     radius_m = TaskConfig().success_radius_m
-    lines = _header(plan, root, cells, radius_m)
+    lines = _header(plan, root, cells, made, radius_m)
+    lines += _stale_section(bad, via_runs)
     lines += _table_sections(rows, out_dir, radius_m)
     lines += _fig3_section(fig3(plan, root, out_dir))
     lines += _fig4_section(fig4(plan, root, out_dir))

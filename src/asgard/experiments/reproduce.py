@@ -1,7 +1,9 @@
 """``asgard reproduce``: train what is missing, evaluate every cell, and write the report.
 
 Runs, cells and flights live under ``root`` (default ``runs/reproduce/<preset>``, not committed); the report
-(Markdown, CSV, PNG and a copy of the records) goes to ``out`` (default ``results/reproduce/<preset>``).
+(Markdown, CSV, PNG and a copy of the records) goes to ``out`` (default ``results/reproduce/<preset>``). Results
+of another code version than this one (:data:`asgard.provenance.RESULTS_VERSION`) in the root or the records are
+refused unless ``allow_stale`` (:mod:`asgard.experiments.versions`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from asgard.experiments.jobs import EvalJob, TrainJob
 from asgard.experiments.presets import EXPERIMENTS, Plan, build_plan, get_scale
 from asgard.experiments.records import import_records
 from asgard.experiments.sweep import Job, estimate_cost_s, run_jobs
+from asgard.experiments.versions import check_versions, describe_stale, in_records, in_root
 
 __all__ = ["estimate_s", "reproduce"]
 
@@ -47,18 +50,28 @@ def _phase(job: Job) -> str:
 def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None = None, workers: int = 2,
               backend: str = "local", address: str | None = None, experiments: tuple[str, ...] = EXPERIMENTS,
               seeds: int | None = None, episodes: int | None = None, progress: bool = True,
-              report_only: bool = False, records: Path | None = None, echo=print) -> Path:
+              report_only: bool = False, records: Path | None = None, allow_stale: bool = False,
+              echo=print) -> Path:
     """Run a reproduction preset end to end (``report_only``: only write the report from what exists); returns
     the report's path. ``records``: a report's ``records/`` folder whose cells, flights and run curves are
-    imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run."""
+    imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run.
+
+    Raises:
+        StaleResultsError: ``root`` or ``records`` holds runs, cells or flights of another results version than
+            this code's (:mod:`asgard.experiments.versions`), and not ``allow_stale``; nothing is imported or run.
+            With ``allow_stale`` they are reused and the report marks them.
+    """
     scale = get_scale(preset, seeds=seeds, episodes=episodes)
     plan = build_plan(scale, experiments)
     root = Path(root or Path("runs") / "reproduce" / preset)
     out = Path(out or Path("results") / "reproduce" / preset)
+    if records is not None and not Path(records).is_dir():
+        raise ConfigError(f"records={str(records)!r} is not a folder (a report's records/)")
+    made = [*in_root(plan, root), *(in_records(plan, root, Path(records)) if records is not None else [])]
+    for line in describe_stale(check_versions(made, allow_stale)):
+        echo(f"--allow-stale: reusing results of another code version: {line}")
     root.mkdir(parents=True, exist_ok=True)
     if records is not None:
-        if not Path(records).is_dir():
-            raise ConfigError(f"records={str(records)!r} is not a folder (a report's records/)")
         got = import_records(plan.train, [j.path(root) for j in plan.evals], [j.path(root) for j in plan.flights],
                              root, Path(records))
         echo(f"imported from {records}: {got['runs']} run curves, {got['cells']} cells, {got['flights']} flights")

@@ -6,7 +6,11 @@ cell, i.e. per (method, train_scenario, attack, train_seed), over that cell's ep
 mean and spread across training seeds. The spread is the population standard deviation over seeds (ddof=0; 0 with
 one seed). Drift skips NaN (episodes without an attacked step), within a cell and across seeds. A cell's restore
 ratio is pooled over its attacked steps (:func:`~asgard.eval.pooled_restore_ratio`, each episode weighted by its
-``attack_bias_sum``); records written before that column existed give NaN rather than another definition.
+``attack_bias_sum``); records written before that column existed give NaN rather than another definition. A mean
+metric rests on the seeds where it is finite and their episodes with a value (``<metric>_seeds``,
+``<metric>_episodes``); the markdown says so wherever that is fewer than the row's seeds or episodes. Rows that
+carry ``results_versions`` (the code versions of the cells, :mod:`asgard.experiments.versions`) give the table's
+``results_versions``, and a row resting on another version than this code's is marked stale.
 
 A table is a tidy list of dicts, one per (attack, method), ready for CSV; the paper's cell, when the paper reports
 one, is in the ``paper_*`` columns. Methods or attacks without records give no row, never an error.
@@ -26,6 +30,7 @@ from asgard.errors import ConfigError
 from asgard.eval.metrics import pooled_restore_ratio
 from asgard.experiments.paper_numbers import PaperCell, paper_cell
 from asgard.experiments.presets import ATTACKS, STEALTHY, ZERO_SHOT
+from asgard.provenance import RESULTS_VERSION
 from asgard.tasks import CRASH_KINDS
 
 __all__ = ["METHOD_LABELS", "TABLE2_METHODS", "cell_metrics", "markdown_table", "stealthy", "summarize_cells",
@@ -60,13 +65,19 @@ ZERO_SHOT_ATTACKS: dict[str, tuple[str, ...]] = dict(ZERO_SHOT.values())
 """Zero-shot training scenario → its unseen attacks."""
 
 
-def _nanmean(values: Sequence[float]) -> float:
-    finite = [float(v) for v in values if isinstance(v, int | float) and math.isfinite(v)]
-    return float(np.mean(finite)) if finite else float("nan")
+def _finite(values: Sequence[Any]) -> list[float]:
+    return [float(v) for v in values if isinstance(v, int | float) and math.isfinite(v)]
+
+
+def _union(versions: Sequence[str]) -> str:
+    """Results versions ``"0+1"`` of strings of that form."""
+    return "+".join(str(v) for v in sorted({int(x) for vs in versions for x in str(vs).split("+") if x != ""}))
 
 
 def cell_metrics(rows: Sequence[Row]) -> list[Row]:
-    """One dict per (method, train_scenario, attack, train_seed): the cell keys, ``episodes`` and :data:`METRICS`."""
+    """One dict per (method, train_scenario, attack, train_seed): the cell keys, ``episodes``, :data:`METRICS`,
+    ``<metric>_n`` (episodes with a value) of the :data:`MEAN_METRICS`, and ``results_versions`` where the rows
+    carry it."""
     groups: dict[tuple[Any, ...], list[Row]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in CELL_KEYS), []).append(r)
@@ -81,16 +92,25 @@ def cell_metrics(rows: Sequence[Row]) -> list[Row]:
             cell[f"crash_{kind}"] = sum(e["crash_kind"] == kind for e in eps) / n
         for m in MEAN_METRICS:
             if m != "restore_ratio":  # pooled below, not a mean of episodes
-                cell[m] = _nanmean([e[m] for e in eps])
-        cell["restore_ratio"] = (pooled_restore_ratio([e["restore_ratio"] for e in eps],
-                                                      [e["attack_bias_sum"] for e in eps])
-                                 if all("attack_bias_sum" in e for e in eps) else float("nan"))
+                finite = _finite([e[m] for e in eps])
+                cell[m], cell[f"{m}_n"] = (float(np.mean(finite)) if finite else float("nan")), len(finite)
+        if all("attack_bias_sum" in e for e in eps):
+            ratios = np.array([e["restore_ratio"] for e in eps], dtype=float)
+            bias = np.array([e["attack_bias_sum"] for e in eps], dtype=float)
+            cell["restore_ratio"] = pooled_restore_ratio(ratios, bias)
+            cell["restore_ratio_n"] = int((np.isfinite(ratios) & np.isfinite(bias) & (bias > 0)).sum())
+        else:
+            cell["restore_ratio"], cell["restore_ratio_n"] = float("nan"), 0
+        if any("results_versions" in e for e in eps):
+            cell["results_versions"] = _union([e.get("results_versions", "") for e in eps])
         out.append(cell)
     return out
 
 
 def summarize_cells(cells: Sequence[Row]) -> list[Row]:
-    """Per (method, train_scenario, attack): ``seeds``, ``episodes`` (total) and mean/std over seeds of every metric.
+    """Per (method, train_scenario, attack): ``seeds``, ``episodes`` (total) and mean/std over seeds of every metric;
+    for the :data:`MEAN_METRICS` also ``<metric>_seeds`` and ``<metric>_episodes``, the seeds and episodes the
+    value rests on; ``results_versions`` where the cells carry it.
 
     The std is over training seeds with ddof=0 (0 with one seed); NaN values are skipped.
     """
@@ -107,6 +127,11 @@ def summarize_cells(cells: Sequence[Row]) -> list[Row]:
             v = v[np.isfinite(v)]
             row[f"{m}_mean"] = float(v.mean()) if v.size else float("nan")
             row[f"{m}_std"] = float(v.std(ddof=0)) if v.size else float("nan")
+        for m in MEAN_METRICS:
+            used = [c for c in seeds if _finite([c[m]])]
+            row[f"{m}_seeds"], row[f"{m}_episodes"] = len(used), sum(c[f"{m}_n"] for c in used)
+        if any("results_versions" in c for c in seeds):
+            row["results_versions"] = _union([c.get("results_versions", "") for c in seeds])
         out.append(row)
     return out
 
@@ -133,7 +158,8 @@ def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequ
             paper = paper_cell(method, attack, name, scenario_label)
             table.append({"table": name, "attack": attack, "method": method, "label": METHOD_LABELS[method],
                           "train_scenario": s["train_scenario"], "seeds": s["seeds"], "episodes": s["episodes"],
-                          **{k: v for k, v in s.items() if k.endswith(("_mean", "_std"))}, **_paper_columns(paper)})
+                          **{k: v for k, v in s.items() if k.endswith(("_mean", "_std", "_seeds", "_episodes"))},
+                          **{k: s[k] for k in ("results_versions",) if k in s}, **_paper_columns(paper)})
     return table
 
 
@@ -180,6 +206,26 @@ def _metres(mean: float, std: float, seeds: int, digits: int = 3) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}" if seeds > 1 else f"{mean:.{digits}f}"
 
 
+def _mean_metric(row: Row, metric: str, digits: int = 3) -> str:
+    """A mean metric's cell: mean ± std over the seeds it rests on, and how many where fewer than the row's."""
+    k, e = row[f"{metric}_seeds"], row[f"{metric}_episodes"]
+    text = _metres(row[f"{metric}_mean"], row[f"{metric}_std"], k, digits)
+    if not k:
+        return text
+    if k < row["seeds"]:
+        return f"{text} [{k} of {row['seeds']} seeds, {e} episodes]"
+    return f"{text} [{e} of {row['episodes']} episodes]" if e < row["episodes"] else text
+
+
+def _label(row: Row) -> str:
+    """The method's name, marked where the row rests on results of another code version than this one's."""
+    versions = row.get("results_versions")
+    if versions is None or versions == str(RESULTS_VERSION):
+        return row["label"]
+    other = [v for v in versions.split("+") if v != str(RESULTS_VERSION)]
+    return f"{row['label']} ⚠ STALE: results version {', '.join(other)}"
+
+
 def _crash_kinds(row: Row) -> str:
     kinds = [f"{k} {100 * row[f'crash_{k}_mean']:.0f} %" for k in CRASH_KINDS[1:] if row[f"crash_{k}_mean"] > 0]
     return ", ".join(kinds) if kinds else "—"
@@ -189,6 +235,8 @@ def markdown_table(table: Sequence[Row], success_radius_m: float) -> str:
     """A table as markdown: ours (mean ± std over seeds) with the paper's number in brackets where it has one.
 
     The paper's success rate (5 m radius) stands beside our 5 m success; our own radius is ``success_radius_m``.
+    A mean metric that rests on fewer seeds or episodes than the row says how many in brackets; a row resting on
+    another results version than this code's is marked ``⚠ STALE`` with that version.
     """
     head = ["Attack", "Method", "Seeds × episodes", f"Success ≤{success_radius_m:g} m", "Success ≤5 m (paper)",
             "Crash (paper)", "Crash kinds", "Drift under attack, m (paper)", "Restore ratio", "Pass-through error",
@@ -198,15 +246,14 @@ def markdown_table(table: Sequence[Row], success_radius_m: float) -> str:
         n = r["seeds"]
         s5 = _pct(r["success_5m_mean"], r["success_5m_std"], n)
         crash = _pct(r["crash_mean"], r["crash_std"], n)
-        drift = _metres(r["drift_attack_m_mean"], r["drift_attack_m_std"], n)
+        drift = _mean_metric(r, "drift_attack_m")
         if r["paper_success_pct"] is not None:
             s5 += f" (paper {r['paper_success_pct']:.0f} %)"
             crash += f" (paper {r['paper_crash_pct']:.0f} %)"
             drift += f" (paper {r['paper_drift_m']:.3f} ± {r['paper_drift_pm_m']:.3f})"
-        cells = [r["attack"], r["label"], f"{n} × {r['episodes'] // max(n, 1)}",
+        cells = [r["attack"], _label(r), f"{n} × {r['episodes'] // max(n, 1)}",
                  _pct(r["success_mean"], r["success_std"], n), s5, crash, _crash_kinds(r), drift,
-                 _metres(r["restore_ratio_mean"], r["restore_ratio_std"], n),
-                 _metres(r["passthrough_err_mean"], r["passthrough_err_std"], n),
-                 _metres(r["episode_return_mean"], r["episode_return_std"], n, digits=0)]
+                 _mean_metric(r, "restore_ratio"), _mean_metric(r, "passthrough_err"),
+                 _mean_metric(r, "episode_return", digits=0)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
