@@ -4,7 +4,8 @@ Every cell's CSV has the cell's keys (method, training scenario and seed, attack
 :class:`~asgard.eval.EpisodeRecord` columns, so any table is a group-by over the concatenated records. A cell
 with ``trace`` also writes ``<label>_attitude.csv``: the roll and pitch error (deg, against level flight, the
 attitude the velocity PID holds at a constant commanded velocity in our drag-free model) of every episode at
-each second since its attack started (the paper's Fig. 5).
+each second since its attack started (the paper's Fig. 5). The JSON beside a cell's or flight's CSV holds its
+worker time and the code version that made it (:mod:`asgard.provenance`).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import csv
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +21,11 @@ from asgard.attacks import AttackSamplerConfig
 from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.eval.evaluate import Controller
+from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+from asgard.provenance import PROVENANCE_KEY, current
+from asgard.utils.config import to_plain
 
-if TYPE_CHECKING:
-    from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
-
-__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells"]
+__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells", "run_cell"]
 
 
 def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvConfig]:
@@ -90,7 +91,8 @@ def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
         writer.writerows(rows)
     if trace is not None:
         trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
-    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start}))
+    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start,
+                                                     PROVENANCE_KEY: to_plain(current())}))
     tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
 
 
@@ -113,9 +115,18 @@ def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
         w.writerow(["t_s", "x", "y", "z", "attack_active"])
         for t, (p, a) in enumerate(zip(flight.positions, active, strict=True)):
             w.writerow([t / hz, *map(float, p), bool(a)])
-    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start}
+    summary = {"method": job.method, **flight.summary(), "path": flight.path.tolist(), "wall_s": time.time() - start,
+               PROVENANCE_KEY: to_plain(current())}
     path.with_suffix(".json").write_text(json.dumps(summary, indent=2))
     tmp.replace(path)
+
+
+def run_cell(job: EvalJob | FlightJob, root: Path) -> Path:
+    """Fly ``job`` (an evaluation cell or a flight) unless it is done; returns its CSV path."""
+    path = job.path(root)
+    if not job.done(root):
+        (evaluate_cell if isinstance(job, EvalJob) else fly_cell)(job, root, path)
+    return path
 
 
 def read_cells(paths: list[Path]) -> list[dict[str, Any]]:

@@ -1,11 +1,14 @@
 """Training and evaluation jobs of a reproduction, each cached on disk by the hash of its config.
 
 A :class:`TrainJob` is one run (a teacher, a baseline or a student with its teacher job); its directory is
-``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers every field of the resolved config
-that changes results (not the output folder, the run name or the runner's volatile fields; a student's teacher
-enters as the teacher job's hash). A finished run holds ``done.json`` (wall time, timesteps); an unfinished one is
-resumed from its latest checkpoint. An :class:`EvalJob` flies one cell (a controller under one attack, one batch
-of missions) and writes ``<root>/evals/<label>.csv``, one record per episode with the cell's keys as columns.
+``<root>/runs/<method>_<scenario>_seed<S>_<hash8>``, where the hash covers the resolved config less the fields its
+method never reads (:data:`UNUSED`: the output folder, the run name, the runner's volatile fields, the parts of
+other methods) and the fields added later at their old-behaviour value (:data:`ADDED_LATER`); a student's teacher
+enters as the teacher job's hash. A finished run holds ``done.json`` (wall time, timesteps, the code version that
+made it: :mod:`asgard.provenance`); an unfinished one is resumed from its latest checkpoint. An :class:`EvalJob`
+describes one cell (a controller under one attack, one batch of missions) whose records are
+``<root>/evals/<label>.csv``, one per episode with the cell's keys as columns; :mod:`asgard.experiments.cells`
+flies it (that module imports this one, never the other way round).
 """
 
 from __future__ import annotations
@@ -18,21 +21,75 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from asgard.errors import ConfigError
+from asgard.provenance import PROVENANCE_KEY, Provenance, current, read_provenance
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 from asgard.utils.config import to_plain
 
-__all__ = ["EvalJob", "FlightJob", "TrainJob", "config_hash"]
+__all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
 
 BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher")
 STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
-ADDED_LATER: dict[str, dict[str, Any]] = {
-    "teacher": {"monitor_loss": "mse"},
-    "distill": {"monitor_loss": "mse"},
+ALL_METHODS = (*BASE_METHODS, *STUDENT_METHODS)
+STARTED_FILE = "provenance.json"
+"""File a run directory gets when :meth:`TrainJob.run` starts it: the :class:`~asgard.provenance.Provenance` of
+the code that started it (a run resumed by other code descends from it, so its ``done.json`` records this one,
+and the code that finished it as ``finished_under``)."""
+
+
+@dataclass(frozen=True)
+class Unused:
+    """A config field left out of the run keys of some methods, because they never read it."""
+
+    path: str
+    """Dotted path in the config's JSON form (``teacher.monitor``; ``teacher``: the whole section)."""
+    methods: tuple[str, ...]
+    """The methods that do not use it."""
+    why: str
+    """Why they do not."""
+    scenarios: tuple[str, ...] | None = None
+    """Only in these training scenarios (None: in every one)."""
+
+    def applies(self, method: str, scenario: str) -> bool:
+        """Whether a run of ``method`` in ``scenario`` leaves this field out of its key."""
+        return method in self.methods and (self.scenarios is None or scenario in self.scenarios)
+
+
+_ARMOR_TEACHER_UNUSED = ("expected_state", "invariance_weight", "monitor", "monitor_loss", "monitor_weight",
+                         "state_weight", "synthetic_attacks")
+
+UNUSED: tuple[Unused, ...] = (
+    *(Unused(f"run.{name}", ALL_METHODS, "where and how often a run writes, not what it computes")
+      for name in sorted({*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"})),
+    Unused("teacher", ("baseline-rl",), "Baseline-RL has no teacher parts"),
+    *(Unused(f"teacher.{name}", ("armor-teacher",), "ARMOR's teacher is its encoder alone: no monitor, no expected "
+             "state, no synthetic attacks") for name in _ARMOR_TEACHER_UNUSED),
+    Unused("env", STUDENT_METHODS, "a student flies its teacher's env (the teacher's key is in its key) with its own "
+           "scenario, p_attack and run.num_envs, which are in its key"),
+    Unused("distill.monitor_synthetic_weight", ("armor-student",), "ARMOR's student has no monitor"),
+    Unused("distill.monitor_loss", ("armor-student",), "ARMOR's student has no monitor"),
+    Unused("distill.monitor_synthetic_weight", ("asgard-student",), "no attacks to synthesise",
+           scenarios=("nominal",)),
+)
+"""Every config field a method's run key leaves out, with the reason; everything else in the resolved config is
+in the key (a student's ``teacher`` run directory enters as the teacher job's key, its ``scenario`` as the job's).
+A path here must be a field of the method's config: a renamed field fails loudly instead of entering the key."""
+
+ADDED_LATER: dict[str, Any] = {
+    "teacher.monitor_loss": "mse",
+    "distill.monitor_loss": "mse",
 }
-"""Config fields added after runs were made, per config section, with the value that gives the behaviour from
-before the field: at that value a run key leaves the field out, so the earlier runs keep their names."""
+"""Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
+the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
+config enters every key that includes its section (the pinned keys in tests/test_provenance.py then fail):
+declare it here when its default is the old behaviour, or in :data:`UNUSED` for the methods that never read it."""
+
+
+def started_provenance(run_dir: Path) -> Provenance:
+    """Who started the run in ``run_dir`` (:data:`STARTED_FILE`; legacy where the run predates it)."""
+    path = Path(run_dir) / STARTED_FILE
+    return read_provenance(json.loads(path.read_text()) if path.is_file() else {}, str(path))
 
 
 def config_hash(record: dict[str, Any]) -> str:
@@ -40,12 +97,33 @@ def config_hash(record: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _stable(record: dict[str, Any]) -> dict[str, Any]:
-    """A config dict less what never changes results (output folder, run name, volatile runner fields)."""
+def _parent(record: dict[str, Any], path: str) -> tuple[dict[str, Any] | None, str]:
+    *parents, name = path.split(".")
+    part: Any = record
+    for p in parents:
+        part = part.get(p) if isinstance(part, dict) else None
+    return (part if isinstance(part, dict) else None), name
+
+
+def key_of(record: dict[str, Any], method: str, scenario: str) -> dict[str, Any]:
+    """What a run key hashes, from a run's config dict: the config less the :data:`UNUSED` fields of ``method``
+    in ``scenario`` and the :data:`ADDED_LATER` fields at their old-behaviour value.
+
+    Raises:
+        ConfigError: an :data:`UNUSED` entry names a field the config does not have.
+    """
     out = json.loads(json.dumps(record, default=str))
-    run = out.get("run", {})
-    for name in (*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"):
-        run.pop(name, None)
+    for entry in UNUSED:
+        if entry.applies(method, scenario):
+            part, name = _parent(out, entry.path)
+            if part is None or name not in part:
+                raise ConfigError(f"jobs.UNUSED: {entry.path!r}, declared unused by {method}, is not a field of "
+                                  f"its config (fields there: {sorted(part or out)}); mend the table")
+            del part[name]
+    for path, old in ADDED_LATER.items():
+        part, name = _parent(out, path)
+        if part is not None and name in part and part[name] == old:
+            del part[name]
     return out
 
 
@@ -105,27 +183,13 @@ class TrainJob:
         return config_hash(self.key_record())
 
     def key_record(self) -> dict[str, Any]:
-        """What :meth:`key` hashes: the resolved config less output names, volatile runner fields and the parts
-        the method does not use."""
-        if self.teacher is not None:
-            cfg = self.config(Path("."), run_name="x")
-            record = {k: v for k, v in to_plain(cfg).items() if k not in ("teacher", "env")}
-            record.update(teacher=self.teacher.key(), scenario=self.scenario)
-            if self.method != "asgard-student" or self.scenario == "nominal":  # no monitor / no attacks: unused
-                record["distill"].pop("monitor_synthetic_weight", None)
-        else:
-            record = to_plain(self.config(Path("."), run_name="x").resolved())
-            # only what the method uses: a field added later to the ASGARD parts must not rename other runs
-            if self.method == "baseline-rl":
-                record.pop("teacher", None)
-            elif self.method == "armor-teacher":
-                record["teacher"] = {"encoder": record["teacher"]["encoder"]}
-        for section, fields in ADDED_LATER.items():
-            part = record.get(section)
-            for name, old in fields.items():
-                if isinstance(part, dict) and part.get(name) == old:
-                    del part[name]
-        return _stable(record)
+        """What :meth:`key` hashes: the resolved config (a student's teacher by its key) through :func:`key_of`."""
+        cfg = self.config(Path("."), run_name="x")
+        if self.teacher is None:
+            record = to_plain(cfg.resolved())
+        else:  # resolving would read the teacher's run: its key stands for it, and the scenario is the job's
+            record = {**to_plain(cfg), "teacher": self.teacher.key(), "scenario": self.scenario}
+        return key_of(record, self.method, self.scenario)
 
     def run_dir(self, root: Path) -> Path:
         """``root/runs/<label>_<hash8>``."""
@@ -145,18 +209,24 @@ class TrainJob:
             return run_dir
         if self.teacher is not None and not self.teacher.done(root):
             raise ConfigError(f"{self.label}: its teacher {self.teacher.label} has not finished training")
+        resume = run_dir.is_dir()
+        if not resume:  # the code that starts a run is the one its checkpoints descend from
+            run_dir.mkdir(parents=True)
+            (run_dir / STARTED_FILE).write_text(json.dumps({PROVENANCE_KEY: to_plain(current())}, indent=2))
         cfg = self.config(root, run_name=run_dir.name)
-        cfg = replace(cfg, run=replace(cfg.run, resume=run_dir.is_dir()))
+        cfg = replace(cfg, run=replace(cfg.run, resume=resume))
         start = time.time()
         (train_student if self.is_student else train)(cfg)
         info = {"label": self.label, "method": self.method, "scenario": self.scenario, "seed": self.seed,
-                "timesteps": self.timesteps, "wall_s": time.time() - start}
+                "timesteps": self.timesteps, "wall_s": time.time() - start,
+                PROVENANCE_KEY: to_plain(started_provenance(run_dir)), "finished_under": to_plain(current())}
         (run_dir / "done.json").write_text(json.dumps(info, indent=2))
         return run_dir
 
 
 class _CellJob:
-    """What evaluation cells and flights share: the run they fly, their file under ``root/<folder>``, done-ness."""
+    """What evaluation cells and flights share: the run they fly, their file under ``root/<folder>``, done-ness.
+    A job only describes its cell; :func:`asgard.experiments.cells.run_cell` flies it."""
 
     run: TrainJob | None
     folder: ClassVar[str]
@@ -181,16 +251,6 @@ class _CellJob:
     def done(self, root: Path) -> bool:
         """Whether the file exists (written last, so a cut job leaves none)."""
         return self.path(root).is_file()
-
-    def run_cell(self, root: Path) -> Path:
-        """Fly the job unless it is done; returns its CSV path."""
-        path = self.path(root)
-        if not self.done(root):
-            self._fly(root, path)
-        return path
-
-    def _fly(self, root: Path, path: Path) -> None:
-        raise NotImplementedError
 
 
 @dataclass(frozen=True)
@@ -222,11 +282,6 @@ class EvalJob(_CellJob):
                 "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
                 "attack": self.attack}
 
-    def _fly(self, root: Path, path: Path) -> None:
-        from asgard.experiments.cells import evaluate_cell
-
-        evaluate_cell(self, root, path)
-
 
 @dataclass(frozen=True)
 class FlightJob(_CellJob):
@@ -247,8 +302,3 @@ class FlightJob(_CellJob):
     def label(self) -> str:
         """File stem of the flight."""
         return f"{self._who}__{self.mission}_{self.attack}_s{self.seed}"
-
-    def _fly(self, root: Path, path: Path) -> None:
-        from asgard.experiments.cells import fly_cell
-
-        fly_cell(self, root, path)
