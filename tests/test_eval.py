@@ -99,3 +99,21 @@ def test_evaluate_seeds_concatenates_batches_and_refuses_none():
     assert [r.seed for r in rec] == [0, 0, 1, 1] and [r.episode for r in rec] == [0, 1, 0, 1]
     with pytest.raises(ConfigError, match="seeds"):
         evaluate_seeds(_Sideways(), EnvConfig(mission=fixed), episodes=2, seeds=[])
+
+
+def test_an_episode_cut_by_the_step_cap_records_what_it_flew():
+    from asgard.envs import WaypointEnv
+
+    fixed = MissionConfig(fixed=("straight-then-right",))
+    rec = evaluate(_Sideways(), EnvConfig(mission=fixed), episodes=2, seed=0, max_steps=150)
+    env = WaypointEnv(EnvConfig(num_envs=2, mission=fixed))
+    obs, _ = env.reset(seed=0)
+    rewards = np.zeros(2)
+    for _ in range(150):
+        obs, reward, term, trunc, _ = env.step(_Sideways().act(obs))
+        assert not (term | trunc).any(), "the flight must outlast the cap"
+        rewards += reward
+    for r, total in zip(rec, rewards, strict=True):
+        assert r.timeout and not r.crash and r.length_s == pytest.approx(150 / 30), f"record {r}"
+        assert r.episode_return == pytest.approx(total) and r.episode_return != 0.0, "the return of the steps flown"
+        assert r.waypoints_reached == 0, "flying sideways reaches no waypoint"

@@ -97,7 +97,8 @@ def evaluate(
         env_config: env settings (its ``num_envs`` is replaced by ``episodes``).
         episodes: number of episodes (= parallel envs).
         seed: env seed (missions and attack windows are drawn from it).
-        max_steps: optional cap on the steps simulated (default: the longest time limit).
+        max_steps: optional cap on the steps simulated (default: the longest time limit); an episode still
+            flying at the cap is a time-out whose length, return and waypoints are what it flew until then.
         on_step: called after every step as ``on_step(step, obs, info, recording)``; ``recording`` (N,) marks the
             envs whose episode this step belongs to and did not end on it (their ``obs`` is this episode's).
     """
@@ -118,8 +119,11 @@ def evaluate(
     rec: dict[str, Any] = {}
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
+    flown = {"return": np.zeros(episodes), "length": np.zeros(episodes, dtype=np.int64)}  # so far, live episodes
     for step in range(limit):
-        obs, _, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
+        obs, reward, term, trunc, info = env.step(controller.act(obs, info["privileged"]), controller.action_filter)
+        flown["return"] += np.where(live, reward, 0.0)
+        flown["length"] += live
         clean, executed, received = info["policy_action"], info["executed_action"], info["received_action"]
         attacked_step = info["attack_active"] & live
         clean_step = ~info["attack_active"] & live
@@ -148,9 +152,12 @@ def evaluate(
             controller.reset(done)
         if not live.any():
             break
-    if live.any():  # capped by max_steps: count what is left as time-outs
-        rec.setdefault("truncated", np.zeros(episodes, dtype=bool))
-        rec["truncated"][live] = True
+    if live.any():  # capped by max_steps: count what is left as time-outs, with what they flew
+        cut = {"truncated": True, "return": flown["return"][live], "length": flown["length"][live],
+               "waypoints_reached": env.task.target_idx[live]}
+        for k, v in cut.items():
+            rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(v).dtype))
+            rec[k][live] = v
     hz = env.config.sim.ctrl_hz
     out = []
     for i in range(episodes):
