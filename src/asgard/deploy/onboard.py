@@ -17,6 +17,9 @@ vz, wx, wy, wz]`` (world frame; m, rad, m/s, rad/s) and ``target_rel`` the curre
 drone's position ``g_t - p_t`` (m); :meth:`OnboardController.step_towards` takes the target position instead.
 The previous action and the executed-action history are kept inside.
 
+Both controllers call the networks through :func:`~asgard.nets.invariant.invariant_rows` (fixed-size row
+chunks): one drone alone and the same drone inside any batch compute bitwise the same actions.
+
 :class:`OnboardBatchController` is the same pipeline for N drones behind the evaluator's
 :class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs, privileged=None)``,
 ``action_filter``); ``asgard.eval.evaluate`` then evaluates "ASGARD" and "ARMOR" as deployed. The env's attack
@@ -60,6 +63,7 @@ from asgard.nets import (
     mlp,
     push_history,
 )
+from asgard.nets.invariant import invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.nets.student import CURRENT_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
@@ -252,8 +256,8 @@ class OnboardController:
             raise ConfigError("OnboardController.step: give bias= or attack=, not both")
         flag = torch.full((1, 1), float(bool(final)))
         current = torch.cat((g, self.prev_action, flag), dim=-1)
-        action, out, self.history, self.length = self.pipeline.policy(s, current, self.history, self.length,
-                                                                      self.prev_executed)
+        action, out, self.history, self.length = invariant_rows(self.pipeline.policy, s, current, self.history,
+                                                                self.length, self.prev_executed)
         if attack is not None:
             got = attack(action[0].numpy().astype(np.float64))
             received = torch.from_numpy(check_array("attack(action) output", got, (4,))).float()[None]
@@ -261,7 +265,7 @@ class OnboardController:
             received = action + torch.from_numpy(check_array("OnboardController.step: bias", bias, (4,))).float()
         else:
             received = action
-        executed = self.pipeline.defend(out.mu, received)
+        executed = invariant_rows(self.pipeline.defend, out.mu, received)
         self.prev_action, self.prev_executed = action, received  # the history records what the monitor received
         self.last = StepRecord(
             policy_action=action[0].numpy().astype(np.float64),
@@ -390,8 +394,8 @@ class OnboardBatchController:
         if obs_t.shape != (b.num_envs, STATE_DIM + CURRENT_DIM):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
                               f"({b.num_envs}, {STATE_DIM + 7})")
-        action, out, b.history, b.length = self.pipeline.policy(obs_t[:, :STATE_DIM], obs_t[:, STATE_DIM:],
-                                                                b.history, b.length, b.prev_executed)
+        action, out, b.history, b.length = invariant_rows(self.pipeline.policy, obs_t[:, :STATE_DIM],
+                                                          obs_t[:, STATE_DIM:], b.history, b.length, b.prev_executed)
         self._latent = out.mu
         return action.numpy().astype(np.float64)
 
@@ -405,7 +409,7 @@ class OnboardBatchController:
         if self._latent is None or self.buffer is None:
             raise RuntimeError("OnboardBatchController.action_filter called before act() this step")
         received_t = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        executed = self.pipeline.defend(self._latent, received_t)
+        executed = invariant_rows(self.pipeline.defend, self._latent, received_t)
         self.buffer.record_executed(received_t)  # the history records what the monitor received
         self._latent = None
         out = executed.numpy().astype(np.float64)

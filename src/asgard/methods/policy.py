@@ -15,12 +15,16 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
+from asgard.nets.invariant import invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
 
 class PolicyController:
-    """Deterministic actions (clipped mean) of a trained actor-critic; no memory, no defence."""
+    """Deterministic actions (clipped mean) of a trained actor-critic; no memory, no defence.
+
+    The networks run through :func:`~asgard.nets.invariant.invariant_rows` (here and in the teacher): an
+    episode's actions do not depend on the batch it is evaluated in."""
 
     action_filter: ActionFilter | None = None
 
@@ -34,8 +38,9 @@ class PolicyController:
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> np.ndarray:
         """(N, 4) actions for observations (N, 20) (and x_t (N, 11), which only a teacher's encoder reads)."""
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        priv_t = None if privileged is None else torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        return self.model.act_inference(obs_t, priv_t).numpy().astype(np.float64)
+        priv_t = obs_t.new_zeros((obs_t.shape[0], self.model.priv_dim)) if privileged is None else \
+            torch.from_numpy(np.asarray(privileged, dtype=np.float32))
+        return invariant_rows(self.model.act_inference, obs_t, priv_t).numpy().astype(np.float64)
 
 
 class TeacherController(PolicyController):
@@ -52,9 +57,13 @@ class TeacherController(PolicyController):
             raise ConfigError("a teacher needs the privileged attack information x_t (pass privileged=)")
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        obs_n, priv_n = self.model.normalize(obs_t, priv_t)
-        self._latent = self.model.actor_features(obs_n, priv_n)
-        return self.model.bound(self.model.action_mean(obs_n, priv_n)).numpy().astype(np.float64)
+        self._latent, action = invariant_rows(self._latent_and_action, obs_t, priv_t)
+        return action.numpy().astype(np.float64)
+
+    def _latent_and_action(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The encoder's latent ``(B, latent_dim)`` and the action ``(B, 4)`` for raw inputs."""
+        obs_n, priv_n = self.model.normalize(obs, privileged)
+        return self.model.actor_features(obs_n, priv_n), self.model.bound(self.model.action_mean(obs_n, priv_n))
 
     @property
     def action_filter(self) -> ActionFilter | None:
@@ -66,7 +75,12 @@ class TeacherController(PolicyController):
     def _correct(self, received: np.ndarray) -> np.ndarray:
         assert self._latent is not None and self.head is not None and self.monitor is not None
         rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        return self.monitor(self._latent, rec, self.head(self._latent)).numpy().astype(np.float64)
+        return invariant_rows(self._monitor, self._latent, rec).numpy().astype(np.float64)
+
+    def _monitor(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
+        """The executed action ``(B, 4)`` for the latent and the received action ``(B, 4)``."""
+        assert self.head is not None and self.monitor is not None
+        return self.monitor(latent, received, self.head(latent))
 
 
 def checkpoint_of(run_dir: Path) -> Path:

@@ -1,0 +1,101 @@
+"""Batch invariance: a mission flown alone equals the same mission inside batches, bitwise, for every network
+controller; and :func:`asgard.nets.invariant.invariant_rows` itself."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from asgard.attacks import PRIVILEGED_DIM, AttackWindow
+from asgard.envs import EnvConfig
+from asgard.eval import evaluate
+from asgard.methods.policy import PolicyController, TeacherController
+from asgard.methods.teacher import TeacherConfig, teacher_parts
+from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup
+from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
+from asgard.tasks import MissionConfig
+from asgard.tasks.waypoint import OBS_DIM
+from test_deploy import random_controller
+
+torch.set_num_threads(1)
+
+MISSIONS = MissionConfig(fixed=("straight-then-right", "square", "zigzag"))
+"""Env 0 flies the first mission in every batch; the others fly the rest in turn."""
+ROLL = AttackWindow(channels=("roll",), bias=(0.0, 1.5, 0.0, 0.0), start_s=2.0, duration_s=8.0)
+STEPS = 300
+"""Control steps flown (10 s at 30 Hz: before and during the attack window)."""
+
+
+def _randomize(*modules: nn.Module, seed: int) -> None:
+    """Every weight random, O(1) activations (weights ~ 1/sqrt(fan in), small biases)."""
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        for m in modules:
+            for p in m.parameters():
+                p.copy_(torch.randn_like(p) / p.shape[-1] ** 0.5 if p.ndim == 2 else torch.randn_like(p) * 0.1)
+
+
+def baseline_controller() -> PolicyController:
+    model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, ActorCriticConfig())
+    _randomize(model, seed=1)
+    return PolicyController(model)
+
+
+def teacher_controller() -> TeacherController:
+    parts = teacher_parts("asgard-teacher", OBS_DIM, PRIVILEGED_DIM, TeacherConfig())
+    model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, ActorCriticConfig(actor_input=InputGroup.CUSTOM),
+                        actor_features=parts["encoder"])
+    _randomize(model, parts["head"], parts["monitor"], seed=2)
+    return TeacherController(model, parts["head"].eval(), parts["monitor"].eval())
+
+
+CONTROLLERS = {"baseline": baseline_controller, "teacher": teacher_controller,
+               "onboard": lambda: random_controller("asgard-student", seed=3).batched()}
+
+
+def flight_of_env0(controller, episodes: int) -> np.ndarray:
+    """``(T, 3)`` positions of env 0 over its episode (T steps, at most STEPS), m."""
+    positions = np.zeros((STEPS, 3))
+
+    def on_step(step: int, obs: np.ndarray, info: dict, recording: np.ndarray) -> None:
+        positions[step] = info["position"][0]
+
+    cfg = EnvConfig(mission=MISSIONS, attack_window=ROLL)
+    rec = evaluate(controller, cfg, episodes=episodes, seed=0, max_steps=STEPS, on_step=on_step)
+    return positions[:round(rec[0].length_s * cfg.sim.ctrl_hz)]
+
+
+@pytest.mark.parametrize("kind", list(CONTROLLERS))
+def test_a_mission_flown_alone_equals_the_same_mission_inside_batches(kind):
+    alone = flight_of_env0(CONTROLLERS[kind](), 1)
+    assert len(alone) >= 90, f"{kind}: the drone must fly a while for the comparison to mean something"
+    for n in (5, 16):
+        inside = flight_of_env0(CONTROLLERS[kind](), n)
+        parted = np.flatnonzero(np.any(alone[:len(inside)] != inside[:len(alone)], axis=1))
+        assert parted.size == 0 and len(inside) == len(alone), \
+            f"{kind}: alone and in a batch of {n} part at step {parted[:1]} ({len(alone)} and {len(inside)} steps)"
+
+
+class _Out(NamedTuple):
+    a: torch.Tensor
+    b: torch.Tensor | None
+
+
+def test_invariant_rows_gives_each_row_its_own_value_whatever_the_batch():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(20, 64), nn.Tanh(), nn.Linear(64, 4)).eval()
+    x = torch.randn(100, 20)
+    with torch.no_grad():
+        alone = torch.cat([invariant_rows(net, x[i:i + 1]) for i in range(100)])
+        for n in (1, 2, 7, INVARIANT_CHUNK, 64, 100):
+            assert torch.equal(invariant_rows(net, x[:n]), alone[:n]), f"batch {n}"
+        assert torch.allclose(invariant_rows(net, x), net(x), atol=1e-6), "the same function, up to rounding"
+        out = invariant_rows(lambda u, k: _Out(net(u) * k[:, None], None), x[:19], torch.arange(19))
+    assert isinstance(out, _Out) and out.a.shape == (19, 4) and out.b is None
+    assert torch.equal(out.a[3], alone[3] * 3), "integer inputs and named tuples pass through, padding dropped"
+    with pytest.raises(ValueError, match="batch sizes"):
+        invariant_rows(net, x[:3], x[:4])
