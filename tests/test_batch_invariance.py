@@ -55,6 +55,8 @@ def teacher_controller() -> TeacherController:
 
 CONTROLLERS = {"baseline": baseline_controller, "teacher": teacher_controller,
                "onboard": lambda: random_controller("asgard-student", seed=3).batched()}
+BATCHES = {"baseline": (5, 16, 70), "teacher": (5, 16, 70), "onboard": (5, 16, 21)}
+"""Batch sizes to compare with the mission alone: below, at and above each controller's chunk of rows."""
 
 
 def flight_of_env0(controller, episodes: int) -> np.ndarray:
@@ -73,7 +75,7 @@ def flight_of_env0(controller, episodes: int) -> np.ndarray:
 def test_a_mission_flown_alone_equals_the_same_mission_inside_batches(kind):
     alone = flight_of_env0(CONTROLLERS[kind](), 1)
     assert len(alone) >= 90, f"{kind}: the drone must fly a while for the comparison to mean something"
-    for n in (5, 16):
+    for n in BATCHES[kind]:
         inside = flight_of_env0(CONTROLLERS[kind](), n)
         parted = np.flatnonzero(np.any(alone[:len(inside)] != inside[:len(alone)], axis=1))
         assert parted.size == 0 and len(inside) == len(alone), \

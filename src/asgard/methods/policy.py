@@ -15,7 +15,7 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
-from asgard.nets.invariant import invariant_rows
+from asgard.nets.invariant import MLP_CHUNK, invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
@@ -40,7 +40,7 @@ class PolicyController:
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         priv_t = obs_t.new_zeros((obs_t.shape[0], self.model.priv_dim)) if privileged is None else \
             torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        return invariant_rows(self.model.act_inference, obs_t, priv_t).numpy().astype(np.float64)
+        return invariant_rows(self.model.act_inference, obs_t, priv_t, chunk=MLP_CHUNK).numpy().astype(np.float64)
 
 
 class TeacherController(PolicyController):
@@ -57,7 +57,7 @@ class TeacherController(PolicyController):
             raise ConfigError("a teacher needs the privileged attack information x_t (pass privileged=)")
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
         priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        self._latent, action = invariant_rows(self._latent_and_action, obs_t, priv_t)
+        self._latent, action = invariant_rows(self._latent_and_action, obs_t, priv_t, chunk=MLP_CHUNK)
         return action.numpy().astype(np.float64)
 
     def _latent_and_action(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -75,7 +75,7 @@ class TeacherController(PolicyController):
     def _correct(self, received: np.ndarray) -> np.ndarray:
         assert self._latent is not None and self.head is not None and self.monitor is not None
         rec = torch.from_numpy(np.asarray(received, dtype=np.float32))
-        return invariant_rows(self._monitor, self._latent, rec).numpy().astype(np.float64)
+        return invariant_rows(self._monitor, self._latent, rec, chunk=MLP_CHUNK).numpy().astype(np.float64)
 
     def _monitor(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
         """The executed action ``(B, 4)`` for the latent and the received action ``(B, 4)``."""

@@ -10,35 +10,42 @@ controller calls its networks through it (:class:`asgard.methods.policy.PolicyCo
 the one-drone :class:`~asgard.deploy.onboard.OnboardController`), so a cell of 100 drones, ``asgard fly``
 with one drone and a user's own batch of the same missions fly the same function.
 
-Mechanism: the rows are cut into chunks of exactly :data:`INVARIANT_CHUNK` rows, the last chunk padded with
-copies of its last row (always a valid input, e.g. a window length >= 1; the padded outputs are dropped), and
-the function runs once per chunk. Every call then has the same shape, hence the same kernels and the same
-per-row reduction order, whatever the batch; rows never mix in these networks (MLPs, LSTM over each window),
-so a row's output is a function of that row alone.
+Mechanism: the rows are cut into chunks of a fixed number of rows (:data:`INVARIANT_CHUNK` = 16 for the onboard
+pipeline, :data:`MLP_CHUNK` = 64 for the policy and teacher controllers), the last chunk padded with copies of
+its last row (always a valid input, e.g. a window length >= 1; the padded outputs are dropped), and the
+function runs once per chunk. Every call then has the same shape, hence the same kernels and the same per-row
+reduction order, whatever the batch; rows never mix in these networks (MLPs, an LSTM over each window), so a
+row's output is a function of that row alone.
 
-Measured (benchmarks/bench_batch_invariance.py; torch 2.13 CPU, MKL, AVX2, one thread, the shared 2-core dev
-machine at load average 0.7-1.2; random seeded networks; "bitwise" = ``torch.equal`` of a row alone and the
-same row inside batches of 1, 2, 7, 16, 64, 100, 128):
+Measured with benchmarks/bench_batch_invariance.py (torch 2.13 CPU, MKL, AVX2, one thread, on the shared
+2-core dev machine; three runs at load average 1.7-1.8, 1.8-2.1 and 2.2-2.6; random seeded networks).
+"bitwise": ``torch.equal`` of every row alone and the same row inside batches of 1, 2, 7, 16, 64, 100 and
+128. Cost: one control step's network calls at 1 / 100 drones as a ratio to today's one float32 call timed in
+the same run (float32 itself: Baseline-RL 91-93 / 159-167 us, teacher 349-380 / 622-680 us, onboard
+0.75-0.83 / 10.7-17 ms; the onboard ratios are the noisiest, up to 2x apart between runs):
 
-================================  ========  =======================================================
-mechanism                         bitwise   cost per control step vs today's float32 (1 / 100 drones)
-================================  ========  =======================================================
-float32, one call (before)        no        1 / 1 (AC 97 / 162 us, teacher 362 / 640 us, onboard 0.81 / 8.2 ms)
-float64 copies, inputs cast       no        AC 1.04 / 1.43, teacher 1.02 / 1.38, onboard 2.39 / 2.47
-mkldnn disabled                   no        (same kernels as float32: MKL, not oneDNN, runs these shapes)
-chunks of 1 row                   yes       AC 1.23 / 70, teacher 1.10 / 61, onboard 0.98 / 10.0
-chunks of 16 rows (chosen)        yes       AC 1.69 / 6.0, teacher 1.39 / 5.2, onboard 2.43 / 1.63
-chunks of 32 rows                 yes       AC 1.79 / 3.8, teacher 1.51 / 3.2, onboard 3.99 / 1.50
-================================  ========  =======================================================
+================  =======  ===================  ===================  =======================
+mechanism         bitwise  Baseline-RL          teacher + monitor    onboard student
+================  =======  ===================  ===================  =======================
+float32 (before)  no       1 / 1                1 / 1                1 / 1
+float64, cast     yes (*)  1.06-1.09 / 1.43     0.97-1.03 / 1.3-1.4  2.5-2.8 / 1.7-4.0
+float64, raw      no       1.04-1.06 / 1.4-1.5  0.95-1.01 / 1.3-1.4  2.5-7.3 / 1.6-2.7
+mkldnn disabled   no       1.29-1.30 / 1.2      1.1-1.2 / 1.05-1.1   2.3-2.4 / 0.9-1.4
+chunks of 1       yes      1.05-1.07 / 66-144   1.0 / 59-92          1.0 / 6.6-8.8
+chunks of 16      yes      1.85-2.1 / 5.8-6.0   1.44-1.46 / 5.1-5.2  2.6-2.7 (7.3) / 1.1-2.0
+chunks of 64      yes      2.2-2.3 / 2.3        1.7-1.8 / 1.9        6.6-14 / 1.2-1.4
+================  =======  ===================  ===================  =======================
 
-Float64 is not invariant: its rows also change with the batch (here the product rounds rows differently by
-their index modulo 4 and at 1-3 rows); cast back to float32 it usually hides this but not always, which the
-closed loop does not forgive. In float32 the differing shapes were 1-3 rows against 4 or more, but which
-shapes agree is the kernel's business (another CPU, another BLAS), so only one fixed shape is a guarantee.
-Chunks of 16 keep the dearest network (the student LSTM over its 80-step window, whose cost is what an
-evaluation cell pays) within 1.6x at 100 drones and 2.4x at one drone; the MLP controllers pay Python
-overhead per chunk (about 0.9 ms more per step at 100 drones), small beside the simulator's step. Also
-bitwise-invariant at two threads (the chunks split no reduction).
+(*) Float64 is not invariant: its own rows change with the batch (on this CPU by their index modulo 4 and at
+1-3 rows), and cast back to float32 the checked rows happened to round alike, which nothing guarantees and
+the closed loop does not forgive. In float32 the differing shapes here were 1-3 rows against 4 or more, but
+which shapes agree is the kernel's business (another CPU, another BLAS), so only one fixed shape is a
+guarantee. Disabling oneDNN changes the kernels but not their dependence on the shape. Per control step the
+simulator adds about 1.2 ms (1 drone) / 1.4 ms (100 drones), so with the chosen chunks a 100-drone step costs
+about 1.1x (Baseline-RL), 1.3x (teacher) and 1.1-2x (onboard) what it did; ``asgard fly`` with one drone
+about 1.2x (teacher) to 1.6x (the onboard pipeline's 16-row LSTM). Chunks of 1 and 16 were also
+bitwise-invariant at two threads (the chunks split no reduction). Chunks of 1 would make the evaluation
+compute exactly the deployed batch-1 step, but cost 6-9x (onboard) and 60-140x (MLPs) at 100 drones.
 
 Not covered: training (rollouts keep their one-call float32 path), and the ONNX export (batch fixed at 1,
 its own kernels: it matches PyTorch to a tolerance, not bitwise).
@@ -51,10 +58,14 @@ from typing import Any
 
 import torch
 
-__all__ = ["INVARIANT_CHUNK", "invariant_rows"]
+__all__ = ["INVARIANT_CHUNK", "MLP_CHUNK", "invariant_rows"]
 
 INVARIANT_CHUNK = 16
-"""Rows of every network call made by :func:`invariant_rows` (see the module docstring for why 16)."""
+"""Rows per network call of :func:`invariant_rows` by default; the onboard pipeline's (its LSTM's compute grows
+with the rows, so small chunks cost least; see the module docstring)."""
+MLP_CHUNK = 64
+"""Rows per call for the policy and teacher controllers (MLPs: the per-call overhead dominates, so fewer,
+larger chunks cost least)."""
 
 
 def _pad(t: torch.Tensor, rows: int) -> torch.Tensor:
