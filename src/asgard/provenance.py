@@ -19,7 +19,7 @@ from asgard.errors import ConfigError
 __all__ = ["CHANGELOG", "LEGACY_VERSION", "PROVENANCE_KEY", "RESULTS_VERSION", "Provenance", "current",
            "describe_version", "read_provenance"]
 
-RESULTS_VERSION = 1
+RESULTS_VERSION = 2
 """The version of the numbers this code makes. BUMP IT (and add a :data:`CHANGELOG` line) in the commit that
 changes results on purpose: a training, evaluation or metric change that moves any run's or cell's numbers for
 the same config. ``asgard reproduce`` then refuses to reuse the runs and cells of the older version beside new
@@ -35,6 +35,11 @@ CHANGELOG: dict[int, str] = {
        "code that made them is not recorded, and records of that time are known to mix code versions (ARMOR's "
        "paper-scale Table 2 cells and Fig. 3b curves, results/README.md)",
     1: "the first recorded version: the numbers of the code at 8dc60f7 (no change of results)",
+    2: "batch-invariant evaluation: controllers run their networks in fixed-size row chunks "
+       "(asgard.nets.invariant), so every cell's flights change at float32 rounding, amplified by the closed loop; "
+       "episodes cut off by the evaluator's step cap record the length, return and waypoints they flew. Training "
+       "is unchanged (the action-path refactor of the same change was checked bit-identical on a tiny teacher, "
+       "student and Baseline-RL, their curves and their evaluation records)",
 }
 """Every results version and what changed in it (one entry per bump)."""
 

@@ -13,6 +13,7 @@ from torch import nn
 
 from asgard.defences.protocol import DefenceContext
 from asgard.errors import ConfigError
+from asgard.nets.invariant import invariant_rows
 
 __all__ = ["MonitorDefence"]
 
@@ -23,18 +24,26 @@ class MonitorDefence:
     Args:
         head: F, latent ``(N, D)`` -> expected state ``(N, 12)``.
         monitor: M, ``(latent, received, expected state)`` -> executed ``(N, 4)``.
+        chunk: evaluate in fixed chunks of this many rows (:func:`asgard.nets.invariant.invariant_rows`), so a
+            drone's executed action does not depend on the batch it flies in (evaluation, deployment); None:
+            one call over the batch (training rollouts, where batch invariance is not needed).
     """
 
-    def __init__(self, head: nn.Module, monitor: nn.Module) -> None:
-        self.head, self.monitor = head, monitor
+    def __init__(self, head: nn.Module, monitor: nn.Module, chunk: int | None = None) -> None:
+        self.head, self.monitor, self.chunk = head, monitor, chunk
 
     def reset(self, mask: np.ndarray) -> None:
         """No memory between steps."""
 
+    def _executed(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
+        return self.monitor(latent, received, self.head(latent))
+
     @torch.no_grad()
     def correct_tensor(self, received: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         """The executed action ``(N, 4)`` as a tensor (the torch form, for graphs and batched callers)."""
-        return self.monitor(latent, received, self.head(latent))
+        if self.chunk is None:
+            return self._executed(latent, received)
+        return invariant_rows(self._executed, latent, received, chunk=self.chunk)
 
     @torch.no_grad()
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:

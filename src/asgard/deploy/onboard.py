@@ -22,7 +22,9 @@ received-action history are kept inside.
 :class:`OnboardBatchController` is the same pipeline for N drones behind the evaluator's
 :class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs) -> PolicyOutput``, ``defence``);
 ``asgard.eval.evaluate`` then evaluates "ASGARD" and "ARMOR" as deployed, and :class:`OnboardController` is a batch
-of one of it, so the evaluator, ``asgard fly`` and the single-drone step run one code path. The env's attack
+of one of it, so the evaluator, ``asgard fly`` and the single-drone step run one code path. The networks run
+through :func:`~asgard.nets.invariant.invariant_rows` (fixed-size row chunks): one drone alone and the same drone
+inside any batch compute bitwise the same actions. The env's attack
 point sits between ``act`` and the defence; the controller records the received action as the next history
 entry's action (:meth:`OnboardBatchController.observe_received`, called by its defence wrapper).
 
@@ -64,6 +66,7 @@ from asgard.nets import (
     mlp,
     push_history,
 )
+from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
 from asgard.utils.config import from_plain, to_plain
@@ -419,7 +422,8 @@ class OnboardBatchController:
     def __init__(self, pipeline: OnboardPipeline, defence: Defence | None = None) -> None:
         self.pipeline = _frozen(pipeline)
         p = self.pipeline
-        own = MonitorDefence(p.head, p.monitor) if p.head is not None and p.monitor is not None else None
+        own = MonitorDefence(p.head, p.monitor, chunk=INVARIANT_CHUNK) if p.head is not None and p.monitor is not None \
+            else None
         self.inner_defence: Defence | None = defence if defence is not None else own
         """The defence proper (student monitor, a user's, or None: the received action executes)."""
         self.defence: Defence = _RecordingDefence(self)
@@ -446,8 +450,9 @@ class OnboardBatchController:
         if obs_t.shape != (b.num_envs, OBS.dim):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
                               f"({b.num_envs}, {OBS.dim}) (asgard.layout.OBS)")
-        action, out, b.history, b.length = self.pipeline.policy(OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
-                                                                b.history, b.length, b.prev_received)
+        action, out, b.history, b.length = invariant_rows(self.pipeline.policy, OBS.get(obs_t, "state"),
+                                                          obs_t[:, OBS["state"].stop:], b.history, b.length,
+                                                          b.prev_received)
         return PolicyOutput(action.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=out.mu))
 
     @torch.no_grad()

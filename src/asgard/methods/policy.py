@@ -16,12 +16,16 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
+from asgard.nets.invariant import MLP_CHUNK, invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
 
 class PolicyController:
-    """Deterministic actions (clipped mean) of a trained actor-critic; no memory, no defence."""
+    """Deterministic actions (clipped mean) of a trained actor-critic; no memory, no defence.
+
+    The networks run through :func:`~asgard.nets.invariant.invariant_rows` (here and in the teacher's monitor):
+    an episode's actions do not depend on the batch it is evaluated in."""
 
     defence: Defence | None = None
     """The defence after the attack point (None: the received action executes)."""
@@ -43,10 +47,14 @@ class PolicyController:
             priv_t = torch.zeros(obs_t.shape[0], self.model.priv_dim)
         else:
             priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        obs_n, priv_n = self.model.normalize(obs_t, priv_t)
-        latent = self.model.actor_features(obs_n, priv_n)
-        clean = self.model.bound(self.model.actor(latent))
+        latent, clean = invariant_rows(self._latent_and_clean, obs_t, priv_t, chunk=MLP_CHUNK)
         return PolicyOutput(clean.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=latent))
+
+    def _latent_and_clean(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's features ``(B, F)`` and the clean action ``(B, 4)`` for raw inputs."""
+        obs_n, priv_n = self.model.normalize(obs, privileged)
+        latent = self.model.actor_features(obs_n, priv_n)
+        return latent, self.model.bound(self.model.actor(latent))
 
 
 class TeacherController(PolicyController):
@@ -55,7 +63,8 @@ class TeacherController(PolicyController):
     def __init__(self, model: ActorCritic, head: nn.Module | None = None, monitor: nn.Module | None = None) -> None:
         super().__init__(model)
         self.head, self.monitor = head, monitor
-        self.defence = MonitorDefence(head, monitor) if head is not None and monitor is not None else None
+        self.defence = MonitorDefence(head, monitor, chunk=MLP_CHUNK) if head is not None and monitor is not None \
+            else None
 
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
         """As :meth:`PolicyController.act`; a teacher's encoder needs x_t."""
