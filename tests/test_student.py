@@ -209,9 +209,9 @@ def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):
     env, alg, _ = build_student(cfg)
     collect(env, alg, 16)
     data = alg.storage.flat()
-    for name, module, should in (("monitor", alg.student, False), ("monitor", alg.student_monitor, True),
+    for name, module, should in (("monitor", alg.student, False), ("monitor", alg.hooks[0].monitor, True),
                                  ("monitor_synthetic", alg.student, False),
-                                 ("monitor_synthetic", alg.student_monitor, True),
+                                 ("monitor_synthetic", alg.hooks[0].monitor, True),
                                  ("feat", alg.student, True), ("act", alg.student, True)):
         alg.optimizer.zero_grad(set_to_none=True)
         alg.loss_terms(data)[name].backward()
@@ -227,7 +227,7 @@ def test_the_student_monitor_loss_is_of_the_configured_kind(teachers, tmp_path):
     data = alg.storage.flat()
     with torch.no_grad():
         latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu
-        pred = alg.student_monitor(latent, data["received"], alg.teacher.head(latent))
+        pred = alg.hooks[0].monitor(latent, data["received"], alg.teacher.head(latent))
         got = alg.loss_terms(data)["monitor"]
     assert float(got) == pytest.approx(float((pred - data["monitor_target"]).abs().mean()), rel=1e-5)
     with pytest.raises(ConfigError, match=r"DistillConfig.monitor_loss='huber' is not allowed"):
@@ -237,7 +237,7 @@ def test_the_student_monitor_loss_is_of_the_configured_kind(teachers, tmp_path):
 def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_attack_and_falls(teachers, tmp_path):
     cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
     env, alg, _ = build_student(cfg)
-    assert alg.synthetic is not None, "an ASGARD student under the attack mix trains on synthetic attacks"
+    assert alg.hooks[0].synthetic is not None, "an ASGARD student under the attack mix trains on synthetic attacks"
     obs, info = env.reset(seed=0)
     privs = []
     for _ in range(16):
@@ -251,21 +251,21 @@ def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_att
     assert torch.allclose(l_real, d["teacher_latent"].reshape(-1, 15), atol=1e-5)
     data = alg.storage.flat()
     n = data["clean_action"].shape[0]
-    state = alg.synthetic.generator.get_state()
-    priv_raw, bias = alg.synthetic.sample(n)
+    state = alg.hooks[0].synthetic.generator.get_state()
+    priv_raw, bias = alg.hooks[0].synthetic.sample(n)
     assert bool((bias.abs().sum(-1) > 0).all()), "every row carries a bias"
-    alg.synthetic.generator.set_state(state)
+    alg.hooks[0].synthetic.generator.set_state(state)
     latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu.detach()
     received = data["clean_action"] + bias
     with torch.no_grad():
         l_syn = m.actor_features(data["teacher_obs"], m.priv_normalizer(priv_raw))
-        want = ((alg.student_monitor(latent, received, t.head(latent))
+        want = ((alg.hooks[0].monitor(latent, received, t.head(latent))
                  - t.monitor(l_syn, received, t.head(l_syn))) ** 2).mean()
-        got = alg._synthetic_monitor_loss(data, latent)
+        got = alg.hooks[0]._synthetic_loss(data, latent)
     assert torch.allclose(got, want, atol=1e-6)
 
     def synthetic_loss() -> float:  # on the same synthetic draw every time
-        alg.synthetic.generator.set_state(state)
+        alg.hooks[0].synthetic.generator.set_state(state)
         return alg.evaluate(data)["monitor_synthetic"]
 
     before = synthetic_loss()
@@ -277,14 +277,14 @@ def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_att
 def test_no_synthetic_attacks_without_a_monitor_or_attacks(teachers, tmp_path):
     _, armor, _ = build_student(tiny_student_config(teachers["armor-teacher"], tmp_path / "a", "armor-student")
                                 .resolved())
-    assert armor.synthetic is None and "teacher_obs" not in armor.storage.data
+    assert armor.hooks == [] and armor.defence is None and "teacher_obs" not in armor.storage.data, "no monitor"
     nominal = replace(tiny_student_config(teachers["asgard-teacher"], tmp_path / "n"), scenario="nominal")
     _, alg, _ = build_student(nominal.resolved())
-    assert alg.synthetic is None, "a nominal distillation has no attacks to synthesise"
+    assert alg.hooks[0].synthetic is None, "a nominal distillation has no attacks to synthesise"
     off = tiny_student_config(teachers["asgard-teacher"], tmp_path / "o")
     off = replace(off, distill=replace(off.distill, monitor_synthetic_weight=0.0))
     _, alg, _ = build_student(off.resolved())
-    assert alg.synthetic is None and "teacher_obs" not in alg.storage.data, "weight 0 turns the loss off"
+    assert alg.hooks[0].synthetic is None and "teacher_obs" not in alg.storage.data, "weight 0 turns the loss off"
     with pytest.raises(ConfigError, match="monitor_synthetic_weight"):
         DistillConfig(monitor_synthetic_weight=-1.0)
 

@@ -448,4 +448,8 @@ def test_an_elu_mlp_with_in_place_activations_matches_the_plain_one_in_value_and
         out.pow(2).sum().backward()
         grads.append((out.detach(), [p.grad.clone() for p in net.parameters()]))
     assert torch.equal(grads[0][0], grads[1][0]), "the same forward values"
-    assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-6) for a, b in zip(grads[0][1], grads[1][1], strict=True))
+    # equal up to float32 rounding of the summed products, judged on each gradient's own scale (an element-wise
+    # atol fails on small entries of an O(100) gradient when the backward kernels sum in another order)
+    for a, b in zip(grads[0][1], grads[1][1], strict=True):
+        err = float((a - b).abs().max() / b.abs().max())
+        assert err < 1e-6, f"in-place ELU gradients differ by {err:.1e} of their scale"

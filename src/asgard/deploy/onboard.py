@@ -39,7 +39,6 @@ from __future__ import annotations
 import copy
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -50,22 +49,10 @@ from torch import nn
 from asgard.algos.state import load_module_tensors, module_tensors
 from asgard.defences.monitor import MonitorDefence
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence
+from asgard.deploy.pipeline import ONBOARD_KIND, ONBOARD_STEM, OnboardPipeline, OnboardSpec
 from asgard.errors import ConfigError, check_array
-from asgard.layout import HISTORY_ENTRY, OBS
-from asgard.nets import (
-    ACTION_BOUND,
-    Activation,
-    ExpectedStateConfig,
-    ExpectedStateHead,
-    HistoryBuffer,
-    Monitor,
-    MonitorConfig,
-    StudentEncoder,
-    StudentEncoderConfig,
-    StudentOutput,
-    mlp,
-    push_history,
-)
+from asgard.layout import OBS
+from asgard.nets import HistoryBuffer
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
@@ -80,103 +67,6 @@ __all__ = [
     "StepRecord",
     "load_onboard",
 ]
-
-ONBOARD_KIND = "asgard-onboard/1"
-"""Value of the ``kind`` field of ``onboard.json``."""
-ONBOARD_STEM = "onboard"
-"""File stem of the artifact inside its folder (``onboard.safetensors`` + ``onboard.json``)."""
-ONBOARD_METHODS = ("asgard-student", "armor-student")
-"""Pipelines this module deploys (with and without the student monitor)."""
-
-
-@dataclass(frozen=True)
-class OnboardSpec:
-    """What an onboard artifact holds: enough to rebuild its modules before loading their weights."""
-
-    method: str
-    """``asgard-student`` (with monitor) or ``armor-student`` (without)."""
-    encoder: StudentEncoderConfig
-    """The student encoder."""
-    actor_hidden: tuple[int, ...]
-    """Hidden widths of the policy MLP (the teacher's ``ActorCriticConfig.actor_hidden``), units."""
-    actor_activation: Activation
-    """Nonlinearity of the policy MLP."""
-    expected_state: ExpectedStateConfig | None = None
-    """F, the expected-state head (ASGARD only)."""
-    monitor: MonitorConfig | None = None
-    """The student monitor (ASGARD only)."""
-
-    def __post_init__(self) -> None:
-        if self.method not in ONBOARD_METHODS:
-            raise ConfigError(f"OnboardSpec.method={self.method!r}; allowed: {list(ONBOARD_METHODS)}")
-        with_monitor = self.method == "asgard-student"
-        if with_monitor != (self.monitor is not None) or with_monitor != (self.expected_state is not None):
-            raise ConfigError("OnboardSpec: asgard-student needs expected_state and monitor; armor-student neither")
-
-
-class OnboardPipeline(nn.Module):
-    """The onboard networks and one control step of them (batched; the ONNX graph is :meth:`forward`).
-
-    Recurrent state per drone: ``history (B, H, 16)``, ``length (B,)`` int64, ``prev_action (B, 4)`` (the
-    policy's previous clean action), ``prev_received (B, 4)`` (the previous received action); all zeros at an
-    episode's start.
-    """
-
-    def __init__(self, spec: OnboardSpec) -> None:
-        super().__init__()
-        self.spec = spec
-        self.encoder = StudentEncoder(spec.encoder)
-        self.actor = mlp(spec.encoder.latent_dim, spec.actor_hidden, 4, spec.actor_activation)
-        self.head = ExpectedStateHead(spec.encoder.latent_dim, spec.expected_state) if spec.expected_state else None
-        self.monitor = Monitor(spec.encoder.latent_dim, cfg=spec.monitor) if spec.monitor else None
-
-    @property
-    def history_len(self) -> int:
-        """Window length H."""
-        return self.encoder.history_len
-
-    def policy(
-        self, state: torch.Tensor, current: torch.Tensor, history: torch.Tensor, length: torch.Tensor,
-        prev_received: torch.Tensor,
-    ) -> tuple[torch.Tensor, StudentOutput, torch.Tensor, torch.Tensor]:
-        """Steps 1-3: append the entry, encode, act.
-
-        Args:
-            state: ``(B, 12)`` o_t.
-            current: ``(B, 8)`` ``[g_t - p_t, a_{t-1}, final]``.
-            history, length, prev_received: the recurrent state before this step.
-
-        Returns:
-            The clean action ``(B, 4)`` in [-1, 1], the encoder output, the new history and length.
-        """
-        entry = HISTORY_ENTRY.pack(state=state, prev_received=prev_received)  # (B, 16)
-        history, length = push_history(history, length, entry)
-        out = self.encoder.forward_window(history, current, length)
-        action = self.actor(out.mu).clamp(-ACTION_BOUND, ACTION_BOUND)  # (B, 4)
-        return action, out, history, length
-
-    def defend(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
-        """Step 5: the executed action ``(B, 4)`` for the received one (ARMOR: unchanged)."""
-        if self.monitor is None or self.head is None:
-            return received
-        return self.monitor(latent, received, self.head(latent))
-
-    def forward(
-        self, state: torch.Tensor, target_rel: torch.Tensor, final: torch.Tensor, attack_bias: torch.Tensor,
-        history: torch.Tensor, length: torch.Tensor, prev_action: torch.Tensor, prev_received: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack); ``final (B, 1)`` is 1
-        when the target is the mission's last waypoint.
-
-        Returns:
-            ``executed_action, clean_action`` (each ``(B, 4)``) and the new recurrent state
-            ``history, length, prev_action, prev_received``.
-        """
-        current = torch.cat((target_rel, prev_action, final), dim=-1)  # (B, 8)
-        action, out, history, length = self.policy(state, current, history, length, prev_received)
-        received = action + attack_bias
-        executed = self.defend(out.mu, received)
-        return executed, action, history, length, action, received  # the history records the received action
 
 
 class StepRecord(NamedTuple):

@@ -36,6 +36,7 @@ from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.methods.policy import TeacherController, checkpoint_of, load_policy
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
+from asgard.methods.student_monitor import StudentMonitorHook
 from asgard.methods.teacher import TEACHER_METHODS, SyntheticAttacks
 from asgard.methods.training import PRESETS, TrainConfig, load_train_config
 from asgard.nets import Monitor, StudentEncoder, StudentEncoderConfig
@@ -220,17 +221,17 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
     norm = teacher.model.obs_normalizer
     if norm.enabled:
         student.set_observation_stats(norm.mean, norm.var, norm.eps)
-    monitor = None
+    hooks: list[StudentMonitorHook] = []
     if cfg.method == "asgard-student":
         assert teacher.monitor is not None
         # the student monitor loss trains the student monitor only (the encoder learns from L_feat, L_act, ...)
         monitor = Monitor(student.out_dim, cfg=replace(teacher_cfg.teacher.monitor, detach_inputs=True))
         if cfg.init_monitor_from_teacher:
             monitor.load_state_dict(teacher.monitor.state_dict())
-    specs = cfg.env.attack.drawn_specs
-    synthetic = SyntheticAttacks(specs, seed=cfg.run.seed) if monitor is not None and specs else None
-    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, student_monitor=monitor,
-                       synthetic=synthetic)
+        specs = cfg.env.attack.drawn_specs
+        synthetic = SyntheticAttacks(specs, seed=cfg.run.seed) if specs else None
+        hooks.append(StudentMonitorHook(teacher, monitor, cfg.distill, synthetic))
+    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, hooks=hooks)
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
                     "sha256": alg.fingerprint, "train": to_plain(teacher_cfg)}
