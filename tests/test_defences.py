@@ -105,3 +105,17 @@ def test_apply_defence_checks_shapes_and_needs_a_context():
         apply_defence(Wrong(), received, DefenceContext(obs=np.zeros((3, 20))))
     with pytest.raises(ConfigError, match="DefenceContext"):
         apply_defence(PassThrough(), received, None)
+
+
+def test_recompute_restores_every_constant_bias_exactly():
+    from asgard.defences.recompute import RecomputeDefence
+    from asgard.deploy import OnboardController
+
+    pipeline = random_controller("asgard-student").pipeline
+    ctrl = OnboardController(pipeline, defence=RecomputeDefence(pipeline.actor))
+    rng = np.random.default_rng(1)
+    for bias in ([4.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 5.0, 0], [0, 0, 0, -15.0], [1.0, -1.0, 1.0, -1.0]):
+        executed = ctrl.step(rng.normal(size=12), rng.normal(size=3) * 5, bias=np.array(bias))
+        assert ctrl.last is not None
+        assert np.allclose(executed, ctrl.last.clean_action, atol=1e-6), f"bias {bias} must be undone exactly"
+        assert not np.allclose(ctrl.last.received_action, ctrl.last.clean_action), "the attack was applied"
