@@ -12,7 +12,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from asgard.attacks import AttackWindow
+from asgard.attacks import AttackSamplerConfig, AttackWindow
 from asgard.cli import app
 from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx
 from asgard.deploy.export import ONNX_INPUTS
@@ -74,20 +74,30 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method):
     onnx.checker.check_model(model)
     assert model.opset_import[0].version >= 17, f"opset {model.opset_import[0].version} < 17"
     ort = OnnxOnboard(path)
+    assert [i.name for i in ort.session.get_inputs()] == list(ONNX_INPUTS), "the graph's state: h, c, actions"
+    # a whole episode flown closed-loop by the PyTorch controller (well past 80 steps), onnxruntime fed the same
+    env = WaypointEnv(replace(small_env(None, n=1), attack=AttackSamplerConfig(p_attack=0.0, presets=())))
+    obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for t in range(100):  # past 80 steps, so the window slides in both
-        s, g, b = inputs(rng)
-        a_torch, a_ort = ctrl.step(s, g, bias=b), ort.step(s, g, bias=b)
+    for t in range(400):
+        s, g, final = obs[0, :12], obs[0, 12:15], bool(obs[0, -1])
+        b = rng.normal(size=4) * (t % 100 > 50)  # bursts of attack
+        a_torch, a_ort = ctrl.step(s, g, final=final, bias=b), ort.step(s, g, final=final, bias=b)
         assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
-    assert np.allclose(ort.state["history"], ctrl.history.numpy(), atol=1e-5), "the recurrent state agrees"
-    assert int(ort.state["length"][0]) == 80 == int(ctrl.length[0]), "both windows are full"
+        for name in ("h", "c", "prev_received"):
+            ours = getattr(ctrl.memory, name).numpy()
+            assert np.allclose(ort.state[name], ours, rtol=1e-5, atol=1e-5), f"step {t}: recurrent state {name}"
+        obs, _, term, trunc, _ = env.step(a_torch[None], None, None)  # no attack in the env: the bias is ours
+        if term[0] or trunc[0]:
+            break
+    assert t >= 200, f"the episode must run well past 80 steps ({t + 1})"
     if method == "asgard-student":
         assert not np.allclose(ctrl.last.executed_action, ctrl.last.received_action), "the monitor acts"
     # dynamic batch: three drones at once, from zero state
     feeds = {
         "state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
         "final": np.array([[0.0], [1.0], [0.0]], np.float32), "attack_bias": np.zeros((3, 4), np.float32),
-        "history": np.zeros((3, 80, 16), np.float32), "length": np.zeros(3, np.int64),
+        "h": np.zeros((3, 1, 48), np.float32), "c": np.zeros((3, 1, 48), np.float32),
         "prev_action": np.zeros((3, 4), np.float32), "prev_received": np.zeros((3, 4), np.float32),
     }
     out = ort.run(feeds)
@@ -122,7 +132,7 @@ def test_reset_forgets_the_episode_and_attack_callable_equals_bias():
     seq = [inputs(rng) for _ in range(10)]
     first = [ctrl.step(s, g, bias=b) for s, g, b in seq]
     ctrl.reset()
-    assert int(ctrl.length[0]) == 0 and float(ctrl.prev_received.abs().sum()) == 0.0, "reset clears the state"
+    assert all(float(v.abs().sum()) == 0.0 for v in ctrl.memory.tensors("").values()), "reset clears the state"
     again = [ctrl.step(s, g, bias=b) for s, g, b in seq]
     assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True)), "same episode, same actions"
     via_callable = [other.step(s, g, attack=lambda a, b=b: a + b.astype(np.float32)) for s, g, b in seq]
@@ -142,12 +152,15 @@ def test_under_the_evaluator_the_history_records_the_action_the_monitor_received
     prev_exec = np.zeros((3, 4))
     attacked = 0
     for t in range(90):
+        m = ctrl.memory
+        assert torch.equal(m.prev_received, torch.from_numpy(prev_exec).float()), \
+            f"step {t}: this step's entry pairs o_t with the previous step's received (attacked) action"
+        entry = m.entry(torch.from_numpy(obs[:, :12]))
+        hidden = m.hidden
         out = ctrl.act(obs, info["privileged"])
-        b = ctrl.buffer
-        last = b.history[np.arange(3), b.length - 1]  # the entry just pushed for this step
-        assert torch.equal(last[:, :12], torch.from_numpy(obs[:, :12])), f"step {t}: entry state is o_t"
-        assert torch.equal(last[:, 12:], torch.from_numpy(prev_exec).float()), \
-            f"step {t}: the entry's action is the previous step's received (attacked) action"
+        with torch.no_grad():
+            want, _ = ctrl.pipeline.encoder.step(entry, torch.from_numpy(obs[:, 12:]).float(), hidden)
+        assert torch.allclose(out.context.latent, want.mu, atol=1e-6), f"step {t}: the latent is one step on it"
         obs, _, term, trunc, info = env.step(out.clean, ctrl.defence, out.context)
         attacked += int(info["attack_active"].sum())
         prev_exec = np.where((term | trunc)[:, None], 0.0, info["received_action"])
@@ -160,20 +173,36 @@ def test_under_the_evaluator_the_history_records_the_action_the_monitor_received
         assert np.array_equal(info["executed_action"], info["received_action"]), "ARMOR executes the received action"
 
 
-def test_the_single_drone_controller_flies_like_the_evaluator_adapter():
+def test_the_evaluator_fly_and_the_single_drone_controller_fly_one_function_over_a_whole_episode():
+    from asgard.deploy.fly import fly_mission
+
     ctrl = random_controller()
+    env_cfg = small_env(None, n=1)
+    flight = fly_mission(ctrl.copy().batched(), env_cfg, "square", "pitch", seed=20, max_s=20)  # window from 6 s
+    steps = len(flight.attack_active)
+    assert steps >= 200 and flight.attack_active.any(), f"a long, attacked flight ({steps} steps)"
+    # the evaluator on the same env (fly's: one drone, the mission, the attack preset, the seed)
+    cfg = replace(env_cfg, mission=replace(env_cfg.mission, fixed=("square",)), missions=(),
+                  attack=AttackSamplerConfig(p_attack=1.0, presets=("pitch",)), attack_window=None)
+    positions = []
+    evaluate(ctrl.copy().batched(), cfg, episodes=1, seed=20, max_steps=steps,
+             on_step=lambda step, obs, info, rec: positions.append(info["position"][0].copy()))
+    assert np.array_equal(np.array(positions), flight.positions[1:]), "the evaluator flies what fly flies, bitwise"
+    # the single-drone controller on the observations and attack biases of that flight
+    env = WaypointEnv(cfg)
     batched = ctrl.copy().batched()
-    env = WaypointEnv(small_env(PITCH, n=1))
-    obs, info = env.reset(seed=3)
+    obs, info = env.reset(seed=20)
     batched.reset(np.ones(1, dtype=bool))
-    for t in range(60):
+    for t in range(steps):
         bias = info["privileged"][0, :4]  # x_t's bias columns: the bias the env applies at this step
-        single = ctrl.step(obs[0, :12], obs[0, 12:15], bias=bias)
+        single = ctrl.step(obs[0, :12], obs[0, 12:15], final=bool(obs[0, -1]), bias=bias)
         out = batched.act(obs)
         obs, _, term, trunc, info = env.step(out.clean, batched.defence, out.context)
-        assert np.allclose(single, info["executed_action"][0], atol=1e-6), f"step {t}: single vs batched"
-        assert not (term[0] or trunc[0]), "the episode should still run"
-    assert info["attack_active"][0], "the pitch attack is on"
+        # to 1e-6, not bitwise: x_t carries the env's bias in float32
+        assert np.allclose(single, info["executed_action"][0], atol=1e-6), f"step {t}: single {single} vs batched"
+        assert np.array_equal(info["position"][0], flight.positions[t + 1]), f"step {t}: the same flight"
+        if term[0] or trunc[0]:
+            break
 
 
 @pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
@@ -184,7 +213,7 @@ def test_the_deployed_pipeline_acts_as_the_student_did_in_distillation(student_r
     env_a, alg, _ = build_student(cfg)
     tensors, meta = read_checkpoint(latest_checkpoint(run / "checkpoints"))
     alg.load(tensors, meta["algorithm"])
-    alg.buffer.reset(np.ones(alg.num_envs, dtype=bool))
+    alg.memory.reset(np.ones(alg.num_envs, dtype=bool))
     ctrl = OnboardController.from_run(run).batched()
     env_b = WaypointEnv(cfg.env)
     (obs_a, info_a), (obs_b, _) = env_a.reset(seed=5), env_b.reset(seed=5)

@@ -13,7 +13,7 @@ from asgard.errors import ConfigError
 from asgard.layout import CURRENT, HISTORY_ENTRY, OBS, PRIVILEGED, STATE
 from asgard.methods.teacher import SyntheticAttacks
 from asgard.nets.monitor import ANGLE_DIMS
-from asgard.nets.student import CURRENT_DIM, STEP_DIM, HistoryBuffer
+from asgard.nets.student import CURRENT_DIM, STEP_DIM, StudentEncoderConfig, StudentMemory
 from asgard.tasks import MissionConfig
 from asgard.tasks.waypoint import OBS_FIELDS
 
@@ -62,12 +62,11 @@ def test_the_synthetic_attacks_write_x_t_in_the_injectors_layout():
     assert bool(((bias != 0) <= (channels == 1)).all()), "a biased channel is a target channel"
 
 
-def test_the_history_entry_the_buffer_writes_is_what_the_layout_reads():
-    buf = HistoryBuffer(2, history_len=4)
-    buf.record_received(np.array([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]))
+def test_the_history_entry_the_memory_writes_is_what_the_layout_reads():
+    mem = StudentMemory(2, StudentEncoderConfig())
+    mem.record_received(np.array([[1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]]))
     state = torch.randn(2, STATE.dim)
-    buf.push(state)
-    entry = buf.history[:, 0]
+    entry = mem.entry(state)
     assert HISTORY_ENTRY.dim == STEP_DIM and torch.equal(HISTORY_ENTRY.get(entry, "state"), state), "o_k"
     assert HISTORY_ENTRY.get(entry, "prev_received")[1].tolist() == [5.0, 6.0, 7.0, 8.0], "a'_{k-1}"
 

@@ -1,5 +1,6 @@
-"""The student phase: the LSTM student encoder (window vs stateful), on-policy distillation from a frozen teacher,
-the refusal to distil without a matching teacher, and the student run directory (metrics, checkpoints, resume)."""
+"""The student phase: the LSTM student encoder (stateful steps vs truncated BPTT over stored sequences), on-policy
+distillation from a frozen teacher, the refusal to distil without a matching teacher, and the student run directory
+(metrics, checkpoints, resume)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import torch
 
 from asgard.algos import OnPolicyAlgorithm
 from asgard.algos.distill import Distillation, DistillConfig
+from asgard.algos.distill_storage import DistillRollout
 from asgard.attacks import AttackWindow
 from asgard.errors import ConfigError
 from asgard.methods import armor_teacher, asgard_teacher, baseline_rl, train
@@ -25,8 +27,10 @@ from asgard.methods.student import (
     load_student_config,
     train_student,
 )
-from asgard.nets import CURRENT_DIM, HISTORY_LEN, HistoryBuffer, StudentEncoder, StudentEncoderConfig, push_history
+from asgard.nets import CURRENT_DIM, StudentEncoder, StudentEncoderConfig, StudentMemory
+from asgard.nets.student import sequence_index
 from asgard.runner import latest_checkpoint, read_checkpoint
+from asgard.tasks.missions import Mission
 
 torch.set_num_threads(1)
 
@@ -77,76 +81,76 @@ def random_encoder(seed: int = 0) -> StudentEncoder:
 
 
 # ----------------------------------------------------------------------------- encoder
-def test_stateful_stepping_equals_the_window_over_an_episodes_first_80_steps():
+def test_tbptt_over_stored_sequences_equals_stepping_from_the_stored_state_with_resets():
     enc = random_encoder()
     g = torch.Generator().manual_seed(1)
-    entries = torch.randn(2, HISTORY_LEN + 5, 16, generator=g) * 3
-    currents = torch.randn(2, HISTORY_LEN + 5, CURRENT_DIM, generator=g)
-    history, length = torch.zeros(2, HISTORY_LEN, 16), torch.zeros(2, dtype=torch.int64)
-    hidden = None
+    t, n = 50, 4
+    entries = torch.randn(t, n, 16, generator=g) * 3
+    currents = torch.randn(t, n, CURRENT_DIM, generator=g)
+    dones = torch.zeros(t, n, dtype=torch.bool)
+    dones[9, 1] = dones[30, 1] = dones[0, 2] = dones[t - 2, 3] = True  # two ends, an end at the first and last steps
+    h0 = (torch.randn(n, 1, 16, generator=g), torch.randn(n, 1, 16, generator=g))
     with torch.no_grad():
-        for t in range(HISTORY_LEN):
-            history, length = push_history(history, length, entries[:, t])
-            win = enc.forward_window(history, currents[:, t], length)
-            st, hidden = enc.step(entries[:, t], currents[:, t], hidden)
-            for name, a, b in zip(win._fields, win, st, strict=True):
-                err = float((a - b).abs().max())
-                assert err <= 1e-6, f"step {t}: windowed and stateful {name} differ by {err}"
-        assert int(length[0]) == HISTORY_LEN, "the window is full after 80 pushes"
-        history, length = push_history(history, length, entries[:, HISTORY_LEN])
-        win = enc.forward_window(history, currents[:, HISTORY_LEN], length)
-        full = enc.forward_window(history, currents[:, HISTORY_LEN])
-        hidden = None  # the slid window is the stateful form restarted at its oldest entry
-        for t in range(1, HISTORY_LEN + 1):
-            st, hidden = enc.step(entries[:, t], currents[:, t], hidden)
-    assert torch.equal(history[:, -1], entries[:, HISTORY_LEN]) and torch.equal(history[:, 0], entries[:, 1]), \
-        "a full window slides: oldest entry dropped, newest last"
-    assert torch.allclose(win.mu, full.mu, atol=1e-7), "a full window needs no length"
-    assert float((win.mu - st.mu).abs().max()) <= 1e-6, "a slid window is exactly the last 80 steps"
-
-
-def test_padding_of_a_young_window_never_reaches_the_latent():
-    enc = random_encoder()
-    hist = torch.randn(1, HISTORY_LEN, 16)
-    cur = torch.randn(1, CURRENT_DIM)
-    length = torch.tensor([7])
-    other = hist.clone()
-    other[:, 7:] = torch.randn(1, HISTORY_LEN - 7, 16) * 100
+        want, hidden = [], h0
+        for k in range(t):
+            out, hidden = enc.step(entries[k], currents[k], hidden)
+            want.append(out)
+            keep = (~dones[k]).float()[:, None, None]  # the owner zeroes finished envs' state
+            hidden = (hidden[0] * keep, hidden[1] * keep)
+        got = enc.forward_sequences(entries, currents, h0, dones)
+    for name, a, b in zip(got._fields, got, (torch.stack([getattr(w, f) for w in want]) for f in got._fields),
+                          strict=True):
+        err = float((a - b.reshape(t * n, -1)).abs().max())
+        assert err <= 1e-5, f"{name}: the TBPTT forward and the stepped rollout differ by {err}"
     with torch.no_grad():
-        a, b = enc.forward_window(hist, cur, length), enc.forward_window(other, cur, length)
-    assert torch.equal(a.mu, b.mu), "entries after the valid length must not change the latent"
+        from_zero = enc.forward_sequences(entries, currents, enc.zero_hidden(n), dones).mu.view(t, n, -1)
+    assert float((from_zero[0] - got.mu.view(t, n, -1)[0]).abs().max()) > 1e-3, "the stored initial state matters"
+    assert torch.allclose(from_zero[1:, 2], got.mu.view(t, n, -1)[1:, 2], atol=1e-6), \
+        "after an episode end a sequence starts from zeros, whatever the stored state"
 
 
-@pytest.mark.parametrize("shape", [(2, 79, 16), (2, 81, 16), (2, 80, 15), (80, 16)])
-def test_a_history_of_the_wrong_shape_is_a_clear_config_error(shape):
+def test_sequence_index_splits_each_env_at_its_episode_ends():
+    dones = torch.tensor([[False, True], [True, False], [False, False], [True, True]])  # (T=4, N=2)
+    idx = sequence_index(dones)
+    assert idx.count == 4 and idx.max_len == 3, "env 0: steps 0-1, 2-3; env 1: step 0, steps 1-3"
+    assert idx.seq.tolist() == [0, 0, 1, 1, 2, 3, 3, 3] and idx.pos.tolist() == [0, 1, 0, 1, 0, 0, 1, 2]
+    assert idx.first.tolist() == [0, 2]
+
+
+def test_wrong_shapes_are_config_errors_naming_what_is_expected():
     enc = random_encoder()
-    with pytest.raises(ConfigError, match=r"history has shape .*expected \(B, 80, 16\)"):
-        enc.forward_window(torch.zeros(shape), torch.zeros(2, CURRENT_DIM))
-
-
-def test_wrong_current_or_length_is_a_config_error():
-    enc = random_encoder()
+    with pytest.raises(ConfigError, match=r"entry has shape \(2, 15\); expected \(B, 16\)"):
+        enc.step(torch.zeros(2, 15), torch.zeros(2, CURRENT_DIM), enc.zero_hidden(2))
     with pytest.raises(ConfigError, match="current has shape"):
-        enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, 6))
-    with pytest.raises(ConfigError, match=r"length must lie in 1\.\.80"):
-        enc.forward_window(torch.zeros(2, 80, 16), torch.zeros(2, CURRENT_DIM), torch.tensor([0, 3]))
+        enc.step(torch.zeros(2, 16), torch.zeros(2, 6), enc.zero_hidden(2))
+    with pytest.raises(ConfigError, match=r"hidden has shapes .*lstm_hidden"):
+        enc.step(torch.zeros(2, 16), torch.zeros(2, CURRENT_DIM), enc.zero_hidden(3))
+    with pytest.raises(ConfigError, match=r"dones \(4, 2\) must be"):
+        enc.forward_sequences(torch.zeros(5, 2, 16), torch.zeros(5, 2, CURRENT_DIM), enc.zero_hidden(2),
+                              torch.zeros(4, 2, dtype=torch.bool))
+    with pytest.raises(ConfigError, match=r"StudentMemory\.reset: mask has shape"):
+        StudentMemory(3, enc.cfg).reset(np.ones(2, dtype=bool))
 
 
-def test_history_buffer_pairs_states_with_the_previous_received_action_and_resets_by_mask():
-    buf = HistoryBuffer(3)
-    s0, s1 = torch.randn(3, 12), torch.randn(3, 12)
-    buf.push(s0)
-    assert torch.equal(buf.history[:, 0, 12:], torch.zeros(3, 4)), "an episode's first entry has no received action"
-    received = np.arange(12, dtype=np.float64).reshape(3, 4)
-    buf.record_received(received)
-    buf.push(s1)
-    assert torch.equal(buf.history[:, 1, :12], s1), "entry 1 holds the new state"
-    assert torch.equal(buf.history[:, 1, 12:], torch.from_numpy(received).float()), "...and the received action"
-    assert buf.length.tolist() == [2, 2, 2], "two valid entries"
-    buf.reset(np.array([False, True, False]))
-    assert buf.length.tolist() == [2, 0, 2], "only env 1 is reset"
-    assert float(buf.history[1].abs().sum()) == 0.0 and float(buf.prev_received[1].abs().sum()) == 0.0, "zeroed"
-    assert torch.equal(buf.history[0, 1, :12], s1[0]), "other envs keep their windows"
+def test_memory_pairs_states_with_the_previous_received_action_and_resets_exactly_the_masked_envs():
+    mem = StudentMemory(4, StudentEncoderConfig())
+    s0 = torch.randn(4, 12)
+    assert torch.equal(mem.entry(s0)[:, 12:], torch.zeros(4, 4)), "an episode's first entry has no received action"
+    received = np.arange(16, dtype=np.float64).reshape(4, 4)
+    mem.record_received(received)
+    entry = mem.entry(s0)
+    assert torch.equal(entry[:, :12], s0) and torch.equal(entry[:, 12:], torch.from_numpy(received).float())
+    mem.hidden = (torch.randn(4, 1, 48), torch.randn(4, 1, 48))
+    before = mem.tensors("")
+    mask = np.array([False, True, False, True])
+    mem.reset(mask)
+    after = mem.tensors("")
+    for name, value in after.items():
+        assert float(value[mask].abs().sum()) == 0.0, f"{name}: the finished envs are zeroed"
+        assert torch.equal(value[~mask], before[name][~mask]), f"{name}: the other envs are untouched"
+    mem.h[0] = float("nan")
+    mem.reset(np.array([True, False, False, False]))
+    assert not bool(mem.h.isnan().any()), "a reset clears a NaN state too"
 
 
 # ----------------------------------------------------------------------------- distillation
@@ -155,7 +159,7 @@ def test_distillation_lowers_the_feature_loss_on_a_fixed_dataset(teachers, tmp_p
     cfg = replace(cfg, distill=DistillConfig(n_steps=48, n_epochs=1, num_minibatches=2, lr=3e-3))
     env, alg, _ = build_student(cfg)
     collect(env, alg, 48)
-    data = alg.storage.flat()  # collected once; every fit below sees the same windows and labels
+    data = alg.storage.rollout()  # collected once; every fit below sees the same sequences and labels
     before = alg.evaluate(data)
     for _ in range(20):
         alg.fit(data)
@@ -163,6 +167,68 @@ def test_distillation_lowers_the_feature_loss_on_a_fixed_dataset(teachers, tmp_p
     for key in ("feat", "diag/feat_mu"):  # the sampled latent's L_feat, and the deployed mean latent's
         assert after[key] < 0.7 * before[key], f"{key}: {before[key]:.4g} -> {after[key]:.4g}"
     assert after["total"] < before["total"], f"the weighted loss must fall: {before['total']} -> {after['total']}"
+
+
+SHORT = Mission("short", (0.0, 0.0, 1.0), ((0.6, 0.0, 1.0),))
+"""2.4 s nominal: with a time limit of 1x that and no margin every episode ends within 72 control steps."""
+
+
+def test_the_tbptt_forward_recomputes_every_latent_the_stateful_rollout_computed(teachers, tmp_path):
+    cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
+    task = replace(cfg.env.task, time_limit_factor=1.0, time_limit_margin_s=0.0)
+    short = replace(cfg.env, missions=(SHORT,), task=task,
+                    attack_window=AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.3,
+                                               duration_s=0.5))
+    cfg = replace(cfg, env=short, distill=replace(cfg.distill, n_steps=80))
+    env, alg, _ = build_student(cfg)
+    obs, info = env.reset(seed=0)
+
+    def rollout(obs, info):
+        latents = []
+        for _ in range(80):
+            out = alg.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+            latents.append(out.context.latent)
+            obs, r, term, trunc, info = env.step(out.clean, alg.defence, out.context)
+            alg.process_env_step(r, term, trunc, info)
+        return obs, info, torch.stack(latents)  # (T, N, 15)
+
+    obs, info, _ = rollout(obs, info)
+    alg.update()  # the second rollout starts from the state carried over, and runs the updated weights
+    obs, info, latents = rollout(obs, info)
+    data = alg.storage.rollout()
+    done = data.steps["done"]
+    assert bool(done[:-1].any()), "an episode must end inside the rollout"
+    assert bool((data.hidden[0].abs().sum((1, 2)) > 0).any()), "envs start it from a carried, nonzero state"
+    n = alg.num_envs
+    with torch.no_grad():
+        mu = alg.student_output(data).mu.view(80, n, -1)
+        part = alg.student_output(data.envs(torch.tensor([2, 0]))).mu.view(80, 2, -1)
+        from_zero = alg.student_output(DistillRollout(data.steps, alg.student.zero_hidden(n))).mu.view(80, n, -1)
+    err = float((mu - latents).abs().max())
+    assert err <= 1e-5, f"TBPTT from the stored initial states vs the rollout: {err}"
+    assert float((part - latents[:, [2, 0]]).abs().max()) <= 1e-5, "a minibatch of envs computes the same"
+    assert float((from_zero[0] - latents[0]).abs().max()) > 1e-4, "the stored initial state is what makes it equal"
+
+
+def test_an_episode_end_zeroes_exactly_the_finished_envs_student_state(teachers, tmp_path):
+    cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
+    env, alg, _ = build_student(cfg)
+    collect(env, alg, 5)
+    obs, info = env.reset(seed=1)
+    out = alg.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+    obs, r, term, trunc, info = env.step(out.clean, alg.defence, out.context)
+    before = alg.memory.tensors("")
+    assert all(float(v[i].abs().sum()) > 0 for v in before.values() for i in range(4)), "every env has a live state"
+    trunc = np.array([False, True, False, True])
+    alg.process_env_step(r, np.zeros(4, dtype=bool), trunc, info)
+    after = alg.memory.tensors("")
+    assert float(after["h"][trunc].abs().sum()) == 0.0 and float(after["c"][trunc].abs().sum()) == 0.0, "zeroed"
+    assert float(after["prev_received"][trunc].abs().sum()) == 0.0, "the next entry's action too"
+    assert torch.equal(after["h"][~trunc], before["h"][~trunc]) and torch.equal(after["c"][~trunc], before["c"][~trunc])
+    assert torch.equal(after["prev_received"][~trunc], torch.from_numpy(info["received_action"][~trunc]).float()), \
+        "the other envs keep their state and record this step's received action"
+    with pytest.raises(ConfigError, match=r"DistillConfig.num_minibatches=5 exceeds num_envs=4.*allowed: 1..4"):
+        Distillation(alg.teacher, alg.student, DistillConfig(num_minibatches=5), num_envs=4)
 
 
 @pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
@@ -208,7 +274,7 @@ def test_monitor_loss_trains_only_the_student_monitor(teachers, tmp_path):
     cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path).resolved()
     env, alg, _ = build_student(cfg)
     collect(env, alg, 16)
-    data = alg.storage.flat()
+    data = alg.storage.rollout()
     for name, module, should in (("monitor", alg.student, False), ("monitor", alg.hooks[0].monitor, True),
                                  ("monitor_synthetic", alg.student, False),
                                  ("monitor_synthetic", alg.hooks[0].monitor, True),
@@ -224,12 +290,13 @@ def test_the_student_monitor_loss_is_of_the_configured_kind(teachers, tmp_path):
     cfg = replace(cfg, distill=replace(cfg.distill, monitor_loss="l1"))
     env, alg, _ = build_student(cfg)
     collect(env, alg, 16)
-    data = alg.storage.flat()
+    data = alg.storage.rollout()
+    flat = data.flat()
     with torch.no_grad():
-        latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu
-        pred = alg.hooks[0].monitor(latent, data["received"], alg.teacher.head(latent))
+        latent = alg.student_output(data).mu
+        pred = alg.hooks[0].monitor(latent, flat["received"], alg.teacher.head(latent))
         got = alg.loss_terms(data)["monitor"]
-    assert float(got) == pytest.approx(float((pred - data["monitor_target"]).abs().mean()), rel=1e-5)
+    assert float(got) == pytest.approx(float((pred - flat["monitor_target"]).abs().mean()), rel=1e-5)
     with pytest.raises(ConfigError, match=r"DistillConfig.monitor_loss='huber' is not allowed"):
         replace(cfg.distill, monitor_loss="huber")
 
@@ -249,19 +316,20 @@ def test_synthetic_monitor_loss_regresses_the_teacher_monitor_on_a_synthetic_att
     with torch.no_grad():  # the stored o_t re-encodes to the stored teacher latent with the real x_t
         l_real = m.actor_features(d["teacher_obs"].reshape(-1, 20), m.priv_normalizer(torch.cat(privs)))
     assert torch.allclose(l_real, d["teacher_latent"].reshape(-1, 15), atol=1e-5)
-    data = alg.storage.flat()
-    n = data["clean_action"].shape[0]
+    data = alg.storage.rollout()
+    flat = data.flat()
+    n = flat["clean_action"].shape[0]
     state = alg.hooks[0].synthetic.generator.get_state()
     priv_raw, bias = alg.hooks[0].synthetic.sample(n)
     assert bool((bias.abs().sum(-1) > 0).all()), "every row carries a bias"
     alg.hooks[0].synthetic.generator.set_state(state)
-    latent = alg.student.forward_window(data["history"], data["current"], data["length"]).mu.detach()
-    received = data["clean_action"] + bias
+    latent = alg.student_output(data).mu.detach()
+    received = flat["clean_action"] + bias
     with torch.no_grad():
-        l_syn = m.actor_features(data["teacher_obs"], m.priv_normalizer(priv_raw))
+        l_syn = m.actor_features(flat["teacher_obs"], m.priv_normalizer(priv_raw))
         want = ((alg.hooks[0].monitor(latent, received, t.head(latent))
                  - t.monitor(l_syn, received, t.head(l_syn))) ** 2).mean()
-        got = alg.hooks[0]._synthetic_loss(data, latent)
+        got = alg.hooks[0]._synthetic_loss(flat, latent)
     assert torch.allclose(got, want, atol=1e-6)
 
     def synthetic_loss() -> float:  # on the same synthetic draw every time
@@ -339,5 +407,7 @@ def test_student_run_directory_metrics_and_exact_resume(teachers, tmp_path):
     ta, ma = read_checkpoint(latest_checkpoint(straight / "checkpoints"))
     tb, mb = read_checkpoint(latest_checkpoint(resumed / "checkpoints"))
     assert ma["iteration"] == mb["iteration"] == 2, "both runs end after two iterations"
-    diff = [k for k in ta if k.startswith(("student/", "monitor/", "buffer/")) and not torch.equal(ta[k], tb[k])]
+    assert any(k.startswith("memory/") for k in ta), "the checkpoint keeps the student's recurrent state"
+    kept = ("student/", "monitor/", "memory/", "optim/")
+    diff = [k for k in ta if k.startswith(kept) and not torch.equal(ta[k], tb[k])]
     assert not diff, f"resume must continue bit for bit; differing tensors {diff[:4]}"

@@ -1,11 +1,13 @@
 """On-policy distillation of the student encoder (and the ASGARD student monitor) from a frozen teacher.
 
 DAgger / RMA style (paper, Student Phase; Lee et al. 2020): the *student's own* pipeline drives the simulator,
-student encoder -> frozen policy -> [the env's attack point] -> student monitor (ASGARD) or nothing (ARMOR),
+student encoder (one recurrent step per control step, its state carried across rollouts and zeroed where an
+episode ends) -> frozen policy -> [the env's attack point] -> student monitor (ASGARD) or nothing (ARMOR),
 while the frozen teacher labels every visited state from the privileged observation it alone may read.
 Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) the rollout stores
 
-* the student's input: its 80-step window, the window's valid length, the current input;
+* the student's input: the history entry ``[o_t, a'_{t-1}]``, the current input, whether the episode ended at
+  the step, and once per rollout each env's student state ``(h, c)`` at its first step;
 * the teacher's labels: its latent ``l_bar = E_t(o_t, x_t)`` and its policy's mean action ``pi(l_bar)``;
 * the student's clean action ``a_s = clip(pi(l))`` and the attack class y_t of the step;
 * whatever a method's :class:`DistillHook` adds: the ASGARD student monitor
@@ -13,8 +15,10 @@ Per env step (:meth:`Distillation.act`, :meth:`Distillation.process_env_step`) t
   ``a'_s = a_s + b_t``, and the teacher monitor's output for that same received action,
   ``M_t(l_bar, a'_s, F(l_bar))``; it is the rollouts' defence after the env's attack point.
 
-:meth:`Distillation.update` then runs a few epochs of minibatch updates over the collected windows (truncated
-BPTT: every sample is one 80-step window, run from a zero LSTM state) on
+:meth:`Distillation.update` then runs a few epochs of minibatch updates over the stored sequences (truncated BPTT,
+:meth:`~asgard.nets.student.StudentEncoder.forward_sequences`: a minibatch is a group of envs with all the steps
+of each, every env's rollout split at its episode ends and run from its stored initial state; gradients reach
+back at most ``DistillConfig.n_steps`` steps) on
 
     L = w_feat ||z - l_bar||^2 + w_act ||pi(l) - pi(l_bar)||^2 + w_attack CE(y_hat, y) + w_kl KL(q(l) || N(0, I))
         + the hooks' weighted terms
@@ -45,7 +49,7 @@ import torch.nn.functional as F  # noqa: N812 (the usual alias)
 from torch import nn
 
 from asgard.algos.distill_config import DistillConfig
-from asgard.algos.distill_storage import DistillData, DistillStorage
+from asgard.algos.distill_storage import DistillData, DistillRollout, DistillStorage
 from asgard.algos.state import (
     load_module_tensors,
     load_optimizer_tensors,
@@ -56,12 +60,13 @@ from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import ConfigError
 from asgard.layout import OBS
 from asgard.nets.encoder import check_positive_int, gaussian_kl
-from asgard.nets.student import HistoryBuffer, StudentEncoder, StudentOutput
+from asgard.nets.student import StudentEncoder, StudentMemory, StudentOutput
 
 if TYPE_CHECKING:
     from asgard.nets import ActorCritic, ExpectedStateHead, Monitor
 
-__all__ = ["DistillConfig", "DistillData", "DistillHook", "Distillation", "FrozenTeacher", "teacher_fingerprint"]
+__all__ = ["DistillConfig", "DistillData", "DistillHook", "DistillRollout", "Distillation", "FrozenTeacher",
+           "teacher_fingerprint"]
 
 
 @dataclass
@@ -133,7 +138,8 @@ class DistillHook(Protocol):
         ...
 
     def losses(self, batch: DistillData, out: StudentOutput) -> dict[str, torch.Tensor]:
-        """Its unweighted loss terms on a minibatch (``out``: the student encoder's output on it)."""
+        """Its unweighted loss terms on a minibatch: ``batch`` the minibatch's rollout fields flat ``(M, ...)`` and
+        ``out`` the student encoder's output on it, row for row (:meth:`DistillRollout.flat`)."""
         ...
 
     def state_tensors(self) -> dict[str, torch.Tensor]:
@@ -186,11 +192,15 @@ class Distillation:
             module.requires_grad_(False)
             module.eval()
         self.fingerprint = teacher_fingerprint(teacher)
-        self.buffer = HistoryBuffer(self.num_envs, student.history_len)
+        if self.cfg.num_minibatches > self.num_envs:
+            raise ConfigError(f"DistillConfig.num_minibatches={self.cfg.num_minibatches} exceeds num_envs="
+                              f"{self.num_envs}: a minibatch is a group of envs; allowed: 1..{self.num_envs}")
+        self.memory = StudentMemory(self.num_envs, student.cfg)
+        """The student's recurrent state in the rollouts (carried across them; zeroed where episodes end)."""
         fields: dict[str, tuple[tuple[int, ...], torch.dtype]] = {}
         for hook in self.hooks:
             fields.update(hook.fields())
-        self.storage = DistillStorage(self.cfg.n_steps, self.num_envs, student.history_len, latent, fields)
+        self.storage = DistillStorage(self.cfg.n_steps, self.num_envs, student.cfg, latent, fields)
         self._groups: list[list[nn.Parameter]] = [list(student.parameters())]
         self._groups += [list(m.parameters()) for h in self.hooks for m in h.modules().values()]
         self.optimizer = torch.optim.Adam([p for g in self._groups for p in g], lr=self.cfg.lr, eps=self.cfg.adam_eps)
@@ -202,7 +212,7 @@ class Distillation:
     # ---- protocol basics ----
     @property
     def num_steps(self) -> int:
-        """Rollout length per env, steps."""
+        """Rollout length per env, steps (the BPTT length)."""
         return self.cfg.n_steps
 
     def set_progress(self, progress: float) -> None:
@@ -235,15 +245,17 @@ class Distillation:
         the teacher labels the state from ``x_t``."""
         obs = as_tensor(obs)
         priv = as_tensor(privileged)
-        self.buffer.push(OBS.get(obs, "state"))
+        if self.storage.step == 0:
+            self.storage.begin(self.memory.hidden)  # the state this rollout's sequences start from
+        entry = self.memory.entry(OBS.get(obs, "state"))
         current = obs[:, OBS["state"].stop:]  # the observation after o_t (asgard.layout.CURRENT)
-        out = self.student.forward_window(self.buffer.history, current, self.buffer.length)
+        out, self.memory.hidden = self.student.step(entry, current, self.memory.hidden)
         model = self.teacher.model
         action = model.bound(model.actor(out.mu))  # (N, 4) deterministic student action
         obs_n, priv_n = model.normalize(obs, priv)  # statistics frozen (no update)
         l_bar = model.actor_features(obs_n, priv_n)  # (N, D)
         t_mean = model.actor(l_bar)  # (N, 4)
-        self.storage.write(history=self.buffer.history, length=self.buffer.length, current=current,
+        self.storage.write(entry=entry, current=current,
                            teacher_latent=l_bar, teacher_mean=t_mean, clean_action=action)
         for hook in self.hooks:
             self.storage.write(**hook.on_act(obs_n))
@@ -252,17 +264,18 @@ class Distillation:
 
     @torch.no_grad()
     def process_env_step(self, reward: Any, terminated: Any, truncated: Any, info: dict[str, Any]) -> None:
-        """Store the step's attack label (and the hooks' fields); advance the windows; reset finished envs."""
+        """Store the step's attack label, its episode ends (and the hooks' fields); record the received action;
+        zero the student state (and the defence's) of the finished envs."""
         if not self._acted:
             raise RuntimeError("Distillation.process_env_step called before act()")
-        self.storage.write(label=as_tensor(info["attack_label"], torch.int64))
+        done = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+        self.storage.write(label=as_tensor(info["attack_label"], torch.int64), done=torch.from_numpy(done))
         for hook in self.hooks:
             self.storage.write(**hook.on_env_step(self.storage.row(), info))
         self.storage.advance()
-        self.buffer.record_received(np.asarray(info["received_action"]))  # what the monitor received (nets.student)
-        done = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+        self.memory.record_received(np.asarray(info["received_action"]))  # what the monitor received (nets.student)
         if done.any():
-            self.buffer.reset(done)
+            self.memory.reset(done)
             if self.defence is not None:
                 self.defence.reset(done)
         self._acted = False
@@ -271,10 +284,17 @@ class Distillation:
         """Nothing to bootstrap: distillation is supervised."""
 
     # ---- optimisation ----
-    def loss_terms(self, batch: DistillData) -> dict[str, torch.Tensor]:
+    def student_output(self, rollout: DistillRollout) -> StudentOutput:
+        """The student's output at every stored step, flat ``(T * n, ...)`` as :meth:`DistillRollout.flat` (truncated
+        BPTT from the stored initial states)."""
+        s = rollout.steps
+        return self.student.forward_sequences(s["entry"], s["current"], rollout.hidden, s["done"])
+
+    def loss_terms(self, rollout: DistillRollout) -> dict[str, torch.Tensor]:
         """Unweighted loss terms (``feat``, ``act``, ``attack_ce``, ``kl``, then the hooks' terms) and ``diag/``
-        terms (``diag/feat_mu``: L_feat of the mean latent, the one deployed)."""
-        out = self.student.forward_window(batch["history"], batch["current"], batch["length"])
+        terms (``diag/feat_mu``: L_feat of the mean latent, the one deployed) on a rollout (or a group of its envs)."""
+        out = self.student_output(rollout)
+        batch = rollout.flat()
         actor = self.teacher.model.actor
         z = out.mu
         if self.cfg.sample_latent:
@@ -301,28 +321,32 @@ class Distillation:
         return sum((w[k] * v for k, v in terms.items() if k in w), torch.zeros(()))
 
     @torch.no_grad()
-    def evaluate(self, data: DistillData) -> dict[str, float]:
+    def evaluate(self, data: DistillRollout) -> dict[str, float]:
         """The loss terms on ``data`` without updating anything (unweighted, plus ``total``)."""
         terms = self.loss_terms(data)
         out = {k: float(v) for k, v in terms.items()}
         out["total"] = float(self._weighted(terms))
         return out
 
-    def fit(self, data: DistillData) -> dict[str, float]:
+    def fit(self, data: DistillRollout) -> dict[str, float]:
         """``n_epochs`` passes of minibatch updates over ``data``; returns the averaged metrics.
+
+        A minibatch is a group of ``ceil(n / num_minibatches)`` envs (a fresh random partition every epoch) with all
+        their steps.
 
         Metric names: ``loss/<term>`` unweighted means, ``loss/total`` the weighted sum that was optimised,
         ``diag/...`` diagnostics, ``train/...`` bookkeeping.
         """
         cfg = self.cfg
-        m = int(data["length"].shape[0])
+        n = data.num_envs
+        m = data.num_steps * n
         sums: dict[str, float] = {}
         steps = 0
         if m > 0:
-            size = math.ceil(m / cfg.num_minibatches)
+            size = math.ceil(n / cfg.num_minibatches)
             for _ in range(cfg.n_epochs):
-                for idx in torch.randperm(m).split(size):
-                    terms = self.loss_terms({k: v[idx] for k, v in data.items()})
+                for idx in torch.randperm(n).split(size):
+                    terms = self.loss_terms(data.envs(idx))
                     loss = self._weighted(terms)
                     self.optimizer.zero_grad(set_to_none=True)
                     loss.backward()
@@ -338,15 +362,16 @@ class Distillation:
         metrics = {k: v / max(steps, 1) for k, v in sums.items()}
         if m > 0:
             with torch.no_grad():
-                gap = (data["clean_action"] - self.teacher.model.bound(data["teacher_mean"])).abs().mean()
+                s = data.steps
+                gap = (s["clean_action"] - self.teacher.model.bound(s["teacher_mean"])).abs().mean()
                 metrics["diag/rollout_action_gap"] = float(gap)
-                metrics["diag/attacked_fraction"] = float((data["label"] > 0).float().mean())
+                metrics["diag/attacked_fraction"] = float((s["label"] > 0).float().mean())
         metrics.update({"train/lr": cfg.lr, "train/grad_steps": float(steps), "train/samples": float(m)})
         return metrics
 
     def update(self) -> dict[str, float]:
         """Fit on the collected rollout, then clear it."""
-        metrics = self.fit(self.storage.flat())
+        metrics = self.fit(self.storage.rollout())
         self.storage.clear()
         self.n_updates += 1
         return metrics
@@ -354,15 +379,15 @@ class Distillation:
     # ---- state ----
     def save(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         """Student weights (``student/``, the hooks' modules under their names, e.g. ``monitor/``), optimiser,
-        rollout windows (``buffer/``) and, so a run can be deployed without its teacher, the frozen policy and F
-        (``frozen/``)."""
+        the student's recurrent state in the rollouts (``memory/``: h, c, prev_received, for an exact resume) and,
+        so a run can be deployed without its teacher, the frozen policy and F (``frozen/``)."""
         tensors = module_tensors(self.student, "student/")
         for name, module in self._hook_modules().items():
             tensors.update(module_tensors(module, f"{name}/"))
         tensors.update(module_tensors(self.teacher.model.actor, "frozen/actor/"))
         if self.teacher.head is not None:
             tensors.update(module_tensors(self.teacher.head, "frozen/head/"))
-        tensors.update(self.buffer.tensors("buffer/"))
+        tensors.update(self.memory.tensors("memory/"))
         for hook in self.hooks:
             tensors.update(hook.state_tensors())
         opt_tensors, opt_meta = optimizer_tensors(self.optimizer, "optim/")
@@ -379,7 +404,7 @@ class Distillation:
         load_module_tensors(self.student, tensors, "student/", source)
         for name, module in self._hook_modules().items():
             load_module_tensors(module, tensors, f"{name}/", source)
-        self.buffer.load(tensors, "buffer/", source)
+        self.memory.load(tensors, "memory/", source)
         for hook in self.hooks:
             hook.load_state_tensors(tensors, source)
         if "optimizer" not in meta:

@@ -21,12 +21,15 @@ __all__ = ["DistillConfig"]
 class DistillConfig:
     """Hyper-parameters of :class:`Distillation`."""
 
-    n_steps: int = 64
-    """Rollout length per env between updates, control steps."""
+    n_steps: int = 80
+    """Rollout length per env between updates, control steps, and so the truncated-BPTT length: the student's
+    LSTM runs on over episodes (its state carried across rollouts), but its gradients reach back at most to the
+    rollout's start. 80 is the paper's "80-step history", read as the memory the student is trained on."""
     n_epochs: int = 4
-    """Passes over each rollout's windows."""
+    """Passes over each rollout."""
     num_minibatches: int = 4
-    """Minibatches per epoch (the rollout's ``n_steps * num_envs`` windows split evenly)."""
+    """Minibatches per epoch: the rollout's envs split into this many groups, each with all its steps (at most
+    the number of envs)."""
     lr: float = 1e-3
     """Adam learning rate of the student encoder and the student monitor."""
     adam_eps: float = 1e-8

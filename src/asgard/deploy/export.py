@@ -10,15 +10,16 @@ input               shape / dtype    meaning
 ``target_rel``      (B, 3) float32   target waypoint minus position, m
 ``final``           (B, 1) float32   1 if the target is the mission's last waypoint, else 0
 ``attack_bias``     (B, 4) float32   bias added at the attack point (zeros: no attack)
-``history``         (B, H, 16)       recurrent state: the window, oldest first, valid entries first
-``length``          (B,) int64       recurrent state: valid entries of the window (0 at an episode start)
+``h``               (B, L, N)        recurrent state: the student LSTM's hidden state (L layers, N units)
+``c``               (B, L, N)        recurrent state: the student LSTM's cell state
 ``prev_action``     (B, 4) float32   recurrent state: the policy's previous action
 ``prev_received``   (B, 4) float32   recurrent state: the previous received action (what the monitor received)
 ==================  ===============  ================================================================
 
-Outputs: ``executed_action`` and ``clean_action`` (B, 4), and the new recurrent state ``history_out``,
-``length_out``, ``prev_action_out``, ``prev_received_out``, to feed back as the next step's state inputs.
-A new episode starts from all-zero state tensors.
+Outputs: ``executed_action`` and ``clean_action`` (B, 4), and the new recurrent state ``h_out``, ``c_out``,
+``prev_action_out``, ``prev_received_out``, to feed back as the next step's state inputs. A new episode starts
+from all-zero state tensors. One call is one LSTM step (the graph is the same function as
+:class:`~asgard.deploy.onboard.OnboardController`'s step, to float32 rounding).
 """
 
 from __future__ import annotations
@@ -34,26 +35,26 @@ from asgard.errors import ConfigError, check_array
 
 __all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx"]
 
-ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "history", "length", "prev_action",
+ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "h", "c", "prev_action",
                                 "prev_received")
 """Input names of the exported graph, in order."""
-ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "clean_action", "history_out", "length_out", "prev_action_out",
+ONNX_OUTPUTS: tuple[str, ...] = ("executed_action", "clean_action", "h_out", "c_out", "prev_action_out",
                                  "prev_received_out")
 """Output names of the exported graph, in order."""
-ONNX_STATE: tuple[tuple[str, str], ...] = (("history", "history_out"), ("length", "length_out"),
+ONNX_STATE: tuple[tuple[str, str], ...] = (("h", "h_out"), ("c", "c_out"),
                                            ("prev_action", "prev_action_out"), ("prev_received", "prev_received_out"))
 """(state input, the output that feeds it on the next step)."""
 
 
-def _example_inputs(history_len: int, batch: int = 1) -> tuple[torch.Tensor, ...]:
+def _example_inputs(layers: int, hidden: int, batch: int = 1) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(0)
     return (
         torch.randn(batch, 12, generator=g),
         torch.randn(batch, 3, generator=g),
         torch.zeros(batch, 1),
         torch.zeros(batch, 4),
-        torch.randn(batch, history_len, 16, generator=g),
-        torch.full((batch,), history_len // 2, dtype=torch.int64),
+        torch.randn(batch, layers, hidden, generator=g),
+        torch.randn(batch, layers, hidden, generator=g),
         torch.zeros(batch, 4),
         torch.zeros(batch, 4),
     )
@@ -76,7 +77,7 @@ def export_onnx(source: OnboardController | Path | str, path: Path | str, *, ops
     pipeline = controller.pipeline.eval()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    args = _example_inputs(pipeline.history_len)
+    args = _example_inputs(pipeline.spec.encoder.lstm_layers, pipeline.spec.encoder.lstm_hidden)
     dynamic = {name: {0: "batch"} for name in (*ONNX_INPUTS, *ONNX_OUTPUTS)} if dynamic_batch else None
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notices
@@ -101,15 +102,16 @@ class OnnxOnboard:
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        shape = self.session.get_inputs()[ONNX_INPUTS.index("history")].shape
-        self.history_len = int(shape[1])
+        shape = self.session.get_inputs()[ONNX_INPUTS.index("h")].shape
+        self.hidden_shape = (int(shape[1]), int(shape[2]))
+        """(LSTM layers, hidden units) of the recurrent state."""
         self.reset()
 
     def reset(self) -> None:
         """Zero recurrent state (a new episode)."""
         self.state = {
-            "history": np.zeros((1, self.history_len, 16), np.float32),
-            "length": np.zeros((1,), np.int64),
+            "h": np.zeros((1, *self.hidden_shape), np.float32),
+            "c": np.zeros((1, *self.hidden_shape), np.float32),
             "prev_action": np.zeros((1, 4), np.float32),
             "prev_received": np.zeros((1, 4), np.float32),
         }

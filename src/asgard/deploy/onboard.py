@@ -2,10 +2,10 @@
 
 Per control step of one drone (:meth:`OnboardController.step`), the action path of :mod:`asgard.defences.protocol`:
 
-1. the new history entry ``[o_t, a'_{t-1}]`` is appended to the controller's own 80-step window (``a'_{t-1}`` is
-   the action the monitor received on the previous step; 0 after :meth:`reset`);
-2. the student encoder reads the window and ``[g_t - p_t, a_{t-1}, final]`` (target relative to the drone, the
-   policy's previous clean action, the final-target flag) and gives the latent l_t;
+1. the new history entry ``[o_t, a'_{t-1}]`` is formed (``a'_{t-1}`` is the action the monitor received on the
+   previous step; 0 after :meth:`reset`);
+2. the student encoder advances its LSTM state by that one entry and reads ``[g_t - p_t, a_{t-1}, final]``
+   (target relative to the drone, the policy's previous clean action, the final-target flag): the latent l_t;
 3. the policy gives its clean action ``a_t = clip(pi(l_t), -1, 1)``;
 4. the attack point: by default nothing (``a'_t = a_t``); ``bias=`` adds a bias, ``attack=`` calls any
    function ``a_t -> a'_t`` (to test the defence);
@@ -16,8 +16,8 @@ Per control step of one drone (:meth:`OnboardController.step`), the action path 
 Inputs of :meth:`OnboardController.step`, matching the env's observation layout (:data:`asgard.layout.OBS`):
 ``state`` is the 12-d physical state o_t ``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz]`` (world frame;
 m, rad, m/s, rad/s) and ``target_rel`` the current target waypoint minus the drone's position ``g_t - p_t`` (m);
-:meth:`OnboardController.step_towards` takes the target position instead. The previous clean action and the
-received-action history are kept inside.
+:meth:`OnboardController.step_towards` takes the target position instead. The previous clean action, the
+previous received action and the LSTM state are kept inside.
 
 :class:`OnboardBatchController` is the same pipeline for N drones behind the evaluator's
 :class:`~asgard.eval.evaluate.Controller` protocol (``reset(mask)``, ``act(obs) -> PolicyOutput``, ``defence``);
@@ -52,7 +52,7 @@ from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, appl
 from asgard.deploy.pipeline import ONBOARD_KIND, ONBOARD_STEM, OnboardPipeline, OnboardSpec
 from asgard.errors import ConfigError, check_array
 from asgard.layout import OBS
-from asgard.nets import HistoryBuffer
+from asgard.nets import StudentMemory
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
@@ -98,7 +98,8 @@ def _artifact_json(path: Path) -> Path:
 
 
 class OnboardController:
-    """The deployed pipeline for one drone, with its window and previous actions inside (see module docstring).
+    """The deployed pipeline for one drone, with its recurrent state and previous actions inside (see module
+    docstring).
 
     A batch of one of :class:`OnboardBatchController`: the single-drone step and the evaluator fly one function.
 
@@ -125,25 +126,14 @@ class OnboardController:
         return self._batch.inner_defence
 
     @property
-    def history(self) -> torch.Tensor:
-        """``(1, H, 16)`` the window (recurrent state)."""
-        assert self._batch.buffer is not None
-        return self._batch.buffer.history
-
-    @property
-    def length(self) -> torch.Tensor:
-        """``(1,)`` valid entries of the window."""
-        assert self._batch.buffer is not None
-        return self._batch.buffer.length
-
-    @property
-    def prev_received(self) -> torch.Tensor:
-        """``(1, 4)`` the action received on the previous step (the next entry's action)."""
-        assert self._batch.buffer is not None
-        return self._batch.buffer.prev_received
+    def memory(self) -> StudentMemory:
+        """The student's recurrent state: ``h``, ``c`` ``(1, layers, hidden)`` and ``prev_received`` ``(1, 4)`` (the
+        action received on the previous step, the next entry's action)."""
+        assert self._batch.memory is not None
+        return self._batch.memory
 
     def reset(self) -> None:
-        """Forget the episode: empty window, zero previous actions."""
+        """Forget the episode: zero recurrent state, zero previous actions."""
         self._batch.reset(np.ones(1, dtype=bool))
         self.prev_action = np.zeros(4)
         self.last = None
@@ -280,13 +270,13 @@ class OnboardController:
 
 
 class _RecordingDefence:
-    """Wraps a batch controller's defence: records the received action in the history, then defends."""
+    """Wraps a batch controller's defence: records the received action (the next history entry's), then defends."""
 
     def __init__(self, controller: OnboardBatchController) -> None:
         self._controller = controller
 
     def reset(self, mask: np.ndarray) -> None:
-        """New episodes: reset the wrapped defence (the controller clears its own window)."""
+        """New episodes: reset the wrapped defence (the controller zeroes its own recurrent state)."""
         if self._controller.inner_defence is not None:
             self._controller.inner_defence.reset(mask)
 
@@ -300,7 +290,7 @@ class OnboardBatchController:
 
     ``act(obs)`` reads the env observation ``(N, 20)`` (:data:`asgard.layout.OBS`: o_t, then
     ``[g_t - p_t, a_{t-1}, final]``) and returns the clean action with the student latent as the context;
-    ``defence`` (always set) records the received action in the history (the next entry's action) and turns it
+    ``defence`` (always set) records the received action (the next history entry's action) and turns it
     into the executed one with the inner defence (the student monitor for ASGARD; none for ARMOR). Call ``act``,
     then let the env call the defence once, every step.
 
@@ -318,14 +308,15 @@ class OnboardBatchController:
         """The defence proper (student monitor, a user's, or None: the received action executes)."""
         self.defence: Defence = _RecordingDefence(self)
         """What the env calls after its attack point: records the received action, then the inner defence."""
-        self.buffer: HistoryBuffer | None = None
+        self.memory: StudentMemory | None = None
+        """The student's recurrent state of each drone (allocated by the first :meth:`reset` or :meth:`act`)."""
 
     def reset(self, mask: np.ndarray) -> None:
-        """Empty the windows of the envs in ``mask`` (N,) (allocates them for N envs on first use)."""
+        """Zero the recurrent state of the envs in ``mask`` (N,) (allocates it for N envs on first use)."""
         mask = np.asarray(mask, dtype=bool)
-        if self.buffer is None or self.buffer.num_envs != mask.shape[0]:
-            self.buffer = HistoryBuffer(mask.shape[0], self.pipeline.history_len)
-        self.buffer.reset(mask)
+        if self.memory is None or self.memory.num_envs != mask.shape[0]:
+            self.memory = StudentMemory(mask.shape[0], self.pipeline.spec.encoder)
+        self.memory.reset(mask)
         if self.inner_defence is not None:
             self.inner_defence.reset(mask)
 
@@ -333,24 +324,24 @@ class OnboardBatchController:
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
         """Clean actions ``(N, 4)`` and the student latent; ``privileged`` is ignored (the student never reads x_t)."""
         obs_t = torch.from_numpy(np.asarray(obs, dtype=np.float32))
-        if self.buffer is None:
+        if self.memory is None:
             self.reset(np.ones(obs_t.shape[0], dtype=bool))
-        b = self.buffer
-        assert b is not None
-        if obs_t.shape != (b.num_envs, OBS.dim):
+        m = self.memory
+        assert m is not None
+        if obs_t.shape != (m.num_envs, OBS.dim):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
-                              f"({b.num_envs}, {OBS.dim}) (asgard.layout.OBS)")
-        action, out, b.history, b.length = invariant_rows(self.pipeline.policy, OBS.get(obs_t, "state"),
-                                                          obs_t[:, OBS["state"].stop:], b.history, b.length,
-                                                          b.prev_received)
+                              f"({m.num_envs}, {OBS.dim}) (asgard.layout.OBS)")
+        action, out, h, c = invariant_rows(self.pipeline.policy, OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
+                                           m.h, m.c, m.prev_received)
+        m.hidden = (h, c)
         return PolicyOutput(action.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=out.mu))
 
     @torch.no_grad()
     def execute(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
         """Record ``received (N, 4)`` as the next history entry's action and return the executed action."""
-        if self.buffer is None:
+        if self.memory is None:
             raise RuntimeError("OnboardBatchController: the defence ran before act()")
-        self.buffer.record_received(np.asarray(received, dtype=np.float32))  # the history records the received
+        self.memory.record_received(np.asarray(received, dtype=np.float32))  # the next entry records the received
         return apply_defence(self.inner_defence, received, context)
 
 

@@ -26,7 +26,6 @@ from asgard.nets import (
     StudentEncoderConfig,
     StudentOutput,
     mlp,
-    push_history,
 )
 
 __all__ = ["ONBOARD_KIND", "ONBOARD_METHODS", "ONBOARD_STEM", "OnboardPipeline", "OnboardSpec"]
@@ -67,9 +66,9 @@ class OnboardSpec:
 class OnboardPipeline(nn.Module):
     """The onboard networks and one control step of them (batched; the ONNX graph is :meth:`forward`).
 
-    Recurrent state per drone: ``history (B, H, 16)``, ``length (B,)`` int64, ``prev_action (B, 4)`` (the
-    policy's previous clean action), ``prev_received (B, 4)`` (the previous received action); all zeros at an
-    episode's start.
+    Recurrent state per drone: the student LSTM's ``h`` and ``c`` (each ``(B, layers, hidden)``),
+    ``prev_action (B, 4)`` (the policy's previous clean action) and ``prev_received (B, 4)`` (the previous
+    received action); all zeros at an episode's start. One step costs one LSTM step.
     """
 
     def __init__(self, spec: OnboardSpec) -> None:
@@ -80,30 +79,25 @@ class OnboardPipeline(nn.Module):
         self.head = ExpectedStateHead(spec.encoder.latent_dim, spec.expected_state) if spec.expected_state else None
         self.monitor = Monitor(spec.encoder.latent_dim, cfg=spec.monitor) if spec.monitor else None
 
-    @property
-    def history_len(self) -> int:
-        """Window length H."""
-        return self.encoder.history_len
-
     def policy(
-        self, state: torch.Tensor, current: torch.Tensor, history: torch.Tensor, length: torch.Tensor,
+        self, state: torch.Tensor, current: torch.Tensor, h: torch.Tensor, c: torch.Tensor,
         prev_received: torch.Tensor,
     ) -> tuple[torch.Tensor, StudentOutput, torch.Tensor, torch.Tensor]:
-        """Steps 1-3: append the entry, encode, act.
+        """Steps 1-3: form the history entry, advance the encoder one step, act.
 
         Args:
             state: ``(B, 12)`` o_t.
             current: ``(B, 8)`` ``[g_t - p_t, a_{t-1}, final]``.
-            history, length, prev_received: the recurrent state before this step.
+            h, c: ``(B, layers, hidden)`` the LSTM state before this step.
+            prev_received: ``(B, 4)`` the previous received action.
 
         Returns:
-            The clean action ``(B, 4)`` in [-1, 1], the encoder output, the new history and length.
+            The clean action ``(B, 4)`` in [-1, 1], the encoder output, the new ``h`` and ``c``.
         """
         entry = HISTORY_ENTRY.pack(state=state, prev_received=prev_received)  # (B, 16)
-        history, length = push_history(history, length, entry)
-        out = self.encoder.forward_window(history, current, length)
+        out, (h, c) = self.encoder.step(entry, current, (h, c))
         action = self.actor(out.mu).clamp(-ACTION_BOUND, ACTION_BOUND)  # (B, 4)
-        return action, out, history, length
+        return action, out, h, c
 
     def defend(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
         """Step 5: the executed action ``(B, 4)`` for the received one (ARMOR: unchanged)."""
@@ -113,17 +107,17 @@ class OnboardPipeline(nn.Module):
 
     def forward(
         self, state: torch.Tensor, target_rel: torch.Tensor, final: torch.Tensor, attack_bias: torch.Tensor,
-        history: torch.Tensor, length: torch.Tensor, prev_action: torch.Tensor, prev_received: torch.Tensor,
+        h: torch.Tensor, c: torch.Tensor, prev_action: torch.Tensor, prev_received: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """One full step with an additive attack ``attack_bias (B, 4)`` (zeros: no attack); ``final (B, 1)`` is 1
         when the target is the mission's last waypoint.
 
         Returns:
             ``executed_action, clean_action`` (each ``(B, 4)``) and the new recurrent state
-            ``history, length, prev_action, prev_received``.
+            ``h, c, prev_action, prev_received``.
         """
         current = torch.cat((target_rel, prev_action, final), dim=-1)  # (B, 8)
-        action, out, history, length = self.policy(state, current, history, length, prev_received)
+        action, out, h, c = self.policy(state, current, h, c, prev_received)
         received = action + attack_bias
         executed = self.defend(out.mu, received)
-        return executed, action, history, length, action, received  # the history records the received action
+        return executed, action, h, c, action, received  # the next entry records the received action

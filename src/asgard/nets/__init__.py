@@ -31,19 +31,16 @@ from asgard.nets.monitor import (
 )
 from asgard.nets.student import (
     CURRENT_DIM,
-    HISTORY_LEN,
     STEP_DIM,
-    HistoryBuffer,
     StudentEncoder,
     StudentEncoderConfig,
+    StudentMemory,
     StudentOutput,
-    push_history,
 )
 
 __all__ = [
     "ACTION_BOUND",
     "CURRENT_DIM",
-    "HISTORY_LEN",
     "MONITOR_LOSSES",
     "STATE_DIM",
     "STEP_DIM",
@@ -53,7 +50,6 @@ __all__ = [
     "ExpectedStateConfig",
     "ExpectedStateHead",
     "FeatureModule",
-    "HistoryBuffer",
     "InputGroup",
     "Monitor",
     "MonitorConfig",
@@ -61,6 +57,7 @@ __all__ = [
     "ObsPrivilegedFeatures",
     "StudentEncoder",
     "StudentEncoderConfig",
+    "StudentMemory",
     "StudentOutput",
     "TeacherEncoder",
     "VAEEncoderConfig",
@@ -74,7 +71,6 @@ __all__ = [
     "monitor_diagnostics",
     "monitor_loss",
     "passthrough_error",
-    "push_history",
     "restoration_error",
     "vae_losses",
     "wrap_angle",

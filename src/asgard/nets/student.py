@@ -1,4 +1,4 @@
-"""The ASGARD / ARMOR student encoder: an LSTM temporal VAE over the drone's own recent history.
+"""The ASGARD / ARMOR student encoder: an LSTM temporal VAE over the drone's own history, one step per control step.
 
 Paper, Student Phase: ``l_t = E_student(H_t)`` from "the UAV's recent physical state history together with its
 own previously executed actions", trained to match the teacher's latent ``l_bar_t`` without the privileged
@@ -8,23 +8,21 @@ information x_t. Here:
   :data:`asgard.layout.HISTORY_ENTRY`): the physical state at step k and the action the monitor *received* (after
   the attack point, before the monitor) on the step that led to it; ``a'_{-1} = 0`` at an episode's first step.
   The paper's history pairs states with executed actions; ours records the received one, since a monitor that
-  restores the clean action hides the bias from a history of executed actions (see :class:`HistoryBuffer`).
+  restores the clean action hides the bias from a history of executed actions (see :class:`StudentMemory`).
   Pairing each state with the action of the step that led to it means the entry for the current step exists
   when the student must act.
-  The window at step t holds ``x_{t-79}, ..., x_t``: the paper's 80-step history, plus the current state o_t.
 * **Current input** ``c_t = [g_t - p_t (3), a_{t-1} (4), final (1)]`` (:data:`CURRENT_DIM` = 8, layout
   :data:`asgard.layout.CURRENT`): the rest of the policy observation (target relative to the drone, the policy's
-  own previous clean action, the final-target flag), read by the heads next to the LSTM's summary of the window.
-* **Window form (deployed and trained)**: :meth:`StudentEncoder.forward_window` runs the LSTM over the window
-  ``(B, 80, 16)`` from a zero state and reads its output at the last *valid* entry. The window is kept oldest
-  first; while an episode is younger than 80 steps its ``length < 80`` valid entries fill the front and the
-  tail is zero padding that the (causal) LSTM reads only *after* the output it is read at, so padding never
-  reaches the latent: a window of ``k`` valid entries gives exactly what stepping the LSTM from a zero state
-  over those ``k`` entries gives (:meth:`StudentEncoder.step`; tested to 1e-6). From step 80 on the window
-  slides (:func:`push_history`) and the function is "the last 80 steps", not an unbounded recurrence.
-* **Stateful form**: :meth:`StudentEncoder.step` advances one LSTM step from a carried ``(h, c)``. It equals
-  the window form over an episode's first <= 80 steps; it is provided for that check and for analysis, not
-  deployed (after 80 steps it would remember further back than the window it was trained on).
+  own previous clean action, the final-target flag), read by the heads next to the LSTM's output.
+* **Stateful form (deployed, rolled out, evaluated)**: :meth:`StudentEncoder.step` advances the LSTM by one
+  entry from the drone's carried ``(h, c)``: one recurrent step per control step. The state starts at zero with
+  an episode and is carried until the episode ends (:class:`StudentMemory`).
+* **Training form**: :meth:`StudentEncoder.forward_sequences`, truncated BPTT over a stored rollout as rsl_rl
+  does for recurrent policies: each env's rollout is split at its episode ends into sequences, they are padded
+  to one length, the LSTM runs once over the padded batch from each sequence's initial state (the stored
+  ``(h, c)`` at the rollout's start for an env's first sequence, zeros after an episode end) and the outputs are
+  unpadded. It computes what the rollout's steps computed (tested to 1e-5); gradients reach back at most one
+  rollout (``DistillConfig.n_steps`` = 80 control steps, the paper's "80-step history" read as the BPTT length).
 * **Normalisation** (inside the module, so a deployed artifact carries it): ``o_k`` and ``c_t`` with the
   teacher's observation-normaliser statistics (:meth:`StudentEncoder.set_observation_stats`, stored in
   buffers), received actions divided by a fixed ``action_scale`` (4: attacked values reach +-16), all
@@ -33,8 +31,9 @@ information x_t. Here:
   log-variance (temporal VAE; a small KL term regularises it) and attack-class logits (linear head on ``mu``,
   as the teacher's).
 
-:class:`HistoryBuffer` keeps the per-env windows of a batch of drones (training rollouts, the evaluator
-adapter, the onboard controller); :func:`push_history` is its pure, ONNX-exportable update.
+Recurrent state tensors are batch-first everywhere outside the LSTM call: ``h`` and ``c`` are each
+``(B, layers, hidden)``, so a mask or a row chunk indexes dim 0 (:class:`StudentMemory`, the onboard pipeline,
+the ONNX graph).
 """
 
 from __future__ import annotations
@@ -62,14 +61,15 @@ from asgard.nets.monitor import STATE_DIM  # size of the physical state o_t (12)
 
 __all__ = [
     "CURRENT_DIM",
-    "HISTORY_LEN",
     "STATE_DIM",
     "STEP_DIM",
-    "HistoryBuffer",
+    "Hidden",
+    "SequenceIndex",
     "StudentEncoder",
     "StudentEncoderConfig",
+    "StudentMemory",
     "StudentOutput",
-    "push_history",
+    "sequence_index",
 ]
 
 STEP_DIM = HISTORY_ENTRY.dim
@@ -77,8 +77,8 @@ STEP_DIM = HISTORY_ENTRY.dim
 CURRENT_DIM = CURRENT.dim
 """Size of the current input ``[g_t - p_t, a_{t-1}, final]`` (8, :data:`asgard.layout.CURRENT`): the
 observation after o_t."""
-HISTORY_LEN = 80
-"""The paper's history length, control steps."""
+Hidden = tuple[torch.Tensor, torch.Tensor]
+"""An LSTM state ``(h, c)``, each ``(B, layers, hidden)`` (batch first)."""
 
 
 # ----------------------------------------------------------------------------- config
@@ -86,13 +86,8 @@ HISTORY_LEN = 80
 class StudentEncoderConfig:
     """Architecture and input scaling of :class:`StudentEncoder`."""
 
-    history_len: int = HISTORY_LEN
-    """Window length H, control steps (the paper's 80); a history of another length is a ConfigError."""
     lstm_hidden: int = 48
-    """LSTM hidden size, units. The deployed form reruns the LSTM over all 80 entries every control step, so
-    its cost grows with hidden^2: the whole onboard step in onnxruntime (one thread, batch 1,
-    benchmarks/bench_onboard.py) measured 68 / 83 / 110 us for 32 / 48 / 64 on the shared 2-core dev
-    machine while two trainings ran on it; 48 keeps the step under the 100 us target (36 k parameters)."""
+    """LSTM hidden size, units (36 k onboard parameters in all with the default heads; budget 100 k)."""
     lstm_layers: int = 1
     """Stacked LSTM layers."""
     head_hidden: tuple[int, ...] = (64,)
@@ -109,7 +104,7 @@ class StudentEncoderConfig:
     """Normalised inputs are clipped to +-this many standard deviations (the teacher normaliser's clip)."""
 
     def __post_init__(self) -> None:
-        for name, minimum in (("history_len", 1), ("lstm_hidden", 1), ("lstm_layers", 1), ("latent_dim", 1),
+        for name, minimum in (("lstm_hidden", 1), ("lstm_layers", 1), ("latent_dim", 1),
                               ("num_classes", 2)):
             value = check_positive_int(f"StudentEncoderConfig.{name}", getattr(self, name), minimum)
             object.__setattr__(self, name, value)
@@ -135,88 +130,82 @@ class StudentOutput(NamedTuple):
     """``(B, num_classes)`` attack-class logits from ``mu``."""
 
 
-# ----------------------------------------------------------------------------- ring buffer
-def push_history(
-    history: torch.Tensor, length: torch.Tensor, entry: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Append one entry to oldest-first windows (pure; the ONNX graph uses it too).
 
-    Args:
-        history: ``(B, H, D)`` windows, valid entries first.
-        length: ``(B,)`` int64 number of valid entries, 0..H.
-        entry: ``(B, D)`` the new entry.
+# ----------------------------------------------------------------------------- per-env recurrent state
+class StudentMemory:
+    """The student's recurrent state for a batch of N drones: the LSTM ``(h, c)`` and the last received action.
 
-    Returns:
-        The new windows (entry written at index ``length``, or the window shifted left by one and the entry
-        written last when it was full) and the new lengths ``min(length + 1, H)``.
-    """
-    h = history.shape[1]
-    pos = torch.arange(h, dtype=length.dtype, device=length.device)  # (H,)
-    slot = (pos[None, :] == length[:, None]).unsqueeze(-1)  # (B, H, 1)
-    written = torch.where(slot, entry[:, None, :], history)  # (B, H, D)
-    shifted = torch.cat((history[:, 1:], entry[:, None, :]), dim=1)  # (B, H, D)
-    full = (length >= h)[:, None, None]  # (B, 1, 1)
-    return torch.where(full, shifted, written), torch.clamp(length + 1, max=h)
-
-
-class HistoryBuffer:
-    """Per-env student windows of a batch of N drones, and the last recorded action of each.
-
-    Per control step: :meth:`push` the new physical state (it is paired with the action recorded by the previous
-    :meth:`record_received`) before the student acts, then :meth:`record_received` with the action at the
-    monitor's input (the received, possibly attacked action; for ARMOR, which has no monitor, that is also the
-    executed one). Why the received and not the corrected action: when the monitor restores the clean action,
-    the states that follow look unattacked, so a history of executed actions hides the very bias the student
-    latent must carry for the monitor (measured: an ASGARD student monitor trained that way left 1.47x the bias
-    under the roll attack, worse than no defence); the received actions show it directly. :meth:`reset` empties
-    the windows of new episodes (zeros, length 0, previous recorded action 0).
+    Per control step: :meth:`entry` pairs the new physical state with the action recorded by the previous
+    :meth:`record_received` (the history entry the LSTM reads), the owner advances :attr:`hidden` with
+    :meth:`StudentEncoder.step`, then :meth:`record_received` takes the action at the monitor's input (the
+    received, possibly attacked action; for ARMOR, which has no monitor, that is also the executed one). Why the
+    received and not the corrected action: when the monitor restores the clean action, the states that follow
+    look unattacked, so a history of executed actions hides the very bias the student latent must carry for the
+    monitor (measured: an ASGARD student monitor trained that way left 1.47x the bias under the roll attack,
+    worse than no defence); the received actions show it directly. :meth:`reset` zeroes the state of the envs
+    whose episode ended, and only theirs.
 
     Args:
         num_envs: N.
-        history_len: H.
+        cfg: the encoder's architecture (its LSTM layers and hidden size).
     """
 
-    def __init__(self, num_envs: int, history_len: int = HISTORY_LEN) -> None:
-        n = check_positive_int("HistoryBuffer.num_envs", num_envs)
-        h = check_positive_int("HistoryBuffer.history_len", history_len)
-        self.num_envs, self.history_len = n, h
-        self.history = torch.zeros(n, h, STEP_DIM)  # (N, H, 16) raw entries, valid ones first
-        self.length = torch.zeros(n, dtype=torch.int64)  # (N,)
-        self.prev_received = torch.zeros(n, NUM_CHANNELS)  # (N, 4) received action of the last step
+    def __init__(self, num_envs: int, cfg: StudentEncoderConfig) -> None:
+        n = check_positive_int("StudentMemory.num_envs", num_envs)
+        self.num_envs = n
+        shape = (n, cfg.lstm_layers, cfg.lstm_hidden)
+        self.h = torch.zeros(shape)
+        """``(N, layers, hidden)`` LSTM hidden state."""
+        self.c = torch.zeros(shape)
+        """``(N, layers, hidden)`` LSTM cell state."""
+        self.prev_received = torch.zeros(n, NUM_CHANNELS)
+        """``(N, 4)`` received action of the last step (action units; 0 at an episode's start)."""
 
-    def push(self, state: torch.Tensor) -> None:
-        """Append ``[state (N, 12), previous received action]`` to every window."""
+    @property
+    def hidden(self) -> Hidden:
+        """``(h, c)``, each ``(N, layers, hidden)``."""
+        return self.h, self.c
+
+    @hidden.setter
+    def hidden(self, value: Hidden) -> None:
+        h, c = value
+        if h.shape != self.h.shape or c.shape != self.c.shape:
+            raise ConfigError(f"StudentMemory.hidden: got shapes {tuple(h.shape)}, {tuple(c.shape)}; expected "
+                              f"{tuple(self.h.shape)} each (N, layers, hidden)")
+        self.h, self.c = h, c
+
+    def entry(self, state: torch.Tensor) -> torch.Tensor:
+        """The history entry ``[state (N, 12), previous received action (N, 4)]`` ``(N, 16)`` of this step."""
         if state.shape != (self.num_envs, STATE_DIM):
-            raise ConfigError(f"HistoryBuffer.push: state has shape {tuple(state.shape)}; "
+            raise ConfigError(f"StudentMemory.entry: state has shape {tuple(state.shape)}; "
                               f"expected ({self.num_envs}, {STATE_DIM})")
-        entry = HISTORY_ENTRY.pack(state=state.float(), prev_received=self.prev_received)
-        self.history, self.length = push_history(self.history, self.length, entry)
+        return HISTORY_ENTRY.pack(state=state.float(), prev_received=self.prev_received)
 
-    def record_received(self, received: torch.Tensor | np.ndarray) -> None:
+    def record_received(self, received: np.ndarray | torch.Tensor) -> None:
         """Remember the action ``(N, 4)`` the monitor received this step (the next entry's action)."""
-        t = torch.as_tensor(np.asarray(received, dtype=np.float32) if isinstance(received, np.ndarray) else received)
-        if t.shape != (self.num_envs, NUM_CHANNELS):
-            raise ConfigError(f"HistoryBuffer.record_received: shape {tuple(t.shape)}; "
+        r = torch.as_tensor(np.asarray(received), dtype=torch.float32)
+        if r.shape != (self.num_envs, NUM_CHANNELS):
+            raise ConfigError(f"StudentMemory.record_received: received has shape {tuple(r.shape)}; "
                               f"expected ({self.num_envs}, {NUM_CHANNELS})")
-        self.prev_received = t.float().clone()
+        self.prev_received = r.clone()
 
     def reset(self, mask: np.ndarray | torch.Tensor) -> None:
-        """Empty the windows of the envs in ``mask`` (N,) bool."""
+        """Zero ``(h, c)`` and the previous received action of the envs in ``mask`` ``(N,)`` bool (new episodes)."""
         m = torch.as_tensor(np.asarray(mask, dtype=bool))
         if m.shape != (self.num_envs,):
-            raise ConfigError(f"HistoryBuffer.reset: mask has shape {tuple(m.shape)}; expected ({self.num_envs},)")
-        self.history[m] = 0.0
-        self.length[m] = 0
-        self.prev_received[m] = 0.0
+            raise ConfigError(f"StudentMemory.reset: mask has shape {tuple(m.shape)}; expected ({self.num_envs},)")
+        if bool(m.any()):  # where, not a product: a NaN state (a numerical fault) is cleared too
+            self.h = torch.where(m[:, None, None], 0.0, self.h)
+            self.c = torch.where(m[:, None, None], 0.0, self.c)
+            self.prev_received = torch.where(m[:, None], 0.0, self.prev_received)
 
     def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
-        """The buffer as named tensors (for checkpoints)."""
-        return {f"{prefix}history": self.history.clone(), f"{prefix}length": self.length.clone(),
-                f"{prefix}prev_received": self.prev_received.clone()}
+        """The state as named tensors (for checkpoints): ``<prefix>h``, ``<prefix>c``, ``<prefix>prev_received``."""
+        return {f"{prefix}{name}": getattr(self, name).clone() for name in ("h", "c", "prev_received")}
 
     def load(self, tensors: Mapping[str, torch.Tensor], prefix: str, source: str = "checkpoint") -> None:
         """Restore :meth:`tensors` output; a missing key or a wrong shape raises ConfigError."""
-        for name in ("history", "length", "prev_received"):
+        for name in ("h", "c", "prev_received"):
             key, want = prefix + name, getattr(self, name)
             if key not in tensors:
                 raise ConfigError(f"{source}: missing key {key!r} (shape {tuple(want.shape)})")
@@ -226,9 +215,51 @@ class HistoryBuffer:
             setattr(self, name, tensors[key].clone())
 
 
+# ----------------------------------------------------------------------------- stored sequences
+class SequenceIndex(NamedTuple):
+    """Where each step of a ``(T, N)`` rollout lies in its padded sequences (see :func:`sequence_index`).
+
+    Steps are numbered env-major, ``k = n * T + t``.
+    """
+
+    seq: torch.Tensor
+    """``(N * T,)`` int64: the sequence of step k."""
+    pos: torch.Tensor
+    """``(N * T,)`` int64: step k's position in its sequence (0 at the sequence's start)."""
+    first: torch.Tensor
+    """``(N,)`` int64: each env's first sequence (it starts at the rollout's first step)."""
+    count: int
+    """Number of sequences S."""
+    max_len: int
+    """Length of the longest sequence, steps (the padded length)."""
+
+
+def sequence_index(dones: torch.Tensor) -> SequenceIndex:
+    """Split each env's rollout at its episode ends into sequences.
+
+    Args:
+        dones: ``(T, N)`` bool, True where the episode ended at that step (the next step starts a new one); the
+            last step's value does not matter (the rollout ends there anyway).
+    """
+    if dones.ndim != 2 or dones.dtype != torch.bool:
+        raise ConfigError(f"sequence_index: dones has shape {tuple(dones.shape)} dtype {dones.dtype}; "
+                          "expected (T, N) bool")
+    t, n = dones.shape
+    start = torch.zeros(n, t, dtype=torch.bool)
+    start[:, 0] = True
+    start[:, 1:] = dones.T[:, :-1]
+    flat = start.reshape(-1)  # (N * T,) env-major
+    seq = flat.long().cumsum(0) - 1
+    begin = torch.nonzero(flat).squeeze(1)  # (S,) the step each sequence starts at
+    pos = torch.arange(n * t) - begin[seq]
+    return SequenceIndex(seq=seq, pos=pos, first=seq.view(n, t)[:, 0], count=int(begin.shape[0]),
+                         max_len=int(pos.max()) + 1)
+
+
 # ----------------------------------------------------------------------------- module
 class StudentEncoder(nn.Module):
-    """LSTM temporal VAE ``(window (B, H, 16), current (B, 8)) -> StudentOutput`` (see the module docstring).
+    """LSTM temporal VAE ``(entry (B, 16), current (B, 8), (h, c)) -> (StudentOutput, (h, c))`` (see the module
+    docstring).
 
     Inputs are raw (SI units, action units); the module normalises them with its buffers ``step_mean``,
     ``step_std`` (16) and ``current_mean``, ``current_std`` (8), which are saved with its state.
@@ -246,9 +277,8 @@ class StudentEncoder(nn.Module):
         super().__init__()
         cfg = cfg or StudentEncoderConfig()
         self.cfg = cfg
-        self.history_len = cfg.history_len
         self.out_dim = cfg.latent_dim
-        self.lstm = nn.LSTM(STEP_DIM, cfg.lstm_hidden, cfg.lstm_layers, batch_first=True)
+        self.lstm = nn.LSTM(STEP_DIM, cfg.lstm_hidden, cfg.lstm_layers)  # time first
         self.head = mlp(cfg.lstm_hidden + CURRENT_DIM, cfg.head_hidden, 2 * cfg.latent_dim, cfg.activation)
         self.classifier = mlp(cfg.latent_dim, (), cfg.num_classes, cfg.activation)
         step_std = torch.ones(STEP_DIM)
@@ -292,24 +322,12 @@ class StudentEncoder(nn.Module):
         return self._clip((current - self.current_mean) / self.current_std)
 
     # ---- checks ----
-    def check_window(self, history: torch.Tensor, current: torch.Tensor, length: torch.Tensor | None) -> None:
-        """Raise :class:`ConfigError` unless the shapes are ``(B, H, 16)``, ``(B, 8)`` and ``(B,)`` in 1..H."""
-        h = self.history_len
-        if history.ndim != 3 or history.shape[1] != h or history.shape[2] != STEP_DIM:
-            raise ConfigError(
-                f"StudentEncoder: history has shape {tuple(history.shape)}; expected (B, {h}, {STEP_DIM}): exactly "
-                f"StudentEncoderConfig.history_len={h} steps of [o_t (12), received action (4)]"
-            )
-        b = history.shape[0]
-        if current.shape != (b, CURRENT_DIM):
-            raise ConfigError(f"StudentEncoder: current has shape {tuple(current.shape)}; expected ({b}, "
-                              f"{CURRENT_DIM}): [target - position (3), previous action (4), final-target flag (1)]")
-        if length is not None:
-            if length.shape != (b,) or length.dtype not in (torch.int64, torch.int32):
-                raise ConfigError(f"StudentEncoder: length has shape {tuple(length.shape)} and dtype "
-                                  f"{length.dtype}; expected integers ({b},)")
-            if not torch.jit.is_tracing() and bool(((length < 1) | (length > h)).any()):
-                raise ConfigError(f"StudentEncoder: length must lie in 1..{h} (valid entries of each window)")
+    def check_hidden(self, hidden: Hidden, batch: int, where: str) -> None:
+        """Raise :class:`ConfigError` unless ``hidden`` is ``(h, c)``, each ``(batch, layers, hidden)``."""
+        want = (batch, self.cfg.lstm_layers, self.cfg.lstm_hidden)
+        if len(hidden) != 2 or any(tuple(x.shape) != want for x in hidden):
+            raise ConfigError(f"{where}: hidden has shapes {[tuple(x.shape) for x in hidden]}; expected (h, c), each "
+                              f"{want} (B, StudentEncoderConfig.lstm_layers, StudentEncoderConfig.lstm_hidden)")
 
     # ---- forward ----
     def _heads(self, summary: torch.Tensor, current: torch.Tensor) -> StudentOutput:
@@ -317,52 +335,68 @@ class StudentEncoder(nn.Module):
         mu, logvar = self.head(x).chunk(2, dim=-1)  # (B, D), (B, D)
         return StudentOutput(mu=mu, logvar=logvar.clamp(*LOGVAR_RANGE), class_logits=self.classifier(mu))
 
-    def forward_window(
-        self, history: torch.Tensor, current: torch.Tensor, length: torch.Tensor | None = None
-    ) -> StudentOutput:
-        """The windowed form: the LSTM over each window from a zero state, read at its last valid entry.
-
-        Args:
-            history: ``(B, H, 16)`` raw entries ``[o_k, a'_{k-1}]``, oldest first, valid ones first.
-            current: ``(B, 8)`` raw ``[g_t - p_t, a_{t-1}, final]``.
-            length: ``(B,)`` valid entries per window, 1..H (None: every window is full).
-        """
-        self.check_window(history, current, length)
-        out, _ = self.lstm(self.normalize_steps(history))  # (B, H, hidden)
-        if length is None:
-            summary = out[:, -1]
-        else:
-            rows = torch.arange(history.shape[0], device=history.device)
-            summary = out[rows, length.long() - 1]  # (B, hidden)
-        return self._heads(summary, current)
-
-    def forward(self, history: torch.Tensor, current: torch.Tensor, length: torch.Tensor | None = None) -> torch.Tensor:
-        """Mean latent ``(B, latent_dim)`` of :meth:`forward_window`."""
-        return self.forward_window(history, current, length).mu
-
-    def zero_hidden(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """A zero LSTM state ``(h, c)``, each ``(layers, B, hidden)``."""
-        shape = (self.cfg.lstm_layers, batch, self.cfg.lstm_hidden)
+    def zero_hidden(self, batch: int) -> Hidden:
+        """A zero LSTM state ``(h, c)``, each ``(B, layers, hidden)``."""
+        shape = (batch, self.cfg.lstm_layers, self.cfg.lstm_hidden)
         return torch.zeros(shape), torch.zeros(shape)
 
-    def step(
-        self, entry: torch.Tensor, current: torch.Tensor, hidden: tuple[torch.Tensor, torch.Tensor] | None = None
-    ) -> tuple[StudentOutput, tuple[torch.Tensor, torch.Tensor]]:
-        """The stateful form: one LSTM step from ``hidden`` (None: zeros).
+    def step(self, entry: torch.Tensor, current: torch.Tensor, hidden: Hidden) -> tuple[StudentOutput, Hidden]:
+        """The stateful form: one LSTM step from ``hidden``.
 
         Args:
             entry: ``(B, 16)`` raw history entry ``[o_t, a'_{t-1}]``.
-            current: ``(B, 8)`` raw current input.
-            hidden: ``(h, c)`` from the previous call, each ``(layers, B, hidden)``.
+            current: ``(B, 8)`` raw current input ``[g_t - p_t, a_{t-1}, final]``.
+            hidden: ``(h, c)`` before this step, each ``(B, layers, hidden)`` (zeros at an episode's start).
 
         Returns:
-            The output at this step and the new ``(h, c)``.
+            The output at this step (each ``(B, ...)``) and the new ``(h, c)``.
         """
         if entry.ndim != 2 or entry.shape[1] != STEP_DIM:
-            raise ConfigError(f"StudentEncoder.step: entry has shape {tuple(entry.shape)}; expected (B, {STEP_DIM})")
-        if current.shape != (entry.shape[0], CURRENT_DIM):
-            raise ConfigError(f"StudentEncoder.step: current has shape {tuple(current.shape)}; "
-                              f"expected ({entry.shape[0]}, {CURRENT_DIM})")
-        hidden = hidden if hidden is not None else self.zero_hidden(entry.shape[0])
-        out, new_hidden = self.lstm(self.normalize_steps(entry)[:, None, :], hidden)  # (B, 1, hidden)
-        return self._heads(out[:, 0], current), new_hidden
+            raise ConfigError(f"StudentEncoder.step: entry has shape {tuple(entry.shape)}; expected (B, {STEP_DIM}) "
+                              "[o_t (12), received action (4)]")
+        b = entry.shape[0]
+        if current.shape != (b, CURRENT_DIM):
+            raise ConfigError(f"StudentEncoder.step: current has shape {tuple(current.shape)}; expected ({b}, "
+                              f"{CURRENT_DIM}): [target - position (3), previous action (4), final-target flag (1)]")
+        self.check_hidden(hidden, b, "StudentEncoder.step")
+        h, c = (x.transpose(0, 1).contiguous() for x in hidden)  # (layers, B, hidden)
+        out, (h, c) = self.lstm(self.normalize_steps(entry)[None], (h, c))  # (1, B, hidden)
+        return self._heads(out[0], current), (h.transpose(0, 1), c.transpose(0, 1))
+
+    def forward(self, entry: torch.Tensor, current: torch.Tensor, hidden: Hidden) -> tuple[StudentOutput, Hidden]:
+        """:meth:`step`."""
+        return self.step(entry, current, hidden)
+
+    def forward_sequences(
+        self, entries: torch.Tensor, currents: torch.Tensor, hidden: Hidden, dones: torch.Tensor
+    ) -> StudentOutput:
+        """The training form: truncated BPTT over a stored ``(T, N)`` rollout (see the module docstring).
+
+        Args:
+            entries: ``(T, N, 16)`` raw history entries of every step.
+            currents: ``(T, N, 8)`` raw current inputs.
+            hidden: ``(h, c)`` of each env at the rollout's first step, each ``(N, layers, hidden)``.
+            dones: ``(T, N)`` bool, True where the episode ended at that step (the env's state was zeroed before
+                the next step).
+
+        Returns:
+            The output of every step, flat ``(T * N, ...)`` in row ``t * N + n`` (the order of the rollout's
+            fields reshaped ``(T * N, ...)``): what :meth:`step` gave at each step of the rollout.
+        """
+        if entries.ndim != 3 or entries.shape[2] != STEP_DIM:
+            raise ConfigError(f"StudentEncoder.forward_sequences: entries has shape {tuple(entries.shape)}; "
+                              f"expected (T, N, {STEP_DIM})")
+        t, n = entries.shape[:2]
+        if currents.shape != (t, n, CURRENT_DIM) or dones.shape != (t, n):
+            raise ConfigError(f"StudentEncoder.forward_sequences: currents {tuple(currents.shape)} and dones "
+                              f"{tuple(dones.shape)} must be ({t}, {n}, {CURRENT_DIM}) and ({t}, {n})")
+        self.check_hidden(hidden, n, "StudentEncoder.forward_sequences")
+        idx = sequence_index(dones)
+        x = self.normalize_steps(entries).transpose(0, 1).reshape(n * t, STEP_DIM)  # env-major steps
+        padded = x.new_zeros(idx.max_len, idx.count, STEP_DIM)  # (T_max, S, 16), each sequence from position 0
+        padded[idx.pos, idx.seq] = x
+        h0, c0 = (x.new_zeros(idx.count, *h.shape[1:]).index_copy(0, idx.first, h) for h in hidden)  # (S, L, H)
+        out, _ = self.lstm(padded, (h0.transpose(0, 1).contiguous(), c0.transpose(0, 1).contiguous()))
+        summary = out[idx.pos, idx.seq]  # (N * T, hidden): the causal LSTM never reads a sequence's padding
+        summary = summary.view(n, t, -1).transpose(0, 1).reshape(t * n, -1)
+        return self._heads(summary, currents.reshape(t * n, CURRENT_DIM))
