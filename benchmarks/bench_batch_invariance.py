@@ -1,7 +1,7 @@
 """Batch invariance of the evaluation networks, and what each way of getting it costs (asgard.nets.invariant).
 
 For the three network kinds an evaluation runs (the Baseline-RL actor-critic; an ASGARD teacher: VAE encoder,
-policy, expected-state head and monitor; the onboard student pipeline: LSTM over an 80-step window, policy, F,
+policy, expected-state head and monitor; the onboard student pipeline: one LSTM step, policy, F,
 monitor), randomly initialised and seeded, and for each mechanism:
 
 * bitwise: ``torch.equal`` of every row's output alone (batch 1) and inside batches of 1, 2, 7, 16, 64, 100,
@@ -71,9 +71,9 @@ def _teacher_step(nets: nn.ModuleList, obs: torch.Tensor, priv: torch.Tensor, re
     return torch.cat((model.bound(model.action_mean(obs_n, priv_n)), monitor(latent, rec, head(latent))), -1)
 
 
-def _onboard_step(pipe: OnboardPipeline, state: torch.Tensor, current: torch.Tensor, history: torch.Tensor,
-                  length: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-    action, out, _, _ = pipe.policy(state, current, history, length, prev)
+def _onboard_step(pipe: OnboardPipeline, state: torch.Tensor, current: torch.Tensor, h: torch.Tensor,
+                  c: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+    action, out, _, _ = pipe.policy(state, current, h, c, prev)
     return torch.cat((action, pipe.defend(out.mu, action + 0.3)), -1)
 
 
@@ -85,7 +85,7 @@ def networks() -> dict[str, tuple[nn.Module, Callable[..., torch.Tensor], tuple[
     parts = teacher_parts("asgard-teacher", OBS_DIM, PRIVILEGED_DIM, TeacherConfig())
     teacher = _randomize(nn.ModuleList([
         ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, ActorCriticConfig(actor_input=InputGroup.CUSTOM),
-                    actor_features=parts["encoder"]), parts["head"], parts["monitor"]]))
+                    actor_features=parts.encoder), parts.head, parts.monitor]))
     spec = OnboardSpec(method="asgard-student", encoder=StudentEncoderConfig(), actor_hidden=(64, 64),
                        actor_activation=Activation.TANH, expected_state=ExpectedStateConfig(), monitor=MonitorConfig())
     onboard = _randomize(OnboardPipeline(spec))
@@ -93,8 +93,8 @@ def networks() -> dict[str, tuple[nn.Module, Callable[..., torch.Tensor], tuple[
     return {
         "baseline": (baseline, _baseline_step, (obs, priv)),
         "teacher": (teacher, _teacher_step, (obs, priv, torch.randn(n, 4))),
-        "onboard": (onboard, _onboard_step, (torch.randn(n, 12) * 2, torch.randn(n, 8), torch.randn(n, 80, 16),
-                                             torch.randint(1, 81, (n,)), torch.randn(n, 4))),
+        "onboard": (onboard, _onboard_step, (torch.randn(n, 12) * 2, torch.randn(n, 8), torch.randn(n, 1, 48),
+                                             torch.randn(n, 1, 48), torch.randn(n, 4))),
     }
 
 

@@ -55,7 +55,7 @@ def teacher_controller() -> TeacherController:
 
 CONTROLLERS = {"baseline": baseline_controller, "teacher": teacher_controller,
                "onboard": lambda: random_controller("asgard-student", seed=3).batched()}
-BATCHES = {"baseline": (5, 16, 70), "teacher": (5, 16, 70), "onboard": (5, 16, 21)}
+BATCHES = {"baseline": (5, 16, 70), "teacher": (5, 16, 70), "onboard": (5, 64, 70)}
 """Batch sizes to compare with the mission alone: below, at and above each controller's chunk of rows."""
 
 

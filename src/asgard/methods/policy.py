@@ -16,7 +16,7 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import TrainConfig, load_train_config
 from asgard.nets import ActorCritic
-from asgard.nets.invariant import MLP_CHUNK, invariant_rows
+from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
@@ -47,7 +47,7 @@ class PolicyController:
             priv_t = torch.zeros(obs_t.shape[0], self.model.priv_dim)
         else:
             priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        latent, clean = invariant_rows(self._latent_and_clean, obs_t, priv_t, chunk=MLP_CHUNK)
+        latent, clean = invariant_rows(self._latent_and_clean, obs_t, priv_t, chunk=INVARIANT_CHUNK)
         return PolicyOutput(clean.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=latent))
 
     def _latent_and_clean(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -63,8 +63,8 @@ class TeacherController(PolicyController):
     def __init__(self, model: ActorCritic, head: nn.Module | None = None, monitor: nn.Module | None = None) -> None:
         super().__init__(model)
         self.head, self.monitor = head, monitor
-        self.defence = MonitorDefence(head, monitor, chunk=MLP_CHUNK) if head is not None and monitor is not None \
-            else None
+        with_monitor = head is not None and monitor is not None
+        self.defence = MonitorDefence(head, monitor, chunk=INVARIANT_CHUNK) if with_monitor else None
 
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
         """As :meth:`PolicyController.act`; a teacher's encoder needs x_t."""

@@ -10,12 +10,11 @@ controller calls its networks through it (:class:`asgard.methods.policy.PolicyCo
 the one-drone :class:`~asgard.deploy.onboard.OnboardController`), so a cell of 100 drones, ``asgard fly``
 with one drone and a user's own batch of the same missions fly the same function.
 
-Mechanism: the rows are cut into chunks of a fixed number of rows (:data:`INVARIANT_CHUNK` = 16 for the onboard
-pipeline, :data:`MLP_CHUNK` = 64 for the policy and teacher controllers), the last chunk padded with copies of
-its last row (always a valid input, e.g. a window length >= 1; the padded outputs are dropped), and the
-function runs once per chunk. Every call then has the same shape, hence the same kernels and the same per-row
-reduction order, whatever the batch; rows never mix in these networks (MLPs, an LSTM over each window), so a
-row's output is a function of that row alone.
+Mechanism: the rows are cut into chunks of a fixed number of rows (:data:`INVARIANT_CHUNK` = 64 for every
+controller), the last chunk padded with copies of its last row (always a valid input; the padded outputs are
+dropped), and the function runs once per chunk. Every call then has the same shape, hence the same kernels and
+the same per-row reduction order, whatever the batch; rows never mix in these networks (MLPs, one LSTM step per
+row), so a row's output is a function of that row alone.
 
 Measured with benchmarks/bench_batch_invariance.py (torch 2.13 CPU, MKL, AVX2, one thread, on the shared
 2-core dev machine; three runs at load average 1.7-1.8, 1.8-2.1 and 2.2-2.6; random seeded networks).
@@ -47,6 +46,13 @@ about 1.2x (teacher) to 1.6x (the onboard pipeline's 16-row LSTM). Chunks of 1 a
 bitwise-invariant at two threads (the chunks split no reduction). Chunks of 1 would make the evaluation
 compute exactly the deployed batch-1 step, but cost 6-9x (onboard) and 60-140x (MLPs) at 100 drones.
 
+The onboard chunk was 16 while the student reran its LSTM over an 80-step window each step (compute growing
+with the rows). With the stateful student (one LSTM step; 2026-12-16, same machine, load average 2.5-2.6) the
+per-call overhead dominates instead: the onboard networks of one control step (``policy`` and the student
+monitor) took 0.78 / 4.45 ms at 1 / 100 drones in chunks of 16, 0.95 / 1.70 ms in chunks of 64 and 1.12 / 1.13 ms
+in chunks of 128 (8: 0.76 / 7.8 ms). 64, the MLP controllers' chunk already, keeps a 100-drone cell near the
+teacher's for a 0.17 ms dearer ``asgard fly`` step.
+
 Not covered: training (rollouts keep their one-call float32 path), and the ONNX export (batch fixed at 1,
 its own kernels: it matches PyTorch to a tolerance, not bitwise).
 """
@@ -58,14 +64,12 @@ from typing import Any
 
 import torch
 
-__all__ = ["INVARIANT_CHUNK", "MLP_CHUNK", "invariant_rows"]
+__all__ = ["INVARIANT_CHUNK", "invariant_rows"]
 
-INVARIANT_CHUNK = 16
-"""Rows per network call of :func:`invariant_rows` by default; the onboard pipeline's (its LSTM's compute grows
-with the rows, so small chunks cost least; see the module docstring)."""
-MLP_CHUNK = 64
-"""Rows per call for the policy and teacher controllers (MLPs: the per-call overhead dominates, so fewer,
-larger chunks cost least)."""
+INVARIANT_CHUNK = 64
+"""Rows per network call of :func:`invariant_rows` by default, for every evaluation controller (policy, teacher,
+onboard student: per-call overhead dominates their cost, so fewer, larger chunks cost least; see the module
+docstring)."""
 
 
 def _pad(t: torch.Tensor, rows: int) -> torch.Tensor:
