@@ -13,17 +13,19 @@ from asgard.utils.config import to_plain
 REPO = Path(__file__).resolve().parents[1]
 
 # full sha256 keys, computed at commit 8dc60f7 before the key code was rewritten; the committed records are
-# named by their first 8 characters
+# named by their first 8 characters. The student keys moved on purpose with the stateful student (results version
+# 3: StudentEncoderConfig.history_len removed, DistillConfig.n_steps 64 -> 80): a different model, so new runs; the
+# windowed students' records went to results/archive/windowed_student
 PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "baseline-rl", "attack-mix", 0): "2d546ca34094afcc32e08197bb8f0e27566ab15286180eb9e6c49b7a507862bc",
     ("paper", "baseline-rl", "nominal", 0): "c14721135e76301007796cdb1c4a23352effebcaa397a3c388d7059fe84519c0",
     ("paper", "armor-teacher", "attack-mix", 1): "16c19f01d7988b1413adec774d5a5ab8f5fbd845df151f87822605232b0ade85",
     ("paper", "asgard-teacher", "attack-mix", 2): "effea50893c1bb57920fcefe3a5885eddcec6bd7d20abfa07a14006c1a218e06",
-    ("paper", "asgard-student", "attack-mix", 0): "2f4f5a2b1d9274e25289cd204ee76c944cdba6648cdee57e3b8ce3615339ed6a",
-    ("paper", "asgard-student", "nominal", 0): "0cb16432b8f39755403972d549923653193057f3a5369506afc9d3713233d699",
-    ("paper", "armor-student", "gain-only", 1): "4f032691228c6d0f558a91681472cc03aab7e306850e654ead9c08b1c7178f03",
+    ("paper", "asgard-student", "attack-mix", 0): "76923445ae5d8917fae9f392dd4b021740ec190966965fc32afa0e6262962201",
+    ("paper", "asgard-student", "nominal", 0): "24a1bdd2f856c84b7ebb6799269c495bb23fed589ef06b78614f0cafb288aff9",
+    ("paper", "armor-student", "gain-only", 1): "c97daffc1c85e4b17bfdf1954586c08af4ea453f64fb377d4d611c276c48655b",
     ("quick", "asgard-teacher", "attack-mix", 0): "ffb73e2a218626dbf6a37be9a0906f93979f71305c7b93bfd9bf77f646ba5d9f",
-    ("quick", "asgard-student", "pitch-only", 0): "b20ff613b95ac1a81e5e30d6951e05503d3583546292aaf1bff8a46d95f04b07",
+    ("quick", "asgard-student", "pitch-only", 0): "dff793c772c1cca0d1e759af9f1720d673611eccb8801de96a342118f6669892",
 }
 
 

@@ -19,7 +19,7 @@ from asgard.errors import ConfigError
 __all__ = ["CHANGELOG", "LEGACY_VERSION", "PROVENANCE_KEY", "RESULTS_VERSION", "Provenance", "current",
            "describe_version", "read_provenance"]
 
-RESULTS_VERSION = 2
+RESULTS_VERSION = 3
 """The version of the numbers this code makes. BUMP IT (and add a :data:`CHANGELOG` line) in the commit that
 changes results on purpose: a training, evaluation or metric change that moves any run's or cell's numbers for
 the same config. ``asgard reproduce`` then refuses to reuse the runs and cells of the older version beside new
@@ -40,6 +40,12 @@ CHANGELOG: dict[int, str] = {
        "episodes cut off by the evaluator's step cap record the length, return and waypoints they flew. Training "
        "is unchanged (the action-path refactor of the same change was checked bit-identical on a tiny teacher, "
        "student and Baseline-RL, their curves and their evaluation records)",
+    3: "stateful students: the student encoder takes one LSTM step per control step from its carried state (zeroed "
+       "at episode ends) in rollouts, evaluation and deployment instead of rerunning an 80-step window from zeros, "
+       "and is trained by truncated BPTT over stored 80-step rollouts (DistillConfig.n_steps 64 -> 80, minibatches of "
+       "envs); the onboard controllers' invariant chunk is 64 rows (was 16). Every student run and student cell "
+       "changes (their run keys move too: encoder.history_len is gone, n_steps is 80); teacher and Baseline-RL "
+       "numbers are unchanged",
 }
 """Every results version and what changed in it (one entry per bump)."""
 
