@@ -78,7 +78,8 @@ class StudentConfig:
     p_attack: float = 0.5
     """Probability that a distillation episode is attacked (not used by ``nominal``)."""
     encoder: StudentEncoderConfig = field(default_factory=StudentEncoderConfig)
-    """The LSTM student encoder (history length 80, 15-d latent)."""
+    """The LSTM student encoder (one recurrent step per control step, 15-d latent; its BPTT length is
+    ``distill.n_steps``, 80)."""
     distill: DistillConfig = field(default_factory=DistillConfig)
     """Rollout length, epochs, minibatches, learning rate and loss weights."""
     init_monitor_from_teacher: bool = True

@@ -332,7 +332,8 @@ class StudentEncoder(nn.Module):
     # ---- forward ----
     def _heads(self, summary: torch.Tensor, current: torch.Tensor) -> StudentOutput:
         x = torch.cat((summary, self.normalize_current(current)), dim=-1)  # (B, hidden + 8)
-        mu, logvar = self.head(x).chunk(2, dim=-1)  # (B, D), (B, D)
+        y, d = self.head(x), self.out_dim  # (B, 2D); slices, not chunk(): 2 ONNX nodes instead of 6
+        mu, logvar = y[:, :d], y[:, d:]  # (B, D), (B, D)
         return StudentOutput(mu=mu, logvar=logvar.clamp(*LOGVAR_RANGE), class_logits=self.classifier(mu))
 
     def zero_hidden(self, batch: int) -> Hidden:
