@@ -1,14 +1,17 @@
 """Onboard inference: one control step of the deployed pipeline at batch 1, one thread, PyTorch and onnxruntime.
 
-The step is the whole onboard pipeline: append the history entry, the student LSTM over its full 80-step window
-(the worst case, and every step after the first 80), the policy, the expected-state head F and the student
-monitor (ASGARD). Timed per call, after a warm-up; the figure is the median over ``--steps`` calls:
+The step is the whole onboard pipeline, stateful: the history entry, one step of the student LSTM from the carried
+``(h, c)``, the policy, the expected-state head F and the student monitor (ASGARD). Timed per call, after a
+warm-up; the figure is the median over ``--steps`` calls:
 
 * ``onboard_step_us_torch``: ``OnboardPipeline.forward`` on tensors under ``torch.inference_mode``;
 * ``onboard_step_us_torch_controller``: ``OnboardController.step`` (NumPy in and out, checks, state kept);
 * ``onboard_step_us_onnxruntime``: the exported graph (``asgard.deploy.export_onnx``, batch fixed at 1, the
   onboard setting) with ``InferenceSession.run``, one intra-op thread, sequential execution;
-  ``onboard_step_us_onnxruntime_dynamic_batch`` the same with a symbolic batch dimension.
+  ``onboard_step_us_onnxruntime_dynamic_batch`` the same with a symbolic batch dimension;
+* ``onnxruntime_floor_us``: the same call on a graph with the same inputs and outputs that only adds 1 to the
+  state and reads every input (what a ``run`` costs before any network: feeds, outputs, about ten small nodes), for
+  scale.
 
 Also: parameters, bytes of every saved tensor (weights + input statistics) and of the ONNX file. Without
 ``--run`` the pipeline has the default architecture and random weights (timing does not depend on them).
@@ -61,6 +64,33 @@ def median_us(fn, steps: int, warmup: int = 200) -> float:
     return float(np.median(times) * 1e6)
 
 
+class _Floor(torch.nn.Module):
+    """The onboard graph's inputs and outputs with no network between them."""
+
+    def forward(self, state, target_rel, final, attack_bias, h, c, prev_action, prev_received):
+        executed = attack_bias + state[:, :4] + target_rel[:, :1] + final  # every input read (else dropped)
+        return executed, prev_action + 1, h + 1, c + 1, prev_action + 1, prev_received + 1
+
+
+def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> float:
+    """Median ``InferenceSession.run`` time of :class:`_Floor` on ``feeds``, us."""
+    import warnings
+
+    import onnxruntime as ort
+
+    from asgard.deploy.export import ONNX_INPUTS, ONNX_OUTPUTS
+
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(_Floor(), tuple(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS), str(path), dynamo=False,
+                          opset_version=17, input_names=list(ONNX_INPUTS), output_names=list(ONNX_OUTPUTS))
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads, opts.inter_op_num_threads = 1, 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return median_us(lambda: session.run(None, feeds), steps)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--run", type=Path, default=None, help="student run or onboard artifact (default: random)")
@@ -73,15 +103,15 @@ def main() -> None:
 
     ctrl = load_onboard(args.run) if args.run is not None else default_controller(args.method, args.lstm_hidden)
     pipe = ctrl.pipeline
-    h = pipe.history_len
+    enc = ctrl.spec.encoder
     rng = np.random.default_rng(0)
     feeds = {
         "state": rng.normal(size=(1, 12)).astype(np.float32),
         "target_rel": rng.normal(size=(1, 3)).astype(np.float32),
         "final": np.zeros((1, 1), np.float32),
         "attack_bias": np.zeros((1, 4), np.float32),
-        "history": rng.normal(size=(1, h, 16)).astype(np.float32),
-        "length": np.full((1,), h, np.int64),  # a full window: the LSTM runs over all H entries
+        "h": rng.normal(size=(1, enc.lstm_layers, enc.lstm_hidden)).astype(np.float32),  # a live state
+        "c": rng.normal(size=(1, enc.lstm_layers, enc.lstm_hidden)).astype(np.float32),
         "prev_action": np.zeros((1, 4), np.float32),
         "prev_received": np.zeros((1, 4), np.float32),
     }
@@ -92,8 +122,6 @@ def main() -> None:
             pipe(*tensors)
 
     us_torch = median_us(torch_step, args.steps)
-    for _ in range(h):  # fill the controller's window, then time full-window steps
-        ctrl.step(feeds["state"][0], feeds["target_rel"][0])
     us_ctrl = median_us(lambda: ctrl.step(feeds["state"][0], feeds["target_rel"][0]), args.steps)
     with tempfile.TemporaryDirectory() as tmp:
         us_ort = {}
@@ -104,26 +132,26 @@ def main() -> None:
             if not dynamic:
                 onnx_bytes = onnx_path.stat().st_size
                 got = session.run(None, feeds)[0]
+        us_floor = floor_us(feeds, Path(tmp) / "floor.onnx", args.steps)
     want = pipe(*tensors)[0].detach().numpy()
     figures = {
         "onboard_step_us_torch": round(us_torch, 1),
         "onboard_step_us_torch_controller": round(us_ctrl, 1),
         "onboard_step_us_onnxruntime": round(us_ort[False], 1),
         "onboard_step_us_onnxruntime_dynamic_batch": round(us_ort[True], 1),
+        "onnxruntime_floor_us": round(us_floor, 1),
         "onboard_params": ctrl.num_parameters,
         "onboard_weight_bytes": ctrl.weight_bytes,
         "onboard_onnx_bytes": onnx_bytes,
         "onboard_method": ctrl.spec.method,
         "onboard_lstm_hidden": ctrl.spec.encoder.lstm_hidden,
-        "onboard_history_len": h,
         "onnx_vs_torch_max_abs": float(np.abs(got - want).max()),
     }
-    print(f"pipeline: {ctrl.spec.method}, LSTM hidden {ctrl.spec.encoder.lstm_hidden}, window {h} steps, "
-          f"{ctrl.source}")
+    print(f"pipeline: {ctrl.spec.method}, LSTM hidden {enc.lstm_hidden}, one LSTM step per call, {ctrl.source}")
     print(f"{'figure':<34} {'value':>12}")
     for k, v in figures.items():
         print(f"{k:<34} {v:>12}")
-    print(f"targets: onnxruntime < 100 us ({'met' if us_ort[False] < 100 else 'NOT met'}), "
+    print(f"targets: onnxruntime < 20 us ({'met' if us_ort[False] < 20 else 'NOT met'}), "
           f"params < 100 000 ({'met' if ctrl.num_parameters < 100_000 else 'NOT met'})")
     print(json.dumps(figures))
 

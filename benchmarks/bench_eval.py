@@ -1,0 +1,112 @@
+"""Evaluation throughput at 100 drones: a deployed student, a teacher and Baseline-RL through ``asgard.eval.evaluate``.
+
+Each controller flies one evaluation cell (``evaluate``: 100 missions in one batch, Table 1 attack mix, the
+evaluator's batch-invariant network calls) for at most ``--steps`` control steps, one torch thread. Weights are
+random (seeded; the timing does not depend on them): the deployed ASGARD student is the onboard pipeline behind
+:class:`~asgard.deploy.onboard.OnboardBatchController` (student encoder, policy, F, student monitor), the teacher
+the ASGARD teacher's :class:`~asgard.methods.policy.TeacherController` (encoder, policy, F, monitor), Baseline-RL
+a :class:`~asgard.methods.policy.PolicyController`. Figure: env steps per second, the steps the cell simulated
+(every drone of the batch, each step) over its wall time, best of ``--repeats``; and the student's cell time as a
+ratio to the teacher's, measured in the same run.
+
+Prints a table, then as its last line one JSON object, e.g. {"eval_env_steps_per_s_student_n100": ...}.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import torch  # noqa: E402
+
+from asgard.attacks import PRIVILEGED_DIM  # noqa: E402
+from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec  # noqa: E402
+from asgard.envs import EnvConfig  # noqa: E402
+from asgard.eval import evaluate  # noqa: E402
+from asgard.methods.policy import PolicyController, TeacherController  # noqa: E402
+from asgard.methods.scenarios import scenario_attacks  # noqa: E402
+from asgard.methods.teacher import TeacherConfig, teacher_parts  # noqa: E402
+from asgard.nets import (  # noqa: E402
+    Activation,
+    ActorCritic,
+    ActorCriticConfig,
+    ExpectedStateConfig,
+    InputGroup,
+    MonitorConfig,
+    StudentEncoderConfig,
+)
+from asgard.tasks.waypoint import OBS_DIM  # noqa: E402
+
+
+def student():
+    """The deployed ASGARD student pipeline (default architecture), as the evaluator flies it."""
+    spec = OnboardSpec(method="asgard-student", encoder=StudentEncoderConfig(), actor_hidden=(64, 64),
+                       actor_activation=Activation.TANH, expected_state=ExpectedStateConfig(), monitor=MonitorConfig())
+    torch.manual_seed(0)
+    return OnboardController(OnboardPipeline(spec), source="random").batched()
+
+
+def teacher():
+    """The ASGARD teacher's evaluation controller (encoder, policy, F, monitor)."""
+    torch.manual_seed(0)
+    parts = teacher_parts("asgard-teacher", OBS_DIM, PRIVILEGED_DIM, TeacherConfig())
+    model = ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, ActorCriticConfig(actor_input=InputGroup.CUSTOM),
+                        actor_features=parts.encoder)
+    return TeacherController(model, parts.head.eval(), parts.monitor.eval())
+
+
+def baseline():
+    """Baseline-RL's evaluation controller."""
+    torch.manual_seed(0)
+    return PolicyController(ActorCritic(OBS_DIM, PRIVILEGED_DIM, 4, ActorCriticConfig()))
+
+
+CONTROLLERS = {"student": student, "teacher": teacher, "baseline_rl": baseline}
+
+
+def cell_rate(make, drones: int, steps: int, repeats: int) -> tuple[float, float]:
+    """(env steps/s, seconds per cell) of the best of ``repeats`` cells."""
+    cfg = EnvConfig(attack=scenario_attacks("attack-mix", 1.0))
+    best = (0.0, float("inf"))
+    for _ in range(repeats):
+        controller, count = make(), [0]
+
+        def on_step(step, obs, info, recording, count=count) -> None:
+            count[0] += 1
+
+        t0 = time.perf_counter()
+        evaluate(controller, cfg, episodes=drones, seed=0, max_steps=steps, on_step=on_step)
+        wall = time.perf_counter() - t0
+        rate = count[0] * drones / wall
+        if rate > best[0]:
+            best = (rate, wall * steps / count[0])
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--drones", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=300, help="control steps per cell at most")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    figures: dict[str, float] = {}
+    secs = {}
+    print(f"{'controller':>12} {'env steps/s':>12} {'s per cell of ' + str(args.steps) + ' steps':>24}")
+    for name, make in CONTROLLERS.items():
+        rate, secs[name] = cell_rate(make, args.drones, args.steps, args.repeats)
+        figures[f"eval_env_steps_per_s_{name}_n{args.drones}"] = round(rate)
+        print(f"{name:>12} {rate:>12,.0f} {secs[name]:>24.2f}")
+    figures["eval_student_over_teacher_cell_time_ratio"] = round(secs["student"] / secs["teacher"], 2)
+    print(f"student cell / teacher cell: {figures['eval_student_over_teacher_cell_time_ratio']:.2f} (target <= 1.5)")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()
