@@ -26,30 +26,19 @@ import time  # noqa: E402
 import torch  # noqa: E402
 
 from asgard.attacks import PRIVILEGED_DIM  # noqa: E402
-from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec  # noqa: E402
 from asgard.envs import EnvConfig  # noqa: E402
 from asgard.eval import evaluate  # noqa: E402
 from asgard.methods.policy import PolicyController, TeacherController  # noqa: E402
 from asgard.methods.scenarios import scenario_attacks  # noqa: E402
 from asgard.methods.teacher import TeacherConfig, teacher_parts  # noqa: E402
-from asgard.nets import (  # noqa: E402
-    Activation,
-    ActorCritic,
-    ActorCriticConfig,
-    ExpectedStateConfig,
-    InputGroup,
-    MonitorConfig,
-    StudentEncoderConfig,
-)
+from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup  # noqa: E402
 from asgard.tasks.waypoint import OBS_DIM  # noqa: E402
+from bench_onboard import default_controller  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
 def student():
     """The deployed ASGARD student pipeline (default architecture), as the evaluator flies it."""
-    spec = OnboardSpec(method="asgard-student", encoder=StudentEncoderConfig(), actor_hidden=(64, 64),
-                       actor_activation=Activation.TANH, expected_state=ExpectedStateConfig(), monitor=MonitorConfig())
-    torch.manual_seed(0)
-    return OnboardController(OnboardPipeline(spec), source="random").batched()
+    return default_controller("asgard-student", None).batched()
 
 
 def teacher():
