@@ -15,17 +15,18 @@ REPO = Path(__file__).resolve().parents[1]
 # full sha256 keys, computed at commit 8dc60f7 before the key code was rewritten; the committed records are
 # named by their first 8 characters. The student keys moved on purpose with the stateful student (results version
 # 3: StudentEncoderConfig.history_len removed, DistillConfig.n_steps 64 -> 80): a different model, so new runs; the
-# windowed students' records went to results/archive/windowed_student
+# windowed students' records went to results/archive/windowed_student. They moved again with the student's 8 epochs x
+# 8 minibatches and 64 envs, and the quick teachers' with the quick preset's converged Table 2 budget (4.1e6 steps)
 PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "baseline-rl", "attack-mix", 0): "2d546ca34094afcc32e08197bb8f0e27566ab15286180eb9e6c49b7a507862bc",
     ("paper", "baseline-rl", "nominal", 0): "c14721135e76301007796cdb1c4a23352effebcaa397a3c388d7059fe84519c0",
     ("paper", "armor-teacher", "attack-mix", 1): "16c19f01d7988b1413adec774d5a5ab8f5fbd845df151f87822605232b0ade85",
     ("paper", "asgard-teacher", "attack-mix", 2): "effea50893c1bb57920fcefe3a5885eddcec6bd7d20abfa07a14006c1a218e06",
-    ("paper", "asgard-student", "attack-mix", 0): "76923445ae5d8917fae9f392dd4b021740ec190966965fc32afa0e6262962201",
-    ("paper", "asgard-student", "nominal", 0): "24a1bdd2f856c84b7ebb6799269c495bb23fed589ef06b78614f0cafb288aff9",
-    ("paper", "armor-student", "gain-only", 1): "c97daffc1c85e4b17bfdf1954586c08af4ea453f64fb377d4d611c276c48655b",
-    ("quick", "asgard-teacher", "attack-mix", 0): "ffb73e2a218626dbf6a37be9a0906f93979f71305c7b93bfd9bf77f646ba5d9f",
-    ("quick", "asgard-student", "pitch-only", 0): "dff793c772c1cca0d1e759af9f1720d673611eccb8801de96a342118f6669892",
+    ("paper", "asgard-student", "attack-mix", 0): "9b45037bc267b09c571e0294dcf9ff507a20015f8b187fd252fb19922e94b391",
+    ("paper", "asgard-student", "nominal", 0): "0c632815c9d5a9c3e5ffd43a240133ab029c954356d305ad93f51a6bbfc02e83",
+    ("paper", "armor-student", "gain-only", 1): "298be4667f685417eb0cca08381189d805f20e3062ea34fdce74868fad0c57e3",
+    ("quick", "asgard-teacher", "attack-mix", 0): "9c68125cd8943b41bd20f2d05e4a12130114a3cfc2f7a5f93f823e2ee4200937",
+    ("quick", "asgard-student", "pitch-only", 0): "95dcd715db4cd279b6e7a737c792ee5257cd45e8a4a7cd04cec7fecb1816a93d",
 }
 
 

@@ -25,11 +25,15 @@ class DistillConfig:
     """Rollout length per env between updates, control steps, and so the truncated-BPTT length: the student's
     LSTM runs on over episodes (its state carried across rollouts), but its gradients reach back at most to the
     rollout's start. 80 is the paper's "80-step history", read as the memory the student is trained on."""
-    n_epochs: int = 4
-    """Passes over each rollout."""
-    num_minibatches: int = 4
+    n_epochs: int = 8
+    """Passes over each rollout. 8 (with 8 minibatches), not 4 x 4: a stateful rollout of 80 x 64 steps holds
+    5 120 correlated samples in 64 sequences, and at 4 x 4 the student made 16 gradient steps per rollout.
+    Measured (2026-12-16, ASGARD student of a 3e6-step teacher, 32 clean missions): 4 x 4 at 3e5 steps, 0 % within
+    5 m; 4 x 4 at 1e6, 78 % within 5 m, 38 % at 0.5 m, 16 % crashes; 8 x 8 at 1e6, 94 % within 5 m, 53 % at 0.5 m,
+    no crash (3.3 min of distillation at about 5 000 env steps/s under load)."""
+    num_minibatches: int = 8
     """Minibatches per epoch: the rollout's envs split into this many groups, each with all its steps (at most
-    the number of envs)."""
+    the number of envs; 8 groups of 8 at the CLI's 64 envs)."""
     lr: float = 1e-3
     """Adam learning rate of the student encoder and the student monitor."""
     adam_eps: float = 1e-8

@@ -49,11 +49,16 @@ class Scale:
     an episode only at the time limit (4 800 - 9 000 control steps per env): at 3e5 steps over 64 envs (4 700
     per env) two of three paper-scale nominal ASGARD students finished 0 and 3 episodes, so their curves were
     empty or nearly so."""
-    seeds: int
+    zeroshot_timesteps: int | None = None
+    """Training budget of the zero-shot teachers (pitch-only, gain-only), env steps; None: ``attack_timesteps``.
+    The quick preset trains them smaller, to fit in ``make run``'s time, and its report says so."""
+    zeroshot_student_timesteps: int | None = None
+    """Distillation budget of the zero-shot students, env steps; None: ``student_timesteps``."""
+    seeds: int = 1
     """Training seeds per method (0 .. seeds - 1)."""
-    episodes: int
+    episodes: int = 100
     """Missions per evaluation cell."""
-    flights: int
+    flights: int = 4
     """Attack draws per method in Fig. 4."""
     eval_seed: int = 12345
     """Seed of the evaluation missions (the same for every method)."""
@@ -64,16 +69,34 @@ class Scale:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer")
+        for name in ("zeroshot_timesteps", "zeroshot_student_timesteps"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
+                raise ConfigError(f"Scale.{name}={v!r} must be a positive integer or None")
+
+    def budgets(self, scenario: str) -> tuple[int, int]:
+        """``(training, distillation)`` budgets of a scenario's runs, env steps."""
+        if scenario == "nominal":
+            return self.nominal_timesteps, self.nominal_student_timesteps
+        if scenario in {s for s, _ in ZERO_SHOT.values()}:
+            return (self.zeroshot_timesteps or self.attack_timesteps,
+                    self.zeroshot_student_timesteps or self.student_timesteps)
+        return self.attack_timesteps, self.student_timesteps
 
 
 SCALES: dict[str, Scale] = {
-    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=700_000, student_timesteps=61_440,
-                   nominal_student_timesteps=61_440, seeds=1, episodes=16, flights=2),
+    # quick: Table 2 (and the stealthy table and Fig. 4-5, which fly the same runs) at budgets measured to
+    # converge (2026-12-16, seed 0, 32 missions per attack: the ASGARD teacher at 4.1e6 steps flew 100 % within
+    # 5 m with no crash under every Table 1 attack, at 3e6 28 % crashes under thrust); the zero-shot and nominal
+    # (Fig. 3a) runs smaller, to fit make run's time (the report says which are not converged)
+    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=4_096_000, student_timesteps=1_000_000,
+                   nominal_student_timesteps=200_000, zeroshot_timesteps=700_000, zeroshot_student_timesteps=200_000,
+                   seeds=1, episodes=32, flights=2),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
-    # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a), so 3e5 here, and
-    # Fig. 3a's whole 1e6 axis for the nominal students (see Scale.nominal_student_timesteps); 100 episodes per
-    # cell (ours)
-    "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=300_000,
+    # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a); the stateful student
+    # needs 1e6 (measured: at 3e5 steps it had not left the start of its curve; see DistillConfig.n_epochs), so
+    # 1e6 for every student, Fig. 3a's whole axis; 100 episodes per cell (ours)
+    "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=1_000_000,
                    nominal_student_timesteps=1_000_000, seeds=5, episodes=100, flights=4),
 }
 """The reproduction presets."""
@@ -148,8 +171,7 @@ class Plan:
 
 
 def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
-    ts = scale.nominal_timesteps if scenario == "nominal" else scale.attack_timesteps
-    sts = scale.nominal_student_timesteps if scenario == "nominal" else scale.student_timesteps
+    ts, sts = scale.budgets(scenario)
     at = TrainJob("asgard-teacher", scenario, seed, ts)
     rt = TrainJob("armor-teacher", scenario, seed, ts)
     return {

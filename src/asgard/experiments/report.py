@@ -19,7 +19,7 @@ from typing import Any
 from asgard.experiments.cells import read_cells
 from asgard.experiments.figures import FIG4_CSV, FIG4_PNG, FIG5_CSV, FIG5_PNG, fig3, fig4, fig5
 from asgard.experiments.paper_numbers import FIG3, FIG5
-from asgard.experiments.presets import Plan
+from asgard.experiments.presets import ZERO_SHOT, Plan, Scale
 from asgard.experiments.records import copy_records, imported
 from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
 from asgard.experiments.versions import Made, cell_versions, describe_stale, in_root, stale
@@ -67,7 +67,7 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], made: Sequence[Made],
         *_provenance_lines(made),
         f"- Training budgets: {s.nominal_timesteps:,} timesteps nominal (Fig. 3a), {s.attack_timesteps:,} under "
         f"attacks, {s.student_timesteps:,} per student under attacks and {s.nominal_student_timesteps:,} per nominal "
-        "student (env steps over all envs)",
+        "student (env steps over all envs)" + _zeroshot_budget(s),
         f"- Seeds: {s.seeds} per method; episodes: {s.episodes} per evaluation cell (evaluation seed {s.eval_seed}); "
         f"Fig. 4 flights: {s.flights} per method",
         f"- Experiments: {', '.join(plan.experiments)}",
@@ -82,6 +82,15 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], made: Sequence[Made],
         "Crash kinds: share of episodes per kind, where nonzero. ARMOR and ASGARD are the deployed students.",
         "",
     ]
+
+
+def _zeroshot_budget(s: Scale) -> str:
+    """The zero-shot runs' budgets where they differ from the attack budgets (a smaller preset's say-so)."""
+    zs, zss = s.budgets(ZERO_SHOT["zeroshot-pitch"][0])
+    if (zs, zss) == (s.attack_timesteps, s.student_timesteps):
+        return ""
+    return (f"; the zero-shot teachers {zs:,} and their students {zss:,}, smaller than Table 2's to fit the preset's "
+            "time, so the zero-shot tables are not converged")
 
 
 def _provenance_lines(made: Sequence[Made]) -> list[str]:

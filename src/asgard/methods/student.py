@@ -84,10 +84,10 @@ class StudentConfig:
     """Rollout length, epochs, minibatches, learning rate and loss weights."""
     init_monitor_from_teacher: bool = True
     """Start the student monitor (same architecture as the teacher's) from the teacher monitor's weights."""
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(num_envs=32))
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(num_envs=64))
     """The env; :meth:`resolved` replaces it by the teacher's, with this run's size and attacks."""
-    run: RunConfig = field(default_factory=lambda: RunConfig(num_envs=32))
-    """Budget, seed, output folder (32 envs)."""
+    run: RunConfig = field(default_factory=lambda: RunConfig(num_envs=64))
+    """Budget, seed, output folder (64 envs, as the teachers and the CLI)."""
 
     def __post_init__(self) -> None:
         if self.method not in STUDENT_METHODS:
@@ -129,7 +129,8 @@ def student_preset(method: str, teacher: str | Path, seed: int = 0, timesteps: i
                    out_dir: str = "runs", scenario: str | None = None, p_attack: float = 0.5,
                    num_envs: int | None = None, **run_fields: Any) -> StudentConfig:
     """The config of student ``method`` (its ``PRESETS`` row) distilled from the teacher run ``teacher``, with a
-    :class:`RunConfig` of these fields (``num_envs`` None: the config's default, 32; the env takes it)."""
+    :class:`RunConfig` of these fields (``num_envs`` None: the config's default, 64, as the teachers and the CLI;
+    the env takes it)."""
     if method not in STUDENT_METHODS:
         raise ConfigError(f"StudentConfig.method={method!r} is unknown; allowed: {list(STUDENT_METHODS)}")
     cfg = with_changes(StudentConfig(teacher=str(teacher)), PRESETS[method])
