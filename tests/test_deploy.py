@@ -239,7 +239,8 @@ def test_cli_trains_a_student_then_exports_and_flies_it(tmp_path):
     teacher = tiny_teacher(tmp_path, "asgard-teacher")
     runner = CliRunner()
     res = runner.invoke(app, ["train", "asgard-student", "--teacher", str(teacher), "--timesteps", "64",
-                              "--num-envs", "4", "--out", str(tmp_path), "--no-progress"])
+                              "--num-envs", "4", "--set", "distill.num_minibatches=2", "--out", str(tmp_path),
+                              "--no-progress"])
     assert res.exit_code == 0, res.output
     run = tmp_path / "asgard-student_attack-mix_seed0"
     assert (run / "metrics.csv").is_file() and any((run / "checkpoints").glob("*.safetensors")), "a student run"

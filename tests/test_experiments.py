@@ -57,7 +57,7 @@ def test_plan_holds_every_cell_once_with_teachers_first():
     paper = build_plan(get_scale("paper", seeds=3), ["table2"])
     assert {j.seed for j in paper.train} == {0, 1, 2}
     assert {j.timesteps for j in paper.train if not j.is_student} == {10_000_000}
-    assert {j.timesteps for j in paper.train if j.is_student} == {300_000}
+    assert {j.timesteps for j in paper.train if j.is_student} == {1_000_000}
     fig3a = build_plan(get_scale("paper", seeds=1), ["fig3a"])
     students = [j for j in fig3a.train if j.is_student]
     assert students and all(j.scenario == "nominal" and j.timesteps == 1_000_000 for j in students), \
