@@ -43,7 +43,9 @@ CHANGELOG: dict[int, str] = {
     3: "stateful students: the student encoder takes one LSTM step per control step from its carried state (zeroed "
        "at episode ends) in rollouts, evaluation and deployment instead of rerunning an 80-step window from zeros, "
        "and is trained by truncated BPTT over stored 80-step rollouts (DistillConfig.n_steps 64 -> 80, minibatches of "
-       "envs); the onboard controllers' invariant chunk is 64 rows (was 16). Every student run and student cell "
+       "envs, 8 epochs x 8 minibatches on 64 envs); the onboard controllers' invariant chunk is 64 rows (was 16); "
+       "the quick preset's Table 2 budgets grew to converged ones (4.1e6 / 1e6 steps, 32 missions). Every student "
+       "run and student cell "
        "changes (their run keys move too: encoder.history_len is gone, n_steps is 80); teacher and Baseline-RL "
        "numbers are unchanged",
 }
