@@ -48,7 +48,8 @@ def test_every_committed_record_is_named_by_a_job_of_its_preset(preset):
         pytest.skip(f"no committed records under {records}")
     plan = build_plan(get_scale(preset))
     names = {j.path(Path("r")).name for j in [*plan.evals, *plan.flights]}
-    have = {p.name for p in records.rglob("*.csv") if not p.name.endswith("_attitude.csv")}
+    have = {p.name for p in records.rglob("*.csv")
+            if not p.name.endswith("_attitude.csv") and "runs" not in p.relative_to(records).parts}  # runs/: curves
     assert have and not have - names, f"records no job of the {preset} preset would reuse: {sorted(have - names)[:5]}"
 
 
@@ -168,10 +169,10 @@ def test_legacy_records_are_refused_without_the_flag(tmp_path):
 
     from asgard.cli import app
 
-    records = REPO / "results" / "reproduce" / "quick" / "records"
+    records = REPO / "results" / "reproduce" / "paper" / "records"  # legacy: made before versions were recorded
     if not records.is_dir():
         pytest.skip(f"no committed records under {records}")
-    args = ["reproduce", "--preset", "quick", "--only", "table2", "--report-only", "--root", str(tmp_path / "root"),
+    args = ["reproduce", "--preset", "paper", "--only", "table2", "--report-only", "--root", str(tmp_path / "root"),
             "--out", str(tmp_path / "out"), "--records", str(records)]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 2, res.output
