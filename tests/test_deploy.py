@@ -276,6 +276,17 @@ def test_fly_marks_the_attack_window(student_runs):
         fly_mission(controller, env, "nowhere")
 
 
+def test_a_flight_cut_by_max_s_records_the_waypoints_it_reached():
+    from asgard.controllers import ScriptedController
+    from asgard.deploy.fly import fly_mission
+
+    flight = fly_mission(ScriptedController(), EnvConfig(), "straight-then-right", "none", max_s=30)
+    assert flight.outcome == "timeout" and flight.length_s == pytest.approx(30.0), flight.outcome
+    first = np.linalg.norm(flight.path[1] - flight.path[0])  # at 0.25 m/s the first leg takes first / 0.25 s
+    assert first / 0.25 < 29.0 and flight.waypoints_reached >= 1, \
+        f"the first waypoint ({first:.1f} m away) was passed, yet the flight records {flight.waypoints_reached}"
+
+
 def test_fixed_missions_keep_their_corners_with_legs_of_at_most_5_m():
     from asgard.tasks import FIXED_MISSIONS
     from asgard.tasks.missions import FIXED_LEG_M

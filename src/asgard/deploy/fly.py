@@ -130,8 +130,8 @@ def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, att
             outcome = "success" if ep["success"][0] else (f"crash ({CRASH_KINDS[kind]})" if kind else "timeout")
             length, reached = int(ep["length"][0]), int(ep["waypoints_reached"][0])
             break
-    else:
-        length = len(active)
+    else:  # cut by max_s: what it flew until then
+        length, reached = len(active), int(env.task.target_idx[0])
     return Flight(mission=mission, attack=attack, path=FIXED_MISSIONS[mission].path(), positions=np.array(positions),
                   attack_active=np.array(active, dtype=bool), outcome=outcome, length_s=length / hz,
                   waypoints_reached=reached, window_s=window,
