@@ -90,10 +90,6 @@ class Layout:
             return torch.cat(parts, dim=-1)
         return np.concatenate([np.asarray(p, dtype=np.float32) for p in parts], axis=-1)
 
-    def then(self, name: str, *more: tuple[str, tuple[str, ...]]) -> Layout:
-        """A layout of this one's fields followed by ``more``."""
-        return Layout(name, (*self.fields, *more))
-
 
 STATE = Layout("state o_t", (
     ("pos", ("x", "y", "z")),  # m, world frame

@@ -15,12 +15,9 @@ from torch import nn
 
 from asgard.defences.protocol import DefenceContext
 from asgard.errors import ConfigError
+from asgard.nets.actor_critic import ACTION_BOUND
 
 __all__ = ["RecomputeDefence"]
-
-ACTION_BOUND = 1.0
-"""The policy's actions lie in [-ACTION_BOUND, ACTION_BOUND]."""
-
 
 class RecomputeDefence:
     """Ignores the received action and executes ``clip(actor(latent))``.

@@ -52,6 +52,11 @@ class WaypointEnv:
         self._ep_terms = {k: np.zeros(n) for k in REWARD_TERMS}
         self._episode_index = np.zeros(n, dtype=np.int64)
 
+    @property
+    def episode_return(self) -> np.ndarray:
+        """(N,) the sum of rewards of each env's running episode so far (a copy)."""
+        return self._ep_return.copy()
+
     # ---- episode starts ----
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start a new episode in every env; ``seed`` reseeds the env's generator (same seed, same episodes)."""

@@ -124,12 +124,9 @@ def evaluate(
     rec: dict[str, Any] = {}
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
-    flown = {"return": np.zeros(episodes), "length": np.zeros(episodes, dtype=np.int64)}  # so far, live episodes
     for step in range(limit):
         out = controller.act(obs, info["privileged"])
-        obs, reward, term, trunc, info = env.step(out.clean, controller.defence, out.context)
-        flown["return"] += np.where(live, reward, 0.0)
-        flown["length"] += live
+        obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
         clean, executed, received = info["clean_action"], info["executed_action"], info["received_action"]
         attacked_step = info["attack_active"] & live
         clean_step = ~info["attack_active"] & live
@@ -158,8 +155,9 @@ def evaluate(
             controller.reset(done)
         if not live.any():
             break
-    if live.any():  # capped by max_steps: count what is left as time-outs, with what they flew
-        cut = {"truncated": True, "return": flown["return"][live], "length": flown["length"][live],
+    if live.any():  # capped by max_steps: count what is left as time-outs, with what they flew (live episodes
+        # never restarted, so the env's running episode is theirs)
+        cut = {"truncated": True, "return": env.episode_return[live], "length": env.task.step_count[live],
                "waypoints_reached": env.task.target_idx[live]}
         for k, v in cut.items():
             rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(v).dtype))
