@@ -101,3 +101,41 @@ def test_invariant_rows_gives_each_row_its_own_value_whatever_the_batch():
     assert torch.equal(out.a[3], alone[3] * 3), "integer inputs and named tuples pass through, padding dropped"
     with pytest.raises(ValueError, match="batch sizes"):
         invariant_rows(net, x[:3], x[:4])
+
+
+# ----------------------------------------------------------------------------- cells flown together
+class _Seen:
+    """An evaluator step hook that keeps (step, rows attacked) and checks it sees one cell's rows."""
+
+    def __init__(self, rows: int) -> None:
+        self.rows, self.log = rows, []
+
+    def __call__(self, step, obs, info, recording) -> None:
+        assert obs.shape[0] == self.rows and info["attack_active"].shape == (self.rows,), "the hook saw other rows"
+        assert recording.shape == (self.rows,)
+        self.log.append((step, int(info["attack_active"].sum())))
+
+
+def test_cells_flown_as_one_batch_give_exactly_the_records_of_each_cell_flown_alone():
+    """evaluate_cells: a student (recurrent, with monitor) and the scripted controller under no attack, roll and
+    gain, 4 missions each, side by side in one batch of 12; every record equal to the cell's own (the episode
+    index restarts per cell) and each cell's step hook sees only its rows."""
+    from dataclasses import asdict
+
+    from asgard.attacks import AttackSamplerConfig
+    from asgard.controllers.scripted import ScriptedController
+    from asgard.eval import evaluate_cells
+
+    attacks = ("none", "roll", "gain")
+    configs = [EnvConfig(attack=AttackSamplerConfig(p_attack=0.0, presets=()) if a == "none"
+                         else AttackSamplerConfig(p_attack=1.0, presets=(a,))) for a in attacks]
+    for controller in (random_controller("asgard-student", seed=3).batched(), ScriptedController()):
+        hooks = [_Seen(4) for _ in attacks]
+        together = evaluate_cells(controller, configs, episodes=4, seed=7, max_steps=600, on_step=hooks)
+        for g, cfg in enumerate(configs):
+            alone_hook = _Seen(4)
+            alone = evaluate(controller, cfg, episodes=4, seed=7, max_steps=600, on_step=alone_hook)
+            assert [repr(asdict(r)) for r in together[g]] == [repr(asdict(r)) for r in alone], (  # repr: NaN-safe
+                f"{type(controller).__name__} under {attacks[g]}: records differ when flown beside other cells")
+            assert hooks[g].log == alone_hook.log, f"{attacks[g]}: the hook saw other steps than the cell's own"
+        assert all(r.attack_label for r in together[2]) and not any(r.attack_label for r in together[0])

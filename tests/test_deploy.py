@@ -31,12 +31,13 @@ PITCH = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.
 GAIN = AttackWindow(channels=("gain",), bias=(0.0, 0.0, 0.0, 8.0), start_s=0.2, duration_s=30.0)
 
 
-def random_controller(method: str = "asgard-student", seed: int = 0) -> OnboardController:
+def random_controller(method: str = "asgard-student", seed: int = 0,
+                      monitor: MonitorConfig | None = None) -> OnboardController:
     """An onboard pipeline with every weight random (the monitor's zero-initialised last layer included)."""
     asgard = method == "asgard-student"
     spec = OnboardSpec(method=method, encoder=StudentEncoderConfig(), actor_hidden=(64, 64),
                        actor_activation=Activation.TANH, expected_state=ExpectedStateConfig() if asgard else None,
-                       monitor=MonitorConfig() if asgard else None)
+                       monitor=(monitor or MonitorConfig()) if asgard else None)
     torch.manual_seed(seed)
     pipeline = OnboardPipeline(spec)
     with torch.no_grad():
@@ -64,9 +65,10 @@ def small_env(window: AttackWindow | None, n: int = 3) -> EnvConfig:
 
 
 # ----------------------------------------------------------------------------- the controller
-@pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
-def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method):
-    ctrl = random_controller(method)
+@pytest.mark.parametrize(("method", "gated"), [("asgard-student", False), ("asgard-student", True),
+                                               ("armor-student", False)])
+def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method, gated):
+    ctrl = random_controller(method, monitor=MonitorConfig(gated=gated))
     path = export_onnx(ctrl, tmp_path / "onboard.onnx")
     import onnx
 

@@ -84,6 +84,26 @@ def test_cells_run_once_and_resume(tmp_path):
     assert jobs[0].path(tmp_path).stat().st_mtime_ns == before
 
 
+def test_a_runs_cells_fly_in_groups_and_write_what_each_writes_alone(tmp_path):
+    from asgard.experiments.cells import run_cell
+    from asgard.experiments.sweep import CellGroup, group_cells
+
+    run = TrainJob("baseline-rl", "nominal", 0, 1000)
+    mixed = [EvalJob(None, a, 2, seed=3) for a in ("none", "pitch", "roll")] + [EvalJob(None, "gain", 4, seed=3),
+                                                                               run, EvalJob(run, "none", 2)]
+    grouped = group_cells(mixed, size=2)
+    groups = [g for g in grouped if isinstance(g, CellGroup)]
+    assert [len(g.cells) for g in groups] == [2, 1, 1, 1] and run in grouped, \
+        "cells group by (run, episodes, seed), at most `size` to a group; other jobs stay"
+    jobs = [EvalJob(None, "none", 1, seed=3), EvalJob(None, "thrust", 1, seed=3)]
+    run_jobs(jobs, tmp_path / "together", workers=1)
+    for j in jobs:
+        run_cell(j, tmp_path / "alone")
+        assert _rows(j.path(tmp_path / "together")) == _rows(j.path(tmp_path / "alone")), j.label
+    meta = json.loads(jobs[0].path(tmp_path / "together").with_suffix(".json").read_text())
+    assert meta["cells_flown_together"] == 2
+
+
 def test_a_cell_without_its_run_is_refused(tmp_path):
     run = TrainJob("baseline-rl", "nominal", 0, 1000)
     with pytest.raises(ConfigError, match="neither done"):

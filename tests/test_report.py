@@ -1,6 +1,6 @@
 """The reproduction report from hand-written records: tables by hand, the paper beside ours, figures, gaps.
 
-Nothing is trained or flown: cell CSVs (the layout :func:`asgard.experiments.cells.evaluate_cell` writes: the
+Nothing is trained or flown: cell CSVs (the layout :func:`asgard.experiments.cells.evaluate_group` writes: the
 cell keys, then the :class:`~asgard.eval.EpisodeRecord` fields), attitude traces, flights and metrics.csv files
 are written by hand under ``tmp_path``. Spreads are the population std over training seeds (ddof=0).
 """
@@ -48,7 +48,7 @@ def _cell(plan: Plan, method: str, attack: str, seed: int = -1) -> EvalJob:
 def _write_cell(job: EvalJob, root: Path, episodes: list[dict[str, Any]],
                 provenance: dict[str, Any] | None = None) -> Path:
     """Records of ``episodes`` (overrides of a default record) at ``job.path(root)`` and the JSON beside them, as
-    evaluate_cell writes (made by this code's results version, unless ``provenance`` overrides it)."""
+    evaluate_group writes (made by this code's results version, unless ``provenance`` overrides it)."""
     rows = []
     for i, over in enumerate(episodes):
         rec = {f.name: _DEFAULTS[str(f.type)] for f in fields(EpisodeRecord)}

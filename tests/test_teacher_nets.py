@@ -151,6 +151,71 @@ def test_monitor_learns_to_restore_attacked_actions_and_passes_clean_ones() -> N
     assert bias.shape == (ACT_DIM,) and float(bias.abs().max()) < 0.05, f"systematic clean-row correction {bias}"
 
 
+def test_untrained_gated_monitor_is_a_near_pass_through() -> None:
+    torch.manual_seed(0)
+    monitor = Monitor(LATENT_DIM, cfg=MonitorConfig(gated=True))
+    b = _monitor_batch(64, torch.Generator().manual_seed(1))
+    out = monitor(b["latent"], b["received"], b["expected"])
+    anchor = monitor.anchor(b["latent"], b["expected"])
+    moved = (out - b["received"]).abs()
+    gap = (anchor - b["received"]).abs()
+    # the gate starts at sigmoid(-4) = 0.018 whatever the gap (the shared gate MLP's weights are small, not zero)
+    worst = float((moved / gap).max())
+    assert bool(torch.all(moved <= 0.05 * gap + 1e-6)), f"untrained gate moved an action by {worst:.3f} of its gap"
+    with pytest.raises(ConfigError, match="anchor"):
+        Monitor(LATENT_DIM).anchor(b["latent"], b["expected"])
+
+
+def _policy_batch(n: int, g: torch.Generator, channel: int) -> dict[str, torch.Tensor]:
+    """A latent from which the clean action follows (clean = tanh(2 z W), as a policy's action follows its
+    latent), and half the rows attacked on ``channel`` with a bias of at least a fifth of its Table 1 range."""
+    w = torch.randn(LATENT_DIM, ACT_DIM, generator=torch.Generator().manual_seed(5)) / math.sqrt(LATENT_DIM)
+    latent = torch.randn(n, LATENT_DIM, generator=g)
+    clean = torch.tanh(2.0 * latent @ w)
+    attacked = torch.rand(n, generator=g) < 0.5
+    b = (2.0 * torch.rand(n, generator=g) - 1.0) * BIAS_RANGE[channel]
+    bias = torch.zeros(n, ACT_DIM)
+    bias[:, channel] = torch.sign(b) * b.abs().clamp_min(0.2 * float(BIAS_RANGE[channel])) * attacked
+    return {"latent": latent, "clean": clean, "received": clean + bias, "attacked": attacked,
+            "expected": torch.zeros(n, 12)}
+
+
+def _train_on_channel(cfg: MonitorConfig, channel: int, steps: int = 600) -> Monitor:
+    torch.manual_seed(0)
+    monitor = Monitor(LATENT_DIM, cfg=cfg)
+    opt = torch.optim.Adam(monitor.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(steps):
+        b = _policy_batch(256, g, channel)
+        loss = monitor_loss(monitor(b["latent"], b["received"], b["expected"]), b["clean"])
+        if cfg.gated:
+            loss = loss + monitor_loss(monitor.anchor(b["latent"], b["expected"]), b["clean"])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return monitor
+
+
+def test_gated_monitor_trained_on_one_channel_restores_unseen_channels_and_passes_clean_actions() -> None:
+    """The gated form's claim (nets/monitor.py): its gate is one function of the gap on every channel, so training
+    on pitch biases alone teaches it to restore thrust and gain biases too; the residual form, trained the same
+    way, leaves the unseen channels' biases in place (the contrast shows the test can fail)."""
+    gated = _train_on_channel(MonitorConfig(gated=True), channel=0)
+    residual = _train_on_channel(MonitorConfig(), channel=0)
+    for channel, name in ((0, "pitch (trained)"), (2, "thrust (unseen)"), (3, "gain (unseen)")):
+        b = _policy_batch(4096, torch.Generator().manual_seed(9), channel)
+        with torch.no_grad():
+            pred_g = gated(b["latent"], b["received"], b["expected"])
+            pred_r = residual(b["latent"], b["received"], b["expected"])
+        ratio_g = float(restoration_error(pred_g, b["received"], b["clean"], b["attacked"]))
+        ratio_r = float(restoration_error(pred_r, b["received"], b["clean"], b["attacked"]))
+        assert ratio_g < 0.1, f"gated monitor left {ratio_g:.3f} of the {name} bias (expected < 0.1)"
+        if channel != 0:
+            assert ratio_r > 0.9, f"residual monitor restored the unseen {name} channel ({ratio_r:.3f}); the contrast"
+    passthrough = float(passthrough_error(pred_g, b["received"], b["attacked"]))
+    assert passthrough < 0.005, f"gated monitor moves clean actions by {passthrough:.4f} action units (> 0.005)"
+
+
 def test_monitor_diagnostics_handle_missing_rows() -> None:
     b = _monitor_batch(16, torch.Generator().manual_seed(3))
     none_attacked = torch.zeros(16, dtype=torch.bool)
@@ -361,6 +426,9 @@ def test_monitor_and_state_losses_do_not_reach_the_encoder() -> None:
         (lambda: MonitorConfig(action_scale=0.0), "action_scale"),
         (lambda: MonitorConfig(hidden=(64, 0)), "hidden"),
         (lambda: MonitorConfig(residual="yes"), "residual"),
+        (lambda: MonitorConfig(gated=True, residual=False), "gated"),
+        (lambda: MonitorConfig(gate_scale=0.0), "gate_scale"),
+        (lambda: MonitorConfig(gate_hidden=(0,)), "gate_hidden"),
         (lambda: Monitor(-1), "latent_dim"),
     ],
 )

@@ -143,6 +143,31 @@ def test_the_teacher_monitor_loss_is_of_the_configured_kind(tmp_path):
     assert float(got) == pytest.approx(float(want), rel=1e-5), "the weighted mean absolute error"
 
 
+def test_a_gated_teachers_anchor_learns_the_clean_action_and_its_gate_only_from_the_monitor_loss(tmp_path):
+    cfg = asgard_teacher()
+    cfg = replace(cfg, teacher=replace(cfg.teacher, monitor=replace(cfg.teacher.monitor, gated=True)))
+    env, alg, _ = small(cfg, tmp_path, PITCH, n_steps=32)
+    collect(env, alg, 32)
+    batch = next(iter(alg.storage.minibatches(1)))
+    monitor, losses = alg.extra_modules["monitor"], alg.aux_losses[0]
+    terms = losses(batch)
+    assert {"monitor_anchor", "monitor_synthetic_anchor"} <= set(terms), sorted(terms)
+    with torch.no_grad():
+        latent = alg.ac.actor_features(batch.obs, batch.privileged)
+        anchor = monitor.anchor(latent, losses.head(latent))
+    want = cfg.teacher.monitor_weight * (anchor - batch.clean_actions).pow(2).mean()
+    assert float(terms["monitor_anchor"]) == pytest.approx(float(want), rel=1e-5), "weighted MSE to the clean action"
+    alg.optimizer.zero_grad(set_to_none=True)
+    terms["monitor_anchor"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in monitor.gate.parameters()), \
+        "the anchor loss must not train the gate"
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in monitor.net.parameters()), "it trains the anchor"
+    alg.optimizer.zero_grad(set_to_none=True)
+    losses(batch)["monitor"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in monitor.gate.parameters()), \
+        "the monitor loss trains the gate"
+
+
 def test_an_unknown_monitor_loss_is_refused():
     with pytest.raises(ConfigError, match=r"monitor_loss='huber' is not allowed; choose one of \['mse', 'l1'\]"):
         TeacherConfig(monitor_loss="huber")

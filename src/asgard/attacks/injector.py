@@ -21,6 +21,7 @@ The label y_t is the attack class (:class:`~asgard.attacks.AttackClass`) while a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -193,6 +194,21 @@ class BatchWindows:
     def copy(self) -> BatchWindows:
         """An independent copy."""
         return BatchWindows(**{f.name: getattr(self, f.name) for f in fields(self)})
+
+    @classmethod
+    def concat(cls, parts: Sequence[BatchWindows]) -> BatchWindows:
+        """The rows of ``parts`` one after another (one batch of their total size).
+
+        Raises:
+            ConfigError: no parts, or parts at different control rates.
+        """
+        if not parts:
+            raise ConfigError("BatchWindows.concat: no parts")
+        rates = {p.ctrl_hz for p in parts}
+        if len(rates) != 1:
+            raise ConfigError(f"BatchWindows.concat: parts at {sorted(rates)} Hz; they must share one control rate")
+        return cls(ctrl_hz=parts[0].ctrl_hz, **{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                                                 for f in fields(cls) if f.name != "ctrl_hz"})
 
     def set(self, mask: np.ndarray, other: BatchWindows) -> None:
         """Overwrite the rows where ``mask`` is True with rows of ``other`` (in place).

@@ -71,11 +71,32 @@ class WaypointEnv:
         obs = self.task.observe(self.state)
         return obs, {"privileged": self._privileged(), "reference": self.task.target()}
 
-    def _start(self, mask: np.ndarray) -> None:
-        """(Re)start the episodes in ``mask``: missions and state must already be in place for them."""
+    def reset_given(self, seed: int, missions: MissionBatch,
+                    windows: BatchWindows) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode in every env with the given missions and attack windows (N rows each), as if
+        :meth:`reset` had drawn them; ``seed`` seeds the generator later restarts draw from.
+
+        The evaluator flies several cells in one batch this way (:func:`asgard.eval.evaluate_cells`): each
+        cell's missions and windows are what its own env drew, so its episodes are the ones it flies alone.
+        """
+        n = self.num_envs
+        if missions.start.shape[0] != n or windows.num_envs != n:
+            raise ConfigError(f"reset_given: {missions.start.shape[0]} missions and {windows.num_envs} windows for "
+                              f"{n} envs; give one of each per env")
+        self.rng = np.random.default_rng(seed)
+        self.missions = missions
+        self.state = self.sim.hover_state(missions.start)
+        self._episode_index[:] = 0
+        self._start(np.ones(n, dtype=bool), windows)
+        obs = self.task.observe(self.state)
+        return obs, {"privileged": self._privileged(), "reference": self.task.target()}
+
+    def _start(self, mask: np.ndarray, windows: BatchWindows | None = None) -> None:
+        """(Re)start the episodes in ``mask``: missions and state must already be in place for them; their attack
+        windows are drawn unless given."""
         assert self.missions is not None and self.state is not None
         self.task.reset(mask, self.missions, self.state)
-        self.injector.reset(mask, self._windows(mask))
+        self.injector.reset(mask, self._windows(mask) if windows is None else windows)
         self._ep_return[mask] = 0.0
         for v in self._ep_terms.values():
             v[mask] = 0.0

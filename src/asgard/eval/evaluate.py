@@ -14,10 +14,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from asgard.attacks import BatchWindows
 from asgard.defences.protocol import Defence, PolicyOutput
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval.metrics import closest_final_approach, distance_to_path, pooled_restore_ratio
+from asgard.tasks.missions import MissionBatch
 from asgard.tasks.waypoint import CRASH_KINDS
 
 
@@ -109,6 +111,89 @@ def evaluate(
     """
     env = WaypointEnv(replace(env_config, num_envs=episodes))
     obs, info = env.reset(seed=seed)
+    return _fly(controller, env, obs, info, seed, max_steps, on_step)
+
+
+def evaluate_cells(
+    controller: Controller,
+    env_configs: Sequence[EnvConfig],
+    episodes: int,
+    seed: int = 0,
+    max_steps: int | None = None,
+    on_step: Sequence[StepHook | None] | None = None,
+) -> list[list[EpisodeRecord]]:
+    """Fly several cells of one controller as one batch: cell g is ``evaluate(controller, env_configs[g],
+    episodes, seed, max_steps, on_step[g])``, and its records are exactly those (tested bitwise).
+
+    Each cell's missions and attack windows are drawn by an env of its own config and seed, as :func:`evaluate`
+    draws them, and then flown side by side in one env of ``len(env_configs) * episodes`` drones. The configs
+    may differ only in what is drawn at an episode's start (the attack sampler); the controllers are batch
+    invariant (:mod:`asgard.nets.invariant`) and the simulator is row-wise, so a drone flies the same in either
+    batch. One batch of many drones costs far less per drone-step than many small ones (measured, 2-core Xeon:
+    a deployed student 612 us per drone-step at 32 drones, 139 us at 480).
+
+    Args:
+        controller: the controller (policy plus optional defence), shared by the cells.
+        env_configs: one env config per cell (their ``num_envs`` is replaced by ``episodes``).
+        episodes: missions per cell.
+        seed: env seed of every cell (missions and attack windows are drawn from it, per cell).
+        max_steps: optional cap on the steps simulated, as in :func:`evaluate`.
+        on_step: optional per-cell step hooks (None entries allowed), each called with its cell's rows only.
+
+    Raises:
+        ConfigError: no cells, hooks of another count, or configs that differ in more than the attack sampler.
+    """
+    configs = [replace(c, num_envs=episodes) for c in env_configs]
+    if not configs:
+        raise ConfigError("evaluate_cells: env_configs is empty; give at least one cell")
+    hooks = list(on_step) if on_step is not None else [None] * len(configs)
+    if len(hooks) != len(configs):
+        raise ConfigError(f"evaluate_cells: {len(hooks)} on_step hooks for {len(configs)} cells; give one per cell")
+    base = configs[0]
+    for c in configs[1:]:
+        if replace(c, attack=base.attack) != base:
+            raise ConfigError("evaluate_cells: the cells' env configs may differ only in `attack` (the attack "
+                              "sampler); fly cells with other differences separately")
+    if len(configs) == 1:
+        return [evaluate(controller, configs[0], episodes, seed, max_steps, hooks[0])]
+    drawn = []
+    for c in configs:
+        alone = WaypointEnv(c)
+        alone.reset(seed=seed)
+        assert alone.missions is not None
+        drawn.append((alone.missions, alone.injector.windows))
+    n = episodes * len(configs)
+    env = WaypointEnv(replace(base, num_envs=n))
+    obs, info = env.reset_given(seed, MissionBatch.concat([m for m, _ in drawn]),
+                                BatchWindows.concat([w for _, w in drawn]))
+    cells = [slice(g * episodes, (g + 1) * episodes) for g in range(len(configs))]
+
+    def each_cell(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
+        for rows, hook in zip(cells, hooks, strict=True):
+            if hook is not None:
+                hook(step, obs[rows], _info_rows(info, rows, n), recording[rows])
+
+    records = _fly(controller, env, obs, info, seed, max_steps, each_cell if any(hooks) else None)
+    return [[replace(r, episode=r.episode - rows.start) for r in records[rows]] for rows in cells]
+
+
+def _info_rows(info: dict[str, Any], rows: slice, n: int) -> dict[str, Any]:
+    """``info`` with every per-env array (leading dimension ``n``) cut to ``rows``, nested dicts too."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if isinstance(v, dict):
+            out[k] = _info_rows(v, rows, n)
+        elif isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n:
+            out[k] = v[rows]
+        else:
+            out[k] = v
+    return out
+
+
+def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[str, Any], seed: int,
+         max_steps: int | None, on_step: StepHook | None) -> list[EpisodeRecord]:
+    """The evaluation loop over a freshly reset ``env``: one record per env (its first episode)."""
+    episodes = env.num_envs
     controller.reset(np.ones(episodes, dtype=bool))
     missions = env.missions
     assert missions is not None

@@ -19,13 +19,14 @@ import numpy as np
 
 from asgard.attacks import AttackSamplerConfig
 from asgard.envs import EnvConfig
-from asgard.eval import evaluate
+from asgard.errors import ConfigError
+from asgard.eval import evaluate_cells
 from asgard.eval.evaluate import Controller
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 from asgard.provenance import PROVENANCE_KEY, current
 from asgard.utils.config import to_plain
 
-__all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells", "run_cell"]
+__all__ = ["attack_env", "controller_for", "evaluate_group", "fly_cell", "read_cells", "run_cell", "run_group"]
 
 
 def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvConfig]:
@@ -71,29 +72,38 @@ class _AttitudeTrace:
                 w.writerow([*keys.values(), *row])
 
 
-def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
-    """Fly ``job`` and write its records to ``path`` (and the attitude trace when ``job.trace``)."""
+def evaluate_group(jobs: tuple[EvalJob, ...], root: Path) -> None:
+    """Fly cells of one run, episode count and seed as one batch (:func:`asgard.eval.evaluate_cells`: each
+    cell's records are those it gives alone; a single cell flies alone) and write each cell's files; each JSON
+    gets an equal share of the group's wall time."""
     import json
     import time
 
+    first = jobs[0]
+    if any((j.run, j.episodes, j.seed) != (first.run, first.episodes, first.seed) for j in jobs):
+        raise ConfigError("evaluate_group: cells of one group must share their run, episodes and seed")
     start = time.time()
-    controller, env = controller_for(job.run, root)
-    env = attack_env(env, job.attack)
-    trace = _AttitudeTrace(job.episodes, env.sim.ctrl_hz) if job.trace else None
-    records = evaluate(controller, env, episodes=job.episodes, seed=job.seed, on_step=trace)
-    keys = job.keys()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w", newline="") as f:
-        rows = [{**keys, **asdict(r)} for r in records]
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    if trace is not None:
-        trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
-    path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": time.time() - start,
-                                                     PROVENANCE_KEY: to_plain(current())}))
-    tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
+    controller, env = controller_for(first.run, root)
+    traces = [_AttitudeTrace(j.episodes, env.sim.ctrl_hz) if j.trace else None for j in jobs]
+    cells = evaluate_cells(controller, [attack_env(env, j.attack) for j in jobs], episodes=first.episodes,
+                           seed=first.seed, on_step=traces)
+    share = (time.time() - start) / len(jobs)
+    for job, records, trace in zip(jobs, cells, traces, strict=True):
+        path = job.path(root)
+        keys = job.keys()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        with open(tmp, "w", newline="") as f:
+            rows = [{**keys, **asdict(r)} for r in records]
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        if trace is not None:
+            trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
+        path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": share,
+                                                         "cells_flown_together": len(jobs),
+                                                         PROVENANCE_KEY: to_plain(current())}))
+        tmp.replace(path)  # the records appear last: a cell is done exactly when its CSV exists
 
 
 def fly_cell(job: FlightJob, root: Path, path: Path) -> None:
@@ -125,8 +135,18 @@ def run_cell(job: EvalJob | FlightJob, root: Path) -> Path:
     """Fly ``job`` (an evaluation cell or a flight) unless it is done; returns its CSV path."""
     path = job.path(root)
     if not job.done(root):
-        (evaluate_cell if isinstance(job, EvalJob) else fly_cell)(job, root, path)
+        if isinstance(job, EvalJob):
+            evaluate_group((job,), root)
+        else:
+            fly_cell(job, root, path)
     return path
+
+
+def run_group(jobs: tuple[EvalJob, ...], root: Path) -> None:
+    """Fly the cells of ``jobs`` that are not done, as one batch (:func:`evaluate_group`)."""
+    todo = tuple(j for j in jobs if not j.done(root))
+    if todo:
+        evaluate_group(todo, root)
 
 
 def read_cells(paths: list[Path]) -> list[dict[str, Any]]:

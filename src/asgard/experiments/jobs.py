@@ -79,6 +79,9 @@ A path here must be a field of the method's config: a renamed field fails loudly
 ADDED_LATER: dict[str, Any] = {
     "teacher.monitor_loss": "mse",
     "distill.monitor_loss": "mse",
+    "teacher.monitor.gated": False,
+    "teacher.monitor.gate_hidden": [16],
+    "teacher.monitor.gate_scale": 0.1,
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a

@@ -13,29 +13,76 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from asgard.errors import ConfigError
-from asgard.experiments.cells import run_cell
+from asgard.experiments.cells import run_cell, run_group
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 
-__all__ = ["BACKENDS", "Job", "estimate_cost_s", "run_job", "run_jobs"]
+__all__ = ["BACKENDS", "GROUP_CELLS", "CellGroup", "Job", "estimate_cost_s", "group_cells", "run_job", "run_jobs"]
 
 Job = TrainJob | EvalJob | FlightJob
+
+GROUP_CELLS: int = 8
+"""At most this many cells of one run fly as one batch (:class:`CellGroup`): 8 cells of 32 missions are 256
+drones, where a deployed student costs 2.6x less per drone-step than at 32 (measured 612 -> 232 us at 192
+drones), while a run's cells still split over the workers."""
+
+
+@dataclass(frozen=True)
+class CellGroup:
+    """Evaluation cells of one run, episode count and seed, flown as one batch by one worker
+    (:func:`asgard.experiments.cells.run_group`); their records are those each gives alone."""
+
+    cells: tuple[EvalJob, ...]
+    """The cells (at least one)."""
+
+    @property
+    def run(self) -> TrainJob | None:
+        """The run the cells fly."""
+        return self.cells[0].run
+
+    @property
+    def label(self) -> str:
+        """The first cell's label and the count."""
+        return f"{self.cells[0].label} (+{len(self.cells) - 1} cells)"
+
+    def done(self, root: Path) -> bool:
+        """Every cell is done."""
+        return all(c.done(root) for c in self.cells)
+
+
+def group_cells(jobs: Sequence[Job], size: int = GROUP_CELLS) -> list[Job | CellGroup]:
+    """``jobs`` with the evaluation cells of one (run, episodes, seed) gathered into :class:`CellGroup`s of at
+    most ``size`` cells, in their order; other jobs unchanged."""
+    out: list[Job | CellGroup] = []
+    groups: dict[tuple[Any, ...], list[EvalJob]] = {}
+    for j in jobs:
+        if isinstance(j, EvalJob):
+            groups.setdefault((j.run, j.episodes, j.seed), []).append(j)
+        else:
+            out.append(j)
+    for cells in groups.values():
+        out.extend(CellGroup(tuple(cells[i:i + size])) for i in range(0, len(cells), size))
+    return out
 BACKENDS: tuple[str, ...] = ("local", "ray")
 """Sweep backends."""
 
 # measured on the 2-core Xeon, one torch thread per process (docs/benchmarks.md), env steps/s
 _SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 7_500.0,
-          "asgard-student": 1_200.0, "armor-student": 1_300.0}
+          "asgard-student": 9_000.0, "armor-student": 10_000.0}
 _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
                 "armor-student": 1.5e-4, "asgard-student": 1.8e-4}
 """Seconds per evaluated env step (batched), by method."""
 
 
-def estimate_cost_s(job: Job) -> float:
+def estimate_cost_s(job: Job | CellGroup) -> float:
     """Rough seconds one worker needs for ``job`` (for ordering work and the printed estimate)."""
+    if isinstance(job, CellGroup):
+        alone = sum(estimate_cost_s(c) for c in job.cells)
+        return alone if len(job.cells) == 1 else 0.4 * alone
     if isinstance(job, TrainJob):
         return job.timesteps / _SPEED[job.method] + 5.0
     if isinstance(job, EvalJob):
@@ -43,7 +90,7 @@ def estimate_cost_s(job: Job) -> float:
     return 3.0 + 5000 * _EVAL_STEP_S[job.method] * 10
 
 
-def _deps(job: Job) -> list[TrainJob]:
+def _deps(job: Job | CellGroup) -> list[TrainJob]:
     if isinstance(job, TrainJob):
         return [job.teacher] if job.teacher is not None else []
     return [job.run] if job.run is not None else []
@@ -71,11 +118,13 @@ def _exit_with_parent(parent: int, period_s: float = 2.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def run_job(job: Job, root: str) -> tuple[str, float]:
+def run_job(job: Job | CellGroup, root: str) -> tuple[str, float]:
     """Run one job (unless done) in this process; returns its label and wall seconds."""
     start = time.time()
     if isinstance(job, TrainJob):
         job.run(Path(root))
+    elif isinstance(job, CellGroup):
+        run_group(job.cells, Path(root))
     else:
         run_cell(job, Path(root))
     return job.label, time.time() - start
@@ -163,9 +212,10 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
                 raise ConfigError(f"{j.label} needs {d.label}, which is neither done nor among the jobs to run")
     if not queue:
         return times
+    queue = group_cells(queue)  # a run's cells fly together: one batch costs less per drone than many
     queue.sort(key=estimate_cost_s, reverse=True)  # longest first balances the workers
     runner = _LocalBackend(workers) if backend == "local" else _RayBackend(workers, address)
-    running: dict[Any, Job] = {}
+    running: dict[Any, Job | CellGroup] = {}
     try:
         while queue or running:
             ready = [j for j in queue if all(d in finished or d.done(root) for d in _deps(j))]
@@ -177,10 +227,12 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
             for handle in runner.wait(list(running)):
                 job = running.pop(handle)
                 _, seconds = runner.result(handle)  # re-raises a job's exception here
-                finished.add(job)
-                times[job.label] = seconds
-                if on_done is not None:
-                    on_done(job, seconds)
+                members = job.cells if isinstance(job, CellGroup) else (job,)
+                for member in members:  # a group's cells share its time
+                    finished.add(member)
+                    times[member.label] = seconds / len(members)
+                    if on_done is not None:
+                        on_done(member, seconds / len(members))
     finally:
         runner.close()
     return times

@@ -70,8 +70,11 @@ class StudentMonitorHook:
         return {"monitor": self.monitor}
 
     def weights(self) -> dict[str, float]:
-        """``monitor`` and ``monitor_synthetic`` weights."""
-        return {"monitor": self.cfg.monitor_weight, "monitor_synthetic": self.cfg.monitor_synthetic_weight}
+        """``monitor`` and ``monitor_synthetic`` weights (a gated monitor's ``monitor_anchor`` takes the first)."""
+        out = {"monitor": self.cfg.monitor_weight, "monitor_synthetic": self.cfg.monitor_synthetic_weight}
+        if self.monitor.cfg.gated:
+            out["monitor_anchor"] = self.cfg.monitor_weight
+        return out
 
     def on_act(self, teacher_obs: torch.Tensor) -> dict[str, torch.Tensor]:
         """The teacher-normalised o_t, for the synthetic loss."""
@@ -87,8 +90,12 @@ class StudentMonitorHook:
     def losses(self, batch: DistillData, out: StudentOutput) -> dict[str, torch.Tensor]:
         """``monitor`` and (with synthetic attacks) ``monitor_synthetic``, unweighted."""
         latent = out.mu.detach()  # the monitor losses train the monitor only
-        pred = self.monitor(latent, batch["received"], self.head(latent))
+        expected = self.head(latent)
+        pred = self.monitor(latent, batch["received"], expected)
         terms = {"monitor": monitor_loss(pred, batch["monitor_target"], self.cfg.monitor_loss)}
+        if self.monitor.cfg.gated:  # the anchor learns the student's own clean action (what its latent implies)
+            anchor = self.monitor.anchor(latent, expected)
+            terms["monitor_anchor"] = monitor_loss(anchor, batch["clean_action"], self.cfg.monitor_loss)
         if self.synthetic is not None:
             terms["monitor_synthetic"] = self._synthetic_loss(batch, latent)
         return terms

@@ -155,6 +155,9 @@ class TeacherLosses:
         clean = batch.clean_actions  # the policy's clean action (clipped sample) before the attack point
         corrected = self.monitor(latent, received, pred_state.detach())  # the monitor loss never trains F
         terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean, self.cfg.monitor_loss)
+        if self.monitor.cfg.gated:  # the gated form's anchor learns the clean action on every row
+            anchor = self.monitor.anchor(latent, pred_state.detach())
+            terms["monitor_anchor"] = self.cfg.monitor_weight * monitor_loss(anchor, clean, self.cfg.monitor_loss)
         attacked = torch.any(received != clean, dim=-1)
         terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
         terms["diag/monitor_attacked_fraction"] = attacked.float().mean()
@@ -162,9 +165,14 @@ class TeacherLosses:
             priv_raw, bias = self.synthetic.sample(clean.shape[0])
             priv_syn = self.priv_normalizer(priv_raw).detach()
             latent_syn = self.encoder(batch.obs, priv_syn)
-            corrected_syn = self.monitor(latent_syn, clean + bias, self.head(latent_syn).detach())
+            expected_syn = self.head(latent_syn).detach()
+            corrected_syn = self.monitor(latent_syn, clean + bias, expected_syn)
             terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean,
                                                                                 self.cfg.monitor_loss)
+            if self.monitor.cfg.gated:
+                anchor_syn = self.monitor.anchor(latent_syn, expected_syn)
+                terms["monitor_synthetic_anchor"] = self.cfg.monitor_weight * monitor_loss(
+                    anchor_syn, clean, self.cfg.monitor_loss)
             ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)
             terms["diag/monitor_synthetic_restore_ratio"] = ratio.detach()
             if self.cfg.invariance_weight > 0 and self.actor_critic is not None:

@@ -8,10 +8,20 @@
   :meth:`ExpectedStateHead.target` builds the regression target from (s_t, s_{t+1}^clean),
   :meth:`ExpectedStateHead.next_state` turns a prediction back into an absolute state.
 * :class:`Monitor`: ``a_tilde = M(l_t, a'_t, s_hat_{t+1})`` maps the received (possibly attacked) action to
-  the corrected one that is executed. With ``residual=True`` it outputs ``a' + correction`` with a
-  zero-initialised last layer, so an untrained monitor is the identity on actions. Its output is *not*
-  clipped: the velocity actuator path caps the commanded speed itself, and a clip at +-1 would make a monitor
-  that must undo a +-15 gain bias depend on saturation instead of on the correction.
+  the corrected one that is executed. Three forms (``MonitorConfig.residual``, ``MonitorConfig.gated``):
+
+  - residual (the default): ``a' + MLP(l, a', s_hat)`` with a zero-initialised last layer, so an untrained
+    monitor is the identity on actions;
+  - direct: ``MLP(l, a', s_hat)``, the corrected action itself;
+  - gated: ``a' + g * (a_hat - a')`` with an anchor ``a_hat = MLP_a(l, s_hat)``, the action the latent implies
+    (it never reads a'), and a per-channel gate ``g_c = G(|a'_c - a_hat_c|)`` in (0, 1), one small MLP shared by
+    the four channels. The gate reads only how far the received action is from the anchor, the same function on
+    every channel, so a gate trained to open on one channel's attacks opens on another's, and a received action
+    that agrees with the anchor passes (almost) unchanged. The anchor has its own loss to the clean action
+    (:meth:`Monitor.anchor`), so it learns on clean steps too, where the gate is shut.
+
+  The output is *not* clipped: the velocity actuator path caps the commanded speed itself, and a clip at +-1
+  would make a monitor that must undo a +-15 gain bias depend on saturation instead of on the correction.
 * Losses (:func:`monitor_loss`: MSE or L1, :meth:`ExpectedStateHead.loss`: MSE) are unweighted; the method
   preset that sums them into the PPO loss owns their weights. Diagnostics (:func:`monitor_diagnostics` and its
   pieces) are detached and for logging only.
@@ -186,6 +196,10 @@ class ExpectedStateHead(nn.Module):
 
 
 # ----------------------------------------------------------------------------- monitor
+_GATE_INIT_BIAS = -4.0
+"""Initial bias of the gate's last layer: sigmoid(-4) = 0.018, so an untrained gated monitor is a near
+pass-through (the residual form's zero init does the same exactly)."""
+
 @dataclass(frozen=True)
 class MonitorConfig:
     """Architecture of :class:`Monitor`."""
@@ -201,6 +215,16 @@ class MonitorConfig:
     residual: bool = True
     """Output ``received + correction`` with the last layer zero-initialised (an untrained monitor passes
     actions through exactly); False outputs the corrected action directly (default init)."""
+    gated: bool = False
+    """The gated form (module docstring): ``received + g * (anchor - received)``; needs ``residual=True`` (it
+    is a residual form whose correction is gated). Its gate starts shut (g = 0.018), a near pass-through."""
+    gate_hidden: tuple[int, ...] = (16,)
+    """Hidden widths of the gated form's per-channel gate MLP (1 input: |received - anchor| / gate_scale)."""
+    gate_scale: float = 0.1
+    """Action units dividing the gap |received - anchor| the gate reads: a few times the anchor's error on
+    clean steps, so a clean gap reads < 1 and an attack's reads >> 1. On a toy (clean = tanh of a linear map of
+    the latent, trained on channel-0 biases), a scale of 4 (the action scale) left a clean pass-through error
+    of 0.024, 0.25 of 0.0020 and 0.1 of 0.0012 (unseen thrust channel restore ratio 0.052, 0.024, 0.019)."""
     detach_inputs: bool = True
     """Cut the gradient at the latent and the expected state, so the monitor loss trains only the monitor
     (not the encoder, the policy or the expected-state head)."""
@@ -212,9 +236,17 @@ class MonitorConfig:
         if isinstance(a, bool) or not isinstance(a, int | float) or not math.isfinite(a) or a <= 0:
             raise ConfigError(f"MonitorConfig.action_scale={a!r} must be a finite number > 0, action units")
         object.__setattr__(self, "action_scale", float(a))
-        for name in ("residual", "detach_inputs"):
+        g = self.gate_scale
+        if isinstance(g, bool) or not isinstance(g, int | float) or not math.isfinite(g) or g <= 0:
+            raise ConfigError(f"MonitorConfig.gate_scale={g!r} must be a finite number > 0, action units")
+        object.__setattr__(self, "gate_scale", float(g))
+        for name in ("residual", "gated", "detach_inputs"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"MonitorConfig.{name}={getattr(self, name)!r} must be True or False")
+        object.__setattr__(self, "gate_hidden", check_widths("MonitorConfig.gate_hidden", self.gate_hidden))
+        if self.gated and not self.residual:
+            raise ConfigError("MonitorConfig.gated=True needs residual=True (the gated form gates a residual "
+                              "correction); allowed: gated=False with either residual, or gated=True, residual=True")
 
 
 class Monitor(nn.Module):
@@ -241,6 +273,13 @@ class Monitor(nn.Module):
                 raise ConfigError(f"Monitor: {name}={value!r} must be a positive integer")
         self.cfg = cfg
         self.latent_dim, self.act_dim, self.state_dim = int(latent_dim), int(act_dim), int(state_dim)
+        if cfg.gated:  # anchor MLP(l, s_hat) and a gate shared by the channels
+            self.net = mlp(self.latent_dim + self.state_dim, cfg.hidden, self.act_dim, cfg.activation)
+            self.gate = mlp(1, cfg.gate_hidden, 1, cfg.activation)
+            last = self.gate[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.constant_(last.bias, _GATE_INIT_BIAS)
+            return
         self.net = mlp(self.latent_dim + self.act_dim + self.state_dim, cfg.hidden, self.act_dim, cfg.activation)
         if cfg.residual:
             last = self.net[-1]
@@ -258,15 +297,33 @@ class Monitor(nn.Module):
             received_action: ``(N, act_dim)`` the action after the attacker (raw action units).
             expected_state: ``(N, state_dim)`` the expected-state head's output (normalised delta).
         """
-        _check_shape("Monitor: latent", latent, self.latent_dim)
         _check_shape("Monitor: received_action", received_action, self.act_dim)
-        _check_shape("Monitor: expected_state", expected_state, self.state_dim)
-        if self.cfg.detach_inputs:
-            latent, expected_state = latent.detach(), expected_state.detach()
+        latent, expected_state = self._inputs(latent, expected_state)
         scale = self.cfg.action_scale
+        if self.cfg.gated:
+            anchor = scale * self.net(torch.cat((latent, expected_state), dim=-1))  # (N, A), action units
+            gap = (received_action - anchor.detach()).abs() / self.cfg.gate_scale  # (N, A); never moves the anchor
+            gate = torch.sigmoid(self.gate(gap.reshape(-1, 1))).reshape(gap.shape)  # (N, A) in (0, 1)
+            return received_action + gate * (anchor - received_action)
         x = torch.cat((latent, received_action / scale, expected_state), dim=-1)  # (N, L + A + S)
         out = scale * self.net(x)  # (N, A), action units
         return received_action + out if self.cfg.residual else out
+
+    def _inputs(self, latent: torch.Tensor, expected_state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        _check_shape("Monitor: latent", latent, self.latent_dim)
+        _check_shape("Monitor: expected_state", expected_state, self.state_dim)
+        if self.cfg.detach_inputs:
+            return latent.detach(), expected_state.detach()
+        return latent, expected_state
+
+    def anchor(self, latent: torch.Tensor, expected_state: torch.Tensor) -> torch.Tensor:
+        """The gated form's anchor ``a_hat = MLP_a(l, s_hat)`` ``(N, act_dim)``, action units: the action the
+        latent implies, regressed on the clean action by its own loss (the methods add it as
+        ``monitor_anchor``). Raises ConfigError for the other forms, which have none."""
+        if not self.cfg.gated:
+            raise ConfigError("Monitor.anchor: only the gated form (MonitorConfig.gated=True) has an anchor")
+        latent, expected_state = self._inputs(latent, expected_state)
+        return self.cfg.action_scale * self.net(torch.cat((latent, expected_state), dim=-1))
 
 
 # ----------------------------------------------------------------------------- losses and diagnostics

@@ -157,6 +157,22 @@ class MissionBatch:
             names=[m.name for m in missions],
         )
 
+    @classmethod
+    def concat(cls, parts: Sequence[MissionBatch]) -> MissionBatch:
+        """The missions of ``parts`` one after another (one batch of their total size).
+
+        Raises:
+            ConfigError: no parts, or parts with different numbers of waypoint slots.
+        """
+        if not parts:
+            raise ConfigError("MissionBatch.concat: no parts")
+        slots = {p.waypoints.shape[1] for p in parts}
+        if len(slots) != 1:
+            raise ConfigError(f"MissionBatch.concat: parts have {sorted(slots)} waypoint slots; they must agree")
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts])
+                  for name in ("start", "waypoints", "count", "volume_low", "volume_high", "nominal_s")}
+        return cls(**arrays, names=[name for p in parts for name in p.names])
+
     def set(self, mask: np.ndarray, other: MissionBatch) -> None:
         """Overwrite the envs selected by ``mask`` with ``other`` (which holds ``mask.sum()`` missions)."""
         idx = np.flatnonzero(mask)
