@@ -24,8 +24,9 @@ from asgard.deploy.onboard import OnboardSpec
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
 from asgard.methods import METHODS, SCENARIOS, TeacherConfig, TrainConfig, preset
+from asgard.methods.adversarial import TABLE1_BOUNDS, AdversaryConfig
 from asgard.methods.student import STUDENT_METHODS, StudentConfig, student_preset
-from asgard.methods.training import PRESETS, TRAIN_CRASH_PENALTY
+from asgard.methods.training import PRESETS, TRAIN_CRASH_PENALTY, TRAIN_PRESETS
 from asgard.nets import ActorCriticConfig, StudentEncoderConfig
 from asgard.nets.actor_critic import Activation
 from asgard.nets.encoder import VAEEncoderConfig
@@ -45,6 +46,8 @@ WINDOW = AttackWindow(channels=("pitch", "thrust"), bias=(-3.0, 0.0, 0.2, 0.0), 
 MIXED = AttackSamplerConfig(p_attack=0.7, presets=("pitch", get_preset("roll-ramp")), weights=(0.25, 0.75))
 
 EXAMPLES: dict[type, list[Any]] = {
+    AdversaryConfig: [AdversaryConfig(), AdversaryConfig(bound=TABLE1_BOUNDS, alpha=0.0, protagonist_iterations=10,
+                                                         model=ActorCriticConfig(actor_hidden=(8,)))],
     ActorCriticConfig: [ActorCriticConfig(), ActorCriticConfig(activation=Activation.TANH, init_action_mean=None,
                                                                normalizer_clip=None, actor_hidden=(8,))],
     AttackSamplerConfig: [AttackSamplerConfig(p_attack=0.0, presets=()), MIXED,
@@ -166,14 +169,15 @@ def test_with_changes_sets_fields_by_dotted_path_through_from_plain():
 
 
 def test_config_defaults_are_a_real_method_and_presets_are_their_changes():
-    assert set(PRESETS) == {*METHODS, *STUDENT_METHODS}
+    assert set(PRESETS) == {*TRAIN_PRESETS, *STUDENT_METHODS} and set(METHODS) <= set(TRAIN_PRESETS)
     assert TrainConfig() == preset("baseline-rl"), "TrainConfig() is Baseline-RL as trained"
     assert TrainConfig().env.task.reward.crash == TRAIN_CRASH_PENALTY
     assert StudentConfig(teacher="runs/t") == student_preset("asgard-student", "runs/t")
-    for method in METHODS:
-        cfg = preset(method)
-        assert cfg.method == method and cfg.env.task.reward.crash == TRAIN_CRASH_PENALTY
-        assert cfg == with_changes(TrainConfig(), PRESETS[method]), f"{method} is its PRESETS row"
+    for name in TRAIN_PRESETS:
+        cfg = preset(name)
+        assert cfg.method == (name if name in METHODS else "baseline-rl")
+        assert cfg.env.task.reward.crash == TRAIN_CRASH_PENALTY
+        assert cfg == with_changes(TrainConfig(), PRESETS[name]), f"{name} is its PRESETS row"
     assert preset("asgard-teacher").scenario == "attack-mix" and preset("baseline-rl").scenario == "nominal"
     assert preset("armor-teacher", "nominal", num_envs=8).env.num_envs == 8
     assert student_preset("armor-student", "runs/t").method == "armor-student"

@@ -58,16 +58,17 @@ def _apply_sets(cfg: Any, sets: list[str]) -> Any:
 
 @app.command()
 def train(
-    method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher, "
-                                           "asgard-student, armor-student."),
+    method: str = typer.Argument(..., help="Method to train: baseline-rl, baseline-rl-privcritic, asgard-teacher, "
+                                           "armor-teacher, rarl, nr-ppo, pr-ppo, asgard-student, armor-student."),
     scenario: str | None = typer.Option(None, help="Training attacks: nominal, attack-mix, pitch-only, gain-only "
-                                                   "(default: nominal; students: the teacher's)."),
+                                                   "(default: the method's; students: the teacher's)."),
     seed: int = typer.Option(0, help="Seed of the run."),
     timesteps: int = typer.Option(1_000_000, min=1, help="Training budget, env steps over all envs."),
     out: Path = typer.Option(Path("runs"), help="Parent folder of run directories."),
     num_envs: int = typer.Option(64, min=1, help="Parallel envs."),
     p_attack: float = typer.Option(0.5, help="Probability that a training episode is attacked."),
-    privileged_critic: bool = typer.Option(False, help="Give the critic the privileged attack info x_t."),
+    privileged_critic: bool = typer.Option(False, help="Give the critic the privileged attack info x_t (default: "
+                                                       "the method's)."),
     resume: bool = typer.Option(False, help="Continue the run from its latest checkpoint."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
     teacher: Path | None = typer.Option(None, help="Teacher run directory (students only: asgard-student needs an "
@@ -78,7 +79,7 @@ def train(
                                         "JSON (a bare word is a string); names and types are checked."),
 ) -> None:
     """Train one run; its directory holds the config, metrics, tensorboard logs and checkpoints."""
-    from asgard.methods import METHODS, preset
+    from asgard.methods import preset
     from asgard.methods import train as run_training
     from asgard.methods.student import STUDENT_METHODS, student_preset, train_student
 
@@ -90,14 +91,15 @@ def train(
         scfg = _apply_sets(scfg, sets)
         typer.echo(f"run directory: {train_student(scfg)}")
         return
-    if method not in METHODS:
-        allowed = [*METHODS, *STUDENT_METHODS]
+    from asgard.methods.training import TRAIN_PRESETS
+
+    if method not in TRAIN_PRESETS:
+        allowed = [*TRAIN_PRESETS, *STUDENT_METHODS]
         raise typer.BadParameter(f"unknown method {method!r}; allowed: {allowed}", param_hint="METHOD")
     if teacher is not None:
         raise typer.BadParameter(f"--teacher is for student methods {list(STUDENT_METHODS)}", param_hint="--teacher")
-    scenario = scenario or "nominal"
     cfg = preset(method, scenario, seed=seed, timesteps=timesteps, out_dir=str(out), num_envs=num_envs,
-                 resume=resume, progress=progress, privileged_critic=privileged_critic)
+                 resume=resume, progress=progress, privileged_critic=privileged_critic or None)
     cfg = _apply_sets(replace(cfg, p_attack=p_attack), sets)
     run_dir = run_training(cfg)
     typer.echo(f"run directory: {run_dir}")

@@ -37,14 +37,20 @@ class WaypointEnv:
     )
     """Keys of ``info["episode"]`` (arrays (N,), valid where ``done``)."""
 
-    def __init__(self, config: EnvConfig | None = None) -> None:
+    def __init__(self, config: EnvConfig | None = None, injector: AttackInjector | None = None) -> None:
+        """``injector``: the attack point (default: a plain :class:`AttackInjector` for the config's windows; a
+        :class:`~asgard.attacks.learned.LearnedAttackInjector` adds a learned adversary), for ``num_envs`` envs
+        at the config's control rate."""
         self.config = cfg = config or EnvConfig()
         self.num_envs = n = cfg.num_envs
         self.sim = Simulator(cfg.sim)
         self.generator = MissionGenerator(cfg.mission, cfg.missions or None)
         self.task = WaypointTask(cfg.task, n, cfg.sim.ctrl_hz)
         self.sampler = AttackSampler(cfg.attack, cfg.sim.ctrl_hz)
-        self.injector = AttackInjector(n, cfg.sim.ctrl_hz)
+        self.injector = AttackInjector(n, cfg.sim.ctrl_hz) if injector is None else injector
+        if (self.injector.num_envs, self.injector.ctrl_hz) != (n, cfg.sim.ctrl_hz):
+            raise ConfigError(f"injector is for {self.injector.num_envs} envs at {self.injector.ctrl_hz} Hz; the env "
+                              f"has {n} envs at {cfg.sim.ctrl_hz} Hz")
         self.rng = np.random.default_rng()
         self.state: SimState | None = None
         self.missions: MissionBatch | None = None

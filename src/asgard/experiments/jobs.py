@@ -27,7 +27,8 @@ from asgard.utils.config import to_plain
 
 __all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
 
-BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher")
+ADVERSARIAL_METHODS = ("rarl", "nr-ppo", "pr-ppo")
+BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher", *ADVERSARIAL_METHODS)
 STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
@@ -62,7 +63,10 @@ _ARMOR_TEACHER_UNUSED = ("expected_state", "invariance_weight", "monitor", "moni
 UNUSED: tuple[Unused, ...] = (
     *(Unused(f"run.{name}", ALL_METHODS, "where and how often a run writes, not what it computes")
       for name in sorted({*VOLATILE_RUN_FIELDS, "run_name", "out_dir", "experiment"})),
-    Unused("teacher", ("baseline-rl",), "Baseline-RL has no teacher parts"),
+    Unused("teacher", ("baseline-rl", *ADVERSARIAL_METHODS), "Baseline-RL and the adversarial methods have no "
+           "teacher parts"),
+    Unused("adversary", ("baseline-rl", "asgard-teacher", "armor-teacher"), "only rarl, nr-ppo and pr-ppo train an "
+           "adversary"),
     *(Unused(f"teacher.{name}", ("armor-teacher",), "ARMOR's teacher is its encoder alone: no monitor, no expected "
              "state, no synthetic attacks") for name in _ARMOR_TEACHER_UNUSED),
     Unused("env", STUDENT_METHODS, "a student flies its teacher's env (the teacher's key is in its key) with its own "

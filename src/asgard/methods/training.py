@@ -12,8 +12,11 @@ from pathlib import Path
 from typing import Any
 
 from asgard.algos import PPO, PPOConfig
+from asgard.algos.zero_sum import ZeroSumPPO
+from asgard.attacks.learned import LearnedAttackInjector
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
+from asgard.methods.adversarial import ADVERSARIAL_METHODS, TABLE1_BOUNDS, AdversaryConfig, zero_sum_algorithm
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
@@ -23,7 +26,7 @@ from asgard.tasks.waypoint import RewardWeights, TaskConfig
 from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
-METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
+METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS, *ADVERSARIAL_METHODS)
 """Trainable methods (the students come with the student phase)."""
 
 TRAIN_CRASH_PENALTY: float = 1000.0
@@ -33,15 +36,25 @@ never pays."""
 
 PRESETS: dict[str, dict[str, Any]] = {
     "baseline-rl": {},
+    "baseline-rl-privcritic": {"scenario": "attack-mix", "privileged_critic": True},
     "asgard-teacher": {"method": "asgard-teacher", "scenario": "attack-mix"},
     "armor-teacher": {"method": "armor-teacher", "scenario": "attack-mix"},
+    "rarl": {"method": "rarl", "adversary.bound": list(TABLE1_BOUNDS)},
+    "nr-ppo": {"method": "nr-ppo", "adversary.protagonist_iterations": 10},
+    "pr-ppo": {"method": "pr-ppo", "adversary.protagonist_iterations": 10},
     "asgard-student": {},
     "armor-student": {"method": "armor-student"},
 }
 """Every method as its changes (``asgard.utils.config.with_changes``: dotted field paths, plain values) from the
-defaults of its config: ``TrainConfig()`` for baseline-rl and the teachers, ``StudentConfig(teacher=RUN)`` for the
-students (asgard-student, :mod:`asgard.methods.student`). A method's parts (encoder, monitor, critic input) follow
-from ``method`` in ``resolved()``; ``scenario`` here is the method's default training scenario."""
+defaults of its config: ``TrainConfig()`` for the ``TRAIN_PRESETS``, ``StudentConfig(teacher=RUN)`` for the
+students (asgard-student, :mod:`asgard.methods.student`). A method's parts (encoder, monitor, critic input,
+adversary) follow from ``method`` in ``resolved()``; ``scenario`` here is the method's default training scenario.
+``baseline-rl-privcritic`` is the paper's second Baseline-RL setting (x_t given to the critic only, under the
+attack mix); rarl, nr-ppo and pr-ppo train against their learned adversary alone (:mod:`asgard.methods.adversarial`:
+the scripted attacks stay off unless a scenario is given)."""
+
+TRAIN_PRESETS: tuple[str, ...] = ("baseline-rl", "baseline-rl-privcritic", *TEACHER_METHODS, *ADVERSARIAL_METHODS)
+"""The ``PRESETS`` rows of a :class:`TrainConfig` (what ``asgard train NAME`` takes besides the students)."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +84,8 @@ class TrainConfig:
     """Budget, seed, output folder."""
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     """Encoder, expected-state head, monitor and their loss weights (teacher methods only)."""
+    adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
+    """The learned adversary at the attack point: bound, alpha, alternation, network (rarl, nr-ppo, pr-ppo only)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -97,14 +112,16 @@ class TrainConfig:
 
 
 def preset(method: str, scenario: str | None = None, seed: int = 0, timesteps: int = 1_000_000,
-           out_dir: str = "runs", privileged_critic: bool = False, **run_fields: Any) -> TrainConfig:
-    """The config of ``method`` (its ``PRESETS`` row; see ``METHODS``) trained under ``scenario`` (None: the
-    method's default), with a :class:`RunConfig` of these fields (the env takes its ``num_envs``)."""
-    if method not in METHODS:
-        raise ConfigError(f"TrainConfig.method={method!r} is unknown; allowed: {list(METHODS)}")
+           out_dir: str = "runs", privileged_critic: bool | None = None, **run_fields: Any) -> TrainConfig:
+    """The config of preset ``method`` (its ``PRESETS`` row; see ``TRAIN_PRESETS``) trained under ``scenario``
+    (None: the preset's), with the critic's input (None: the preset's) and a :class:`RunConfig` of these fields
+    (the env takes its ``num_envs``)."""
+    if method not in TRAIN_PRESETS:
+        raise ConfigError(f"TrainConfig.method={method!r} is unknown; allowed: {list(TRAIN_PRESETS)}")
     cfg = with_changes(TrainConfig(), PRESETS[method])
     run = RunConfig(seed=seed, total_timesteps=timesteps, out_dir=out_dir, **run_fields)
-    return replace(cfg, scenario=scenario or cfg.scenario, privileged_critic=privileged_critic,
+    priv = cfg.privileged_critic if privileged_critic is None else privileged_critic
+    return replace(cfg, scenario=scenario or cfg.scenario, privileged_critic=priv,
                    env=replace(cfg.env, num_envs=run.num_envs), run=run)
 
 
@@ -125,11 +142,17 @@ def armor_teacher(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
     return preset("armor-teacher", scenario, **kwargs)
 
 
-def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
+def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO | ZeroSumPPO, OnPolicyRunner]:
     """Assemble env, algorithm and runner of a resolved config (network init is seeded by ``cfg.run.seed``)."""
     seed_everything(cfg.run.seed)
-    env = WaypointEnv(cfg.env)
-    if cfg.method in TEACHER_METHODS:
+    if cfg.method in ADVERSARIAL_METHODS:  # the adversary acts at the env's attack point
+        attack_point = LearnedAttackInjector(cfg.env.num_envs, cfg.env.sim.ctrl_hz)
+        env = WaypointEnv(cfg.env, injector=attack_point)
+        ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
+        alg: PPO | ZeroSumPPO = zero_sum_algorithm(cfg.method, ac, attack_point, cfg.adversary, cfg.ppo,
+                                                   cfg.env.num_envs)
+    elif cfg.method in TEACHER_METHODS:
+        env = WaypointEnv(cfg.env)
         parts = teacher_parts(cfg.method, env.obs_dim, env.priv_dim, cfg.teacher, cfg.env.attack.drawn_specs,
                               cfg.run.seed)
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, actor_features=parts.encoder)
@@ -138,6 +161,7 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts.aux_losses,
                   extra_modules=parts.extra_modules, defence=parts.defence, extras=parts.extras)
     else:
+        env = WaypointEnv(cfg.env)
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     record = to_plain(cfg)
