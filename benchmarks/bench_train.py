@@ -20,18 +20,19 @@ from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 
-from asgard.methods import METHODS, train  # noqa: E402
-from asgard.methods import baseline_rl as baseline_preset  # noqa: E402
+from asgard.methods import METHODS, preset, train  # noqa: E402
+from asgard.methods.training import TRAIN_PRESETS  # noqa: E402
 
 
 def measure(method: str, iterations: int, num_envs: int) -> dict[str, float]:
-    """Train ``iterations`` PPO iterations; steps/s over all but the first (warm-up) iteration."""
+    """Train ``iterations`` PPO iterations of preset ``method`` under the attack mix; steps/s over all but the
+    first (warm-up) iteration."""
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = baseline_preset("attack-mix", seed=0, out_dir=tmp, num_envs=num_envs, progress=False,
-                              tensorboard=False, checkpoint_every=0)
+        cfg = preset(method, "attack-mix", seed=0, out_dir=tmp, num_envs=num_envs, progress=False,
+                     tensorboard=False, checkpoint_every=0)
         steps = iterations * cfg.ppo.n_steps * num_envs
-        cfg = replace(cfg, method=method, run=replace(cfg.run, total_timesteps=steps))
+        cfg = replace(cfg, run=replace(cfg.run, total_timesteps=steps))
         t0 = time.perf_counter()
         run_dir = train(cfg)
         wall = time.perf_counter() - t0
@@ -47,7 +48,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--iterations", type=int, default=8, help="PPO iterations per method")
     parser.add_argument("--num-envs", type=int, default=64)
-    parser.add_argument("--method", action="append", choices=METHODS, help="only these methods (repeatable)")
+    parser.add_argument("--method", action="append", choices=TRAIN_PRESETS,
+                        help="only these presets (repeatable; default: every method)")
     args = parser.parse_args()
     figures = {}
     print(f"{'method':>16} {'env steps/s':>12} {'collect share':>14}")
