@@ -5,9 +5,13 @@ the adversary, trained by the same PPO code on the negated reward (zero-sum), th
 (:class:`~asgard.algos.zero_sum.ZeroSumPPO`). The adversary acts at the env's attack point, between the policy
 and the actuators (:class:`~asgard.attacks.learned.LearnedAttackInjector`):
 
-* ``rarl`` (Pinto et al., ICML 2017): ``received = a + b``, the adversary's bias b bounded per channel by Table 1's
-  ranges (pitch 4, roll 1, thrust 5, gain 15, action units), acting at every step; one iteration each in turn
-  (the authors' code: ``n_pro_itr = n_adv_itr = 1``);
+* ``rarl`` (Pinto et al., ICML 2017): ``received = a + b``, the adversary's bias b on all four channels at every
+  step, bounded by Table 1's range for an attack on all four channels at once (+-1 each, ``TABLE1_ALL_BOUNDS``);
+  one iteration each in turn (the authors' code: ``n_pro_itr = n_adv_itr = 1``). Table 1's single-channel
+  ranges (``TABLE1_BOUNDS``: pitch 4, roll 1, thrust 5, gain 15) are one ``--set adversary.bound=[4,1,5,15]``
+  away; measured, at those bounds the untrained adversary's exploration noise alone (std 0.22 times the bound)
+  ended every episode of the untrained protagonist after 3 s on average (1024 episodes of 64 envs in 1500 steps,
+  97 % of them over-tilted), so the protagonist has nothing to learn from;
 * ``nr-ppo`` (Tessler, Efroni and Mannor, ICML 2019, the noisy action-robust MDP):
   ``received = (1 - alpha) a + alpha a_adv`` with a_adv in the policy's own action range [-1, 1], alpha = 0.1;
 * ``pr-ppo`` (the same paper, the probabilistic action-robust MDP): at each step and env, with probability
@@ -33,7 +37,8 @@ from asgard.attacks.learned import AdversaryKind, LearnedAttackInjector
 from asgard.errors import ConfigError
 from asgard.nets import ActorCritic, ActorCriticConfig
 
-__all__ = ["ADVERSARIAL_METHODS", "ADVERSARY_KINDS", "TABLE1_BOUNDS", "AdversaryConfig", "zero_sum_algorithm"]
+__all__ = ["ADVERSARIAL_METHODS", "ADVERSARY_KINDS", "TABLE1_ALL_BOUNDS", "TABLE1_BOUNDS", "AdversaryConfig",
+           "zero_sum_algorithm"]
 
 ADVERSARY_KINDS: dict[str, AdversaryKind] = {
     "rarl": AdversaryKind.ADDITIVE,
@@ -47,7 +52,11 @@ ADVERSARIAL_METHODS: tuple[str, ...] = tuple(ADVERSARY_KINDS)
 
 TABLE1_BOUNDS: tuple[float, ...] = tuple(get_preset(ch).bias_range[0][1] for ch in CHANNELS)
 """Largest bias of Table 1's single-channel attacks, per channel [pitch, roll, thrust, gain], action units
-(4, 1, 5, 15): the bound of RARL's adversary."""
+(4, 1, 5, 15)."""
+
+TABLE1_ALL_BOUNDS: tuple[float, ...] = tuple(hi for _, hi in get_preset("all").bias_range)
+"""Largest bias per channel of Table 1's attack on all four channels at once ("all"), action units (1, 1, 1, 1):
+the bound of RARL's adversary, which acts on all four at every step."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +66,8 @@ class AdversaryConfig:
     bound: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     """The adversary's action per channel [pitch, roll, thrust, gain] lies in [-bound, bound], action units: its
     policy's clean action (in [-1, 1]) times this. 1 is the policy's own action range, Tessler et al.'s a_adv
-    (nr-ppo, pr-ppo); the rarl preset sets ``TABLE1_BOUNDS``. 0 leaves a channel alone (additive kind)."""
+    (nr-ppo, pr-ppo), and Table 1's bound on an all-channel attack (``TABLE1_ALL_BOUNDS``, the rarl preset's). 0
+    leaves a channel alone (additive kind)."""
     alpha: float = 0.1
     """nr-ppo: the adversary's weight in the executed mixture; pr-ppo: the probability, per step and env, that the
     adversary's action is received instead of the policy's; in [0, 1], unitless (Tessler et al.: 0.1 for both;
