@@ -19,6 +19,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from asgard.algos import OnPolicyAlgorithm
 from asgard.algos.zero_sum import ZeroSumPPO
 from asgard.attacks import AttackInjector, AttackWindow, windows_to_batch
 from asgard.attacks.learned import AdversaryStep, LearnedAttackInjector, adversary_received
@@ -161,6 +162,7 @@ def test_alternating_updates_leave_the_other_player_bit_identical(tmp_path: Path
     cfg = tiny("rarl", tmp_path, protagonist_iterations=2, adversary_iterations=1)
     cfg = replace(cfg, ppo=replace(cfg.ppo, normalize_reward=True))  # the reward scaler must freeze too
     _, alg, runner = build(cfg)
+    assert isinstance(alg, OnPolicyAlgorithm), "the shared runner drives the pair as one algorithm"
     snaps = []
 
     def snapshot(r, row):
