@@ -8,7 +8,9 @@ The minibatch loss is::
 
 Hooks (see :mod:`asgard.algos.hooks`): auxiliary losses, a defence after the env's attack point
 (:mod:`asgard.defences`), extra per-step storage fields, and extra modules trained by the same optimiser and
-saved in the same checkpoint.
+saved in the same checkpoint. A recurrent policy (:mod:`asgard.algos.recurrent_ppo`) overrides the few methods
+that carry its state (``_new_storage``, ``_policy_step``, ``_value_of``, ``_end_episodes``,
+``_minibatch_forward``); the losses, epochs, minibatch loop and clipping stay these.
 Gradient-norm clipping is applied per parameter group (the actor-critic; each extra module on its own), so an
 auxiliary module's gradients never rescale the policy's, and vice versa.
 
@@ -37,7 +39,7 @@ from asgard.algos.state import (
     module_tensors,
     optimizer_tensors,
 )
-from asgard.algos.storage import RolloutStorage
+from asgard.algos.storage import Batch, RolloutStorage
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import ConfigError, check_choice, check_positive
 
@@ -160,9 +162,7 @@ class PPO:
             self.extra_modules["reward_scaler"] = self.reward_scaler
         self.defence = defence
         """The defence after the env's attack point (None: the received action executes)."""
-        self.storage = RolloutStorage(
-            self.cfg.n_steps, self.num_envs, self.ac.obs_dim, self.ac.priv_dim, self.ac.act_dim, extras
-        )
+        self.storage = self._new_storage(extras)
         ac_params = list(self.ac.parameters())
         seen = {id(p) for p in ac_params}
         self._clip_groups: list[list[nn.Parameter]] = [ac_params]
@@ -232,7 +232,7 @@ class PPO:
         obs = _as_tensor(obs)
         priv = self._priv(privileged, obs.shape[0])
         obs_n, priv_n = self.ac.normalize(obs, priv, update=self._training)
-        features, mean, value = self.ac.features_mean_and_value(obs_n, priv_n)
+        features, mean, value = self._policy_step(obs_n, priv_n)
         raw = self.ac.sample(mean)
         log_prob = self.ac.log_prob(raw, mean)
         clean = self.ac.bound(raw)
@@ -261,7 +261,7 @@ class PPO:
                 final_priv = torch.zeros(idx.numel(), 0)
             fo_n, fp_n = self.ac.normalize(final_obs, final_priv)
             bootstrap = torch.zeros(self.num_envs)
-            bootstrap[idx] = self.cfg.gamma * self.ac.value(fo_n, fp_n)
+            bootstrap[idx] = self.cfg.gamma * self._value_of(fo_n, fp_n, idx)
         for name in self.storage.extras:
             if name not in info:
                 raise ConfigError(f"PPO: extra {name!r} is not in the env's info (keys {sorted(info)})")
@@ -269,16 +269,39 @@ class PPO:
         self.storage.add_env_step(reward, term, trunc, bootstrap)
         if self.defence is not None and bool((term | trunc).any()):
             self.defence.reset((term | trunc).numpy())
+        self._end_episodes(term | trunc)
 
     @torch.no_grad()
     def compute_returns(self, last_obs: torch.Tensor, last_privileged: torch.Tensor | None = None) -> None:
         """GAE over the full rollout, bootstrapping from the raw observation after its last step."""
         last_obs = _as_tensor(last_obs)
         obs_n, priv_n = self.ac.normalize(last_obs, self._priv(last_privileged, last_obs.shape[0]))
-        last_values = self.ac.value(obs_n, priv_n)
+        last_values = self._value_of(obs_n, priv_n, None)
         self.storage.compute_returns(
             last_values, self.cfg.gamma, self.cfg.gae_lambda, self.cfg.normalize_advantage
         )
+
+    # ---- what a recurrent policy overrides (asgard.algos.recurrent_ppo); here the stateless forms ----
+    def _new_storage(self, extras: Mapping[str, int] | None) -> RolloutStorage:
+        """The rollout storage (sized from the config and the actor-critic)."""
+        return RolloutStorage(self.cfg.n_steps, self.num_envs, self.ac.obs_dim, self.ac.priv_dim, self.ac.act_dim,
+                              extras)
+
+    def _policy_step(self, obs_n: torch.Tensor, priv_n: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The actor's features, the action mean and the value of the current step's normalised inputs."""
+        return self.ac.features_mean_and_value(obs_n, priv_n)
+
+    def _value_of(self, obs_n: torch.Tensor, priv_n: torch.Tensor, idx: torch.Tensor | None) -> torch.Tensor:
+        """The value of normalised inputs one step after the current one, of the envs ``idx`` (None: all)."""
+        return self.ac.value(obs_n, priv_n)
+
+    def _end_episodes(self, done: torch.Tensor) -> None:
+        """The episodes of the envs in ``done`` ``(N,)`` bool ended at this step (a stateless policy: nothing)."""
+
+    def _minibatch_forward(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action means and values of a minibatch's samples, for the PPO loss."""
+        return self.ac.mean_and_value(batch.obs, batch.privileged)
 
     # ---- optimisation ----
     def update(self) -> dict[str, float]:
@@ -296,7 +319,7 @@ class PPO:
         stop = False
         for _ in range(cfg.n_epochs):
             for batch in st.minibatches(cfg.num_minibatches):
-                mean, values = self.ac.mean_and_value(batch.obs, batch.privileged)
+                mean, values = self._minibatch_forward(batch)
                 log_prob = self.ac.log_prob(batch.actions, mean)
                 pg_loss, clip_frac, approx_kl = clipped_surrogate(
                     log_prob, batch.old_log_probs, batch.advantages, cfg.clip

@@ -69,6 +69,7 @@ __all__ = [
     "StudentEncoderConfig",
     "StudentMemory",
     "StudentOutput",
+    "lstm_sequences",
     "sequence_index",
 ]
 
@@ -256,6 +257,34 @@ def sequence_index(dones: torch.Tensor) -> SequenceIndex:
                          max_len=int(pos.max()) + 1)
 
 
+def lstm_sequences(lstm: nn.LSTM, x: torch.Tensor, hidden: Hidden, dones: torch.Tensor) -> torch.Tensor:
+    """A time-first LSTM over stored ``(T, N)`` steps whose state is zeroed after each episode end, in one call.
+
+    Each env's steps are split at its episode ends (:func:`sequence_index`), the sequences padded to one length
+    and run from their initial states (``hidden`` for an env's first sequence, zeros after an episode end), and
+    the outputs unpadded: what stepping the LSTM one step at a time, zeroing the state where an episode ended,
+    gives (to float rounding).
+
+    Args:
+        lstm: the LSTM (``batch_first=False``).
+        x: ``(T, N, input)`` inputs of every step.
+        hidden: ``(h, c)`` of each env before its first step, each ``(N, layers, hidden)``.
+        dones: ``(T, N)`` bool, True where the episode ended at that step.
+
+    Returns:
+        The LSTM output of every step, flat ``(T * N, hidden)`` in row ``t * N + n``.
+    """
+    t, n = x.shape[:2]
+    idx = sequence_index(dones)
+    flat = x.transpose(0, 1).reshape(n * t, x.shape[2])  # env-major steps
+    padded = flat.new_zeros(idx.max_len, idx.count, x.shape[2])  # (T_max, S, input), each sequence from position 0
+    padded[idx.pos, idx.seq] = flat
+    h0, c0 = (flat.new_zeros(idx.count, *h.shape[1:]).index_copy(0, idx.first, h) for h in hidden)  # (S, L, H)
+    out, _ = lstm(padded, (h0.transpose(0, 1).contiguous(), c0.transpose(0, 1).contiguous()))
+    summary = out[idx.pos, idx.seq]  # (N * T, hidden): the causal LSTM never reads a sequence's padding
+    return summary.view(n, t, -1).transpose(0, 1).reshape(t * n, -1)
+
+
 # ----------------------------------------------------------------------------- module
 class StudentEncoder(nn.Module):
     """LSTM temporal VAE ``(entry (B, 16), current (B, 8), (h, c)) -> (StudentOutput, (h, c))`` (see the module
@@ -392,12 +421,5 @@ class StudentEncoder(nn.Module):
             raise ConfigError(f"StudentEncoder.forward_sequences: currents {tuple(currents.shape)} and dones "
                               f"{tuple(dones.shape)} must be ({t}, {n}, {CURRENT_DIM}) and ({t}, {n})")
         self.check_hidden(hidden, n, "StudentEncoder.forward_sequences")
-        idx = sequence_index(dones)
-        x = self.normalize_steps(entries).transpose(0, 1).reshape(n * t, STEP_DIM)  # env-major steps
-        padded = x.new_zeros(idx.max_len, idx.count, STEP_DIM)  # (T_max, S, 16), each sequence from position 0
-        padded[idx.pos, idx.seq] = x
-        h0, c0 = (x.new_zeros(idx.count, *h.shape[1:]).index_copy(0, idx.first, h) for h in hidden)  # (S, L, H)
-        out, _ = self.lstm(padded, (h0.transpose(0, 1).contiguous(), c0.transpose(0, 1).contiguous()))
-        summary = out[idx.pos, idx.seq]  # (N * T, hidden): the causal LSTM never reads a sequence's padding
-        summary = summary.view(n, t, -1).transpose(0, 1).reshape(t * n, -1)
+        summary = lstm_sequences(self.lstm, self.normalize_steps(entries), hidden, dones)
         return self._heads(summary, currents.reshape(t * n, CURRENT_DIM))
