@@ -20,18 +20,17 @@ from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 
-from asgard.methods import METHODS, train  # noqa: E402
-from asgard.methods import baseline_rl as baseline_preset  # noqa: E402
+from asgard.methods import METHODS, preset, train  # noqa: E402
 
 
 def measure(method: str, iterations: int, num_envs: int) -> dict[str, float]:
     """Train ``iterations`` PPO iterations; steps/s over all but the first (warm-up) iteration."""
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = baseline_preset("attack-mix", seed=0, out_dir=tmp, num_envs=num_envs, progress=False,
-                              tensorboard=False, checkpoint_every=0)
+        cfg = preset(method, "attack-mix", seed=0, out_dir=tmp, num_envs=num_envs, progress=False, tensorboard=False,
+                     checkpoint_every=0)
         steps = iterations * cfg.ppo.n_steps * num_envs
-        cfg = replace(cfg, method=method, run=replace(cfg.run, total_timesteps=steps))
+        cfg = replace(cfg, run=replace(cfg.run, total_timesteps=steps))
         t0 = time.perf_counter()
         run_dir = train(cfg)
         wall = time.perf_counter() - t0

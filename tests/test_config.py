@@ -21,6 +21,7 @@ from asgard.attacks.presets import PRESET_NAMES
 from asgard.attacks.spec import AttackSpec, Profile
 from asgard.controllers.scripted import ScriptedControllerConfig
 from asgard.deploy.onboard import OnboardSpec
+from asgard.deploy.recurrent import RecurrentOnboardSpec
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
 from asgard.methods import METHODS, SCENARIOS, TeacherConfig, TrainConfig, preset
@@ -30,6 +31,7 @@ from asgard.nets import ActorCriticConfig, StudentEncoderConfig
 from asgard.nets.actor_critic import Activation
 from asgard.nets.encoder import VAEEncoderConfig
 from asgard.nets.monitor import ExpectedStateConfig, MonitorConfig
+from asgard.nets.recurrent_actor_critic import RecurrentConfig
 from asgard.runner import RunConfig
 from asgard.sim import QuadrotorParams, SimConfig
 from asgard.sim.control import PIDGains
@@ -63,6 +65,9 @@ EXAMPLES: dict[type, list[Any]] = {
     ],
     PIDGains: [PIDGains()],
     PPOConfig: [PPOConfig(), PPOConfig(lr_schedule="constant", target_kl=None, value_clip=None)],
+    RecurrentConfig: [RecurrentConfig(), RecurrentConfig(hidden=8, layers=2, bptt_steps=16, obs_skip=False)],
+    RecurrentOnboardSpec: [RecurrentOnboardSpec(RecurrentConfig(layers=2), (64, 64), Activation.TANH),
+                           RecurrentOnboardSpec(RecurrentConfig(), (32,), Activation.ELU, False, None)],
     QuadrotorParams: [QuadrotorParams(), QuadrotorParams(mass=0.03)],
     RewardWeights: [RewardWeights(), RewardWeights(crash=5.0)],
     RunConfig: [RunConfig(), RunConfig(run_name="mine", torch_threads=None)],
@@ -74,7 +79,8 @@ EXAMPLES: dict[type, list[Any]] = {
     TaskConfig: [TaskConfig()],
     TeacherConfig: [TeacherConfig()],
     TrainConfig: [TrainConfig(), *(preset(m, s, privileged_critic=pc).resolved()
-                                   for m in METHODS for s in SCENARIOS for pc in (False, True))],
+                                   for m in METHODS for s in SCENARIOS for pc in (False, True)
+                                   if not (pc and m == "recurrent-ppo"))],  # it reads no privileged info
     VAEEncoderConfig: [VAEEncoderConfig(), VAEEncoderConfig(latent_dim=8, activation="tanh", decoder_hidden=(4,))],
 }
 """Instances of every config dataclass: the defaults and values that exercise enums, tuples, Optional fields,

@@ -59,7 +59,7 @@ def _apply_sets(cfg: Any, sets: list[str]) -> Any:
 @app.command()
 def train(
     method: str = typer.Argument(..., help="Method to train: baseline-rl, asgard-teacher, armor-teacher, "
-                                           "asgard-student, armor-student."),
+                                           "recurrent-ppo, asgard-student, armor-student."),
     scenario: str | None = typer.Option(None, help="Training attacks: nominal, attack-mix, pitch-only, gain-only "
                                                    "(default: nominal; students: the teacher's)."),
     seed: int = typer.Option(0, help="Seed of the run."),
@@ -211,11 +211,12 @@ def curves(
 
 @app.command()
 def export(
-    run: Path = typer.Argument(..., help="Student run directory, or an onboard artifact folder."),
+    run: Path = typer.Argument(..., help="Student or recurrent-ppo run directory, or an onboard artifact folder."),
     onnx: Path | None = typer.Option(None, help="Write the onboard step as ONNX (opset 17) to this file."),
     artifact: Path | None = typer.Option(None, help="Write the onboard artifact (onboard.safetensors + .json) here."),
 ) -> None:
-    """Export the deployed onboard pipeline (student encoder -> policy -> student monitor)."""
+    """Export the deployed onboard pipeline (student encoder -> policy -> student monitor; Recurrent PPO: its
+    LSTM policy)."""
     from asgard.deploy import export_onnx, load_onboard
 
     if onnx is None and artifact is None:

@@ -20,20 +20,26 @@ Outputs: ``executed_action`` and ``clean_action`` (B, 4), and the new recurrent 
 ``prev_action_out``, ``prev_received_out``, to feed back as the next step's state inputs. A new episode starts
 from all-zero state tensors. One call is one LSTM step (the graph is the same function as
 :class:`~asgard.deploy.onboard.OnboardController`'s step, to float32 rounding).
+
+Recurrent PPO's graph (:meth:`~asgard.deploy.recurrent.RecurrentOnboardPipeline.forward`) has the same inputs and
+outputs less ``prev_received`` (it has no monitor, so the received action feeds nothing): its LSTM's ``h``, ``c``
+and ``prev_action`` are its state. Each pipeline names its state inputs (``STATE_INPUTS``), and
+:class:`OnnxOnboard` reads them from the graph, so it runs either.
 """
 
 from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from asgard.deploy.onboard import OnboardController, load_onboard
+from asgard.deploy.onboard import load_onboard
 from asgard.errors import ConfigError, check_array
 
-__all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx"]
+__all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx", "graph_names"]
 
 ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "h", "c", "prev_action",
                                 "prev_received")
@@ -46,26 +52,35 @@ ONNX_STATE: tuple[tuple[str, str], ...] = (("h", "h_out"), ("c", "c_out"),
 """(state input, the output that feeds it on the next step)."""
 
 
-def _example_inputs(layers: int, hidden: int, batch: int = 1) -> tuple[torch.Tensor, ...]:
+def graph_names(state_inputs: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The input and output names of a graph whose recurrent state is ``state_inputs`` (of :data:`ONNX_STATE`,
+    in its order): the onboard student's all four, Recurrent PPO's ``h``, ``c``, ``prev_action``."""
+    fed = dict(ONNX_STATE)
+    return (*ONNX_INPUTS[:4], *state_inputs), (*ONNX_OUTPUTS[:2], *(fed[name] for name in state_inputs))
+
+
+def _example_inputs(names: tuple[str, ...], layers: int, hidden: int, batch: int = 1) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(0)
-    return (
-        torch.randn(batch, 12, generator=g),
-        torch.randn(batch, 3, generator=g),
-        torch.zeros(batch, 1),
-        torch.zeros(batch, 4),
-        torch.randn(batch, layers, hidden, generator=g),
-        torch.randn(batch, layers, hidden, generator=g),
-        torch.zeros(batch, 4),
-        torch.zeros(batch, 4),
-    )
+    every = {
+        "state": torch.randn(batch, 12, generator=g),
+        "target_rel": torch.randn(batch, 3, generator=g),
+        "final": torch.zeros(batch, 1),
+        "attack_bias": torch.zeros(batch, 4),
+        "h": torch.randn(batch, layers, hidden, generator=g),
+        "c": torch.randn(batch, layers, hidden, generator=g),
+        "prev_action": torch.zeros(batch, 4),
+        "prev_received": torch.zeros(batch, 4),
+    }
+    return tuple(every[name] for name in names)
 
 
-def export_onnx(source: OnboardController | Path | str, path: Path | str, *, opset: int = 17,
-                dynamic_batch: bool = True) -> Path:
-    """Write the onboard step of ``source`` (a controller, an artifact or a student run) as ONNX to ``path``.
+def export_onnx(source: Any, path: Path | str, *, opset: int = 17, dynamic_batch: bool = True) -> Path:
+    """Write the onboard step of ``source`` (a controller, an artifact or a run) as ONNX to ``path``.
 
     Args:
-        source: an :class:`OnboardController`, an onboard artifact (folder or file), or a student run directory.
+        source: an :class:`OnboardController` (or Recurrent PPO's
+            :class:`~asgard.deploy.recurrent.RecurrentOnboardController`), an onboard artifact (folder or file), or a
+            student or recurrent-ppo run directory (:func:`~asgard.deploy.onboard.load_onboard`).
         path: the ``.onnx`` file to write.
         opset: ONNX opset, >= 17.
         dynamic_batch: a symbolic batch dimension (any number of drones per call); False fixes it at 1, which
@@ -73,16 +88,17 @@ def export_onnx(source: OnboardController | Path | str, path: Path | str, *, ops
     """
     if opset < 17:
         raise ConfigError(f"export_onnx: opset={opset} must be >= 17")
-    controller = source if isinstance(source, OnboardController) else load_onboard(source)
+    controller = load_onboard(source) if isinstance(source, str | Path) else source
     pipeline = controller.pipeline.eval()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    args = _example_inputs(pipeline.spec.encoder.lstm_layers, pipeline.spec.encoder.lstm_hidden)
-    dynamic = {name: {0: "batch"} for name in (*ONNX_INPUTS, *ONNX_OUTPUTS)} if dynamic_batch else None
+    inputs, outputs = graph_names(pipeline.STATE_INPUTS)
+    args = _example_inputs(inputs, *pipeline.hidden_shape)
+    dynamic = {name: {0: "batch"} for name in (*inputs, *outputs)} if dynamic_batch else None
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notices
         torch.onnx.export(pipeline, args, str(path), opset_version=opset, dynamo=False,
-                          input_names=list(ONNX_INPUTS), output_names=list(ONNX_OUTPUTS), dynamic_axes=dynamic)
+                          input_names=list(inputs), output_names=list(outputs), dynamic_axes=dynamic)
     return path
 
 
@@ -102,23 +118,23 @@ class OnnxOnboard:
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        shape = self.session.get_inputs()[ONNX_INPUTS.index("h")].shape
+        inputs = {i.name: i for i in self.session.get_inputs()}
+        self.state_names = tuple((i, o) for i, o in ONNX_STATE if i in inputs)
+        """(state input, the output that feeds it) of this graph's recurrent state (see :func:`graph_names`)."""
+        self.outputs = [o.name for o in self.session.get_outputs()]
+        shape = inputs["h"].shape
         self.hidden_shape = (int(shape[1]), int(shape[2]))
         """(LSTM layers, hidden units) of the recurrent state."""
         self.reset()
 
     def reset(self) -> None:
         """Zero recurrent state (a new episode)."""
-        self.state = {
-            "h": np.zeros((1, *self.hidden_shape), np.float32),
-            "c": np.zeros((1, *self.hidden_shape), np.float32),
-            "prev_action": np.zeros((1, 4), np.float32),
-            "prev_received": np.zeros((1, 4), np.float32),
-        }
+        self.state = {name: np.zeros((1, *self.hidden_shape) if name in ("h", "c") else (1, 4), np.float32)
+                      for name, _ in self.state_names}
 
     def run(self, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One raw graph call: every input by name -> every output by name."""
-        return dict(zip(ONNX_OUTPUTS, self.session.run(list(ONNX_OUTPUTS), feeds), strict=True))
+        return dict(zip(self.outputs, self.session.run(self.outputs, feeds), strict=True))
 
     def step(self, state: np.ndarray, target_rel: np.ndarray, *, final: bool = False,
              bias: np.ndarray | None = None) -> np.ndarray:
@@ -131,5 +147,5 @@ class OnnxOnboard:
             **self.state,
         }
         out = self.run(feeds)
-        self.state = {name: out[out_name] for name, out_name in ONNX_STATE}
+        self.state = {name: out[out_name] for name, out_name in self.state_names}
         return out["executed_action"][0].astype(np.float64)

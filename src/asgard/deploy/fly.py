@@ -75,15 +75,16 @@ def load_controller(run: Path | str) -> tuple[Controller, EnvConfig, str]:
     """A batched controller for any run, the env it was trained in, and a label.
 
     Student runs and onboard artifacts give the deployed onboard pipeline (an artifact carries no env: the
-    default :class:`EnvConfig` is used); teacher and baseline runs their :func:`load_policy` controller.
+    default :class:`EnvConfig` is used); teacher and baseline runs their :func:`load_policy` controller, which
+    for a recurrent-ppo run is its deployed pipeline (:mod:`asgard.deploy.recurrent`).
     """
-    from asgard.deploy.onboard import ONBOARD_STEM, OnboardController
+    from asgard.deploy.onboard import ONBOARD_STEM, OnboardController, load_onboard
     from asgard.methods.policy import load_policy
     from asgard.methods.student import is_student_run, load_student_config
 
     run = Path(run)
     if (run / f"{ONBOARD_STEM}.json").is_file() or run.suffix in (".json", ".safetensors"):
-        ctrl = OnboardController.load(run)
+        ctrl = load_onboard(run)  # a student's or Recurrent PPO's, by its kind
         return ctrl.batched(), EnvConfig(), f"{ctrl.spec.method} (onboard artifact)"
     if is_student_run(run):
         scfg = load_student_config(run)

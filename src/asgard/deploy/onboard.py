@@ -40,7 +40,7 @@ import copy
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -84,20 +84,109 @@ class StepRecord(NamedTuple):
     """``(6,)`` the encoder's attack-class probabilities (none, pitch, roll, thrust, gain, multi)."""
 
 
+def one_drone_obs(where: str, state: np.ndarray, target_rel: np.ndarray, prev_action: np.ndarray,
+                  final: bool) -> np.ndarray:
+    """The env's observation ``(1, 20)`` float32 (:data:`asgard.layout.OBS`) of one drone's step inputs, checked."""
+    s = check_array(f"{where}: state", state, (STATE_DIM,))
+    g = check_array(f"{where}: target_rel", target_rel, (3,))
+    return OBS.pack(state=s[None], target_rel=g[None], prev_action=prev_action[None],
+                    final=np.array([float(bool(final))]))
+
+
+def attack_point(where: str, bias: np.ndarray | None = None, attack: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> Callable[[np.ndarray], np.ndarray]:
+    """One drone's attack point, checked before the step runs: clean action ``(4,)`` -> received action ``(4,)``,
+    ``attack(clean)``, ``clean + bias``, or ``clean`` (no attack)."""
+    if bias is not None and attack is not None:
+        raise ConfigError(f"{where}: give bias= or attack=, not both")
+    if attack is not None:
+        return lambda clean: check_array("attack(action) output", attack(clean.copy()), (4,))
+    if bias is not None:
+        b = check_array(f"{where}: bias", bias, (4,))
+        return lambda clean: clean + b
+    return lambda clean: clean.copy()
+
+
+class OnboardArtifact:
+    """What every one-drone onboard controller shares: its size, its artifact (``save`` / ``load``) and
+    ``step_towards``. A subclass has ``pipeline``, ``spec``, ``source`` and ``step``, and names its artifact's
+    ``KIND`` and the ``PIPELINE`` class (built from its ``SPEC`` class); it is constructed as
+    ``cls(pipeline, source=...)``."""
+
+    KIND: ClassVar[str]
+    """Value of the artifact's ``kind`` field."""
+    PIPELINE: ClassVar[type[nn.Module]]
+    """The pipeline class (constructed from a ``SPEC``)."""
+    SPEC: ClassVar[type]
+    """The spec dataclass saved in the artifact's JSON."""
+    pipeline: nn.Module
+    spec: Any
+    source: str
+
+    def step(self, state: np.ndarray, target_rel: np.ndarray, **kwargs: Any) -> np.ndarray:
+        """The executed action ``(4,)`` of one control step (the subclass's)."""
+        raise NotImplementedError
+
+    def step_towards(self, state: np.ndarray, target: np.ndarray, **kwargs: Any) -> np.ndarray:
+        """:meth:`step` with the target *position* ``(3,)`` (m, world frame) instead of the relative target."""
+        where = f"{type(self).__name__}.step_towards"
+        s = check_array(f"{where}: state", state, (STATE_DIM,))
+        return self.step(s, check_array(f"{where}: target", target, (3,)) - s[:3], **kwargs)
+
+    # ---- size ----
+    @property
+    def num_parameters(self) -> int:
+        """Learned parameters of the onboard networks."""
+        return sum(p.numel() for p in self.pipeline.parameters())
+
+    @property
+    def weight_bytes(self) -> int:
+        """Bytes of every saved tensor (parameters and input statistics)."""
+        return sum(t.numel() * t.element_size() for t in self.pipeline.state_dict().values())
+
+    # ---- artifact ----
+    def save(self, path: Path | str) -> Path:
+        """Write the artifact into the folder ``path`` (``onboard.safetensors`` + ``onboard.json``); returns the
+        JSON's path."""
+        meta = {
+            "kind": self.KIND,
+            "spec": to_plain(self.spec),
+            "source": self.source,
+            "num_parameters": self.num_parameters,
+            "weight_bytes": self.weight_bytes,
+            "inputs": {"state": "(12,) o_t: x, y, z (m), roll, pitch, yaw (rad), vx, vy, vz (m/s), wx, wy, wz "
+                                "(rad/s)", "target_rel": "(3,) target waypoint - position, m"},
+            "output": "(4,) executed action [pitch, roll, thrust, gain]",
+        }
+        return write_checkpoint(artifact_json(Path(path)).with_suffix(""), module_tensors(self.pipeline, ""), meta)
+
+    @classmethod
+    def load(cls, path: Path | str) -> Any:
+        """Load an artifact written by :meth:`save` (its folder, or either file's path)."""
+        json_path = artifact_json(Path(path))
+        tensors, meta = read_checkpoint(json_path)
+        if meta.get("kind") != cls.KIND:
+            raise ConfigError(f"{json_path} is not an artifact of kind {cls.KIND!r} (kind {meta.get('kind')!r})")
+        pipeline = cls.PIPELINE(from_plain(cls.SPEC, meta["spec"]))
+        load_module_tensors(pipeline, tensors, "", str(json_path))
+        return cls(pipeline, source=str(meta.get("source", "")))
+
+
 def _frozen(pipeline: OnboardPipeline) -> OnboardPipeline:
     pipeline.eval()
     pipeline.requires_grad_(False)
     return pipeline
 
 
-def _artifact_json(path: Path) -> Path:
+def artifact_json(path: Path) -> Path:
+    """The JSON file of the artifact at ``path`` (its folder, or either of its files)."""
     path = Path(path)
     if path.suffix in (".json", ".safetensors"):
         return path.with_suffix(".json")
     return path / f"{ONBOARD_STEM}.json"
 
 
-class OnboardController:
+class OnboardController(OnboardArtifact):
     """The deployed pipeline for one drone, with its recurrent state and previous actions inside (see module
     docstring).
 
@@ -109,6 +198,10 @@ class OnboardController:
         defence: the defence after the attack point (default: the pipeline's own, the student monitor for
             ASGARD and none for ARMOR).
     """
+
+    KIND = ONBOARD_KIND
+    PIPELINE = OnboardPipeline
+    SPEC = OnboardSpec
 
     def __init__(self, pipeline: OnboardPipeline, source: str = "", defence: Defence | None = None) -> None:
         self.pipeline = _frozen(pipeline)
@@ -157,20 +250,11 @@ class OnboardController:
             bias: optional ``(4,)`` attack bias added to the clean action at the attack point.
             attack: optional function clean action ``(4,)`` -> received action ``(4,)`` (instead of ``bias``).
         """
-        s = check_array("OnboardController.step: state", state, (STATE_DIM,))
-        g = check_array("OnboardController.step: target_rel", target_rel, (3,))
-        if bias is not None and attack is not None:
-            raise ConfigError("OnboardController.step: give bias= or attack=, not both")
-        obs = OBS.pack(state=s[None], target_rel=g[None], prev_action=self.prev_action[None],
-                       final=np.array([float(bool(final))]))  # (1, 20) float32, the env's observation
+        obs = one_drone_obs("OnboardController.step", state, target_rel, self.prev_action, final)
+        receive = attack_point("OnboardController.step", bias, attack)
         out = self._batch.act(obs)
         clean = out.clean[0]
-        if attack is not None:
-            received = check_array("attack(action) output", attack(clean.copy()), (4,))
-        elif bias is not None:
-            received = clean + check_array("OnboardController.step: bias", bias, (4,))
-        else:
-            received = clean.copy()
+        received = receive(clean)
         executed = self._batch.execute(received[None], out.context)[0]
         self.prev_action = clean
         logits = self.pipeline.encoder.classifier(out.context.latent)
@@ -183,55 +267,9 @@ class OnboardController:
         )
         return executed.copy()
 
-    def step_towards(self, state: np.ndarray, target: np.ndarray, **kwargs: Any) -> np.ndarray:
-        """:meth:`step` with the target *position* ``(3,)`` (m, world frame) instead of the relative target."""
-        s = check_array("OnboardController.step_towards: state", state, (STATE_DIM,))
-        return self.step(s, check_array("OnboardController.step_towards: target", target, (3,)) - s[:3], **kwargs)
-
     def batched(self) -> OnboardBatchController:
         """The same networks behind the evaluator's batched Controller protocol."""
         return OnboardBatchController(self.pipeline)
-
-    # ---- size ----
-    @property
-    def num_parameters(self) -> int:
-        """Learned parameters of the onboard networks."""
-        return sum(p.numel() for p in self.pipeline.parameters())
-
-    @property
-    def weight_bytes(self) -> int:
-        """Bytes of every saved tensor (parameters and input statistics)."""
-        return sum(t.numel() * t.element_size() for t in self.pipeline.state_dict().values())
-
-    # ---- artifact ----
-    def save(self, path: Path | str) -> Path:
-        """Write the artifact into the folder ``path`` (``onboard.safetensors`` + ``onboard.json``); returns the
-        JSON's path."""
-        stem = _artifact_json(Path(path)).with_suffix("")
-        meta = {
-            "kind": ONBOARD_KIND,
-            "spec": to_plain(self.spec),
-            "source": self.source,
-            "num_parameters": self.num_parameters,
-            "weight_bytes": self.weight_bytes,
-            "inputs": {"state": "(12,) o_t: x, y, z (m), roll, pitch, yaw (rad), vx, vy, vz (m/s), wx, wy, wz "
-                                "(rad/s)", "target_rel": "(3,) target waypoint - position, m"},
-            "output": "(4,) executed action [pitch, roll, thrust, gain]",
-        }
-        return write_checkpoint(stem, module_tensors(self.pipeline, ""), meta)
-
-    @classmethod
-    def load(cls, path: Path | str) -> OnboardController:
-        """Load an artifact written by :meth:`save` (its folder, or either file's path)."""
-        json_path = _artifact_json(Path(path))
-        tensors, meta = read_checkpoint(json_path)
-        if meta.get("kind") != ONBOARD_KIND:
-            raise ConfigError(f"{json_path} is not an onboard artifact (kind {meta.get('kind')!r}, expected "
-                              f"{ONBOARD_KIND!r})")
-        spec = from_plain(OnboardSpec, meta["spec"])
-        pipeline = OnboardPipeline(spec)
-        load_module_tensors(pipeline, tensors, "", str(json_path))
-        return cls(pipeline, source=str(meta.get("source", "")))
 
     @classmethod
     def from_run(cls, run_dir: Path | str) -> OnboardController:
@@ -345,13 +383,20 @@ class OnboardBatchController:
         return apply_defence(self.inner_defence, received, context)
 
 
-def load_onboard(source: Path | str) -> OnboardController:
-    """An :class:`OnboardController` from an artifact (folder or file) or a student run directory."""
+def load_onboard(source: Path | str) -> Any:
+    """An :class:`OnboardController` from an artifact (folder or file) or a student run directory, or Recurrent
+    PPO's :class:`~asgard.deploy.recurrent.RecurrentOnboardController` from its artifact or run."""
+    from asgard.deploy.recurrent import load_recurrent
+
     p = Path(source)
-    if _artifact_json(p).is_file():
+    recurrent = load_recurrent(p)
+    if recurrent is not None:
+        return recurrent
+    if artifact_json(p).is_file():
         return OnboardController.load(p)
     from asgard.methods.student import is_student_run
 
     if is_student_run(p):
         return OnboardController.from_run(p)
-    raise ConfigError(f"{source} is neither an onboard artifact ({ONBOARD_STEM}.json) nor a student run directory")
+    raise ConfigError(f"{source} is neither an onboard artifact ({ONBOARD_STEM}.json) nor a student or recurrent-ppo "
+                      "run directory")

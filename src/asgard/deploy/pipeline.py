@@ -71,6 +71,9 @@ class OnboardPipeline(nn.Module):
     received action); all zeros at an episode's start. One step costs one LSTM step.
     """
 
+    STATE_INPUTS: tuple[str, ...] = ("h", "c", "prev_action", "prev_received")
+    """The recurrent state inputs of :meth:`forward` (and of its ONNX graph, :mod:`asgard.deploy.export`)."""
+
     def __init__(self, spec: OnboardSpec) -> None:
         super().__init__()
         self.spec = spec
@@ -78,6 +81,11 @@ class OnboardPipeline(nn.Module):
         self.actor = mlp(spec.encoder.latent_dim, spec.actor_hidden, 4, spec.actor_activation)
         self.head = ExpectedStateHead(spec.encoder.latent_dim, spec.expected_state) if spec.expected_state else None
         self.monitor = Monitor(spec.encoder.latent_dim, cfg=spec.monitor) if spec.monitor else None
+
+    @property
+    def hidden_shape(self) -> tuple[int, int]:
+        """(LSTM layers, hidden units) of ``h`` and ``c``."""
+        return self.spec.encoder.lstm_layers, self.spec.encoder.lstm_hidden
 
     def policy(
         self, state: torch.Tensor, current: torch.Tensor, h: torch.Tensor, c: torch.Tensor,

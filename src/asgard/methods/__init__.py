@@ -1,4 +1,4 @@
-"""Methods as presets of one training config: Baseline-RL and the ASGARD and ARMOR teachers."""
+"""Methods as presets of one training config: Baseline-RL, the ASGARD and ARMOR teachers, Recurrent PPO."""
 
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig
@@ -11,8 +11,10 @@ from asgard.methods.training import (
     build,
     load_train_config,
     preset,
+    recurrent_ppo,
     train,
 )
 
 __all__ = ["METHODS", "SCENARIOS", "TEACHER_METHODS", "TeacherConfig", "TrainConfig", "armor_teacher",
-           "asgard_teacher", "baseline_rl", "build", "load_train_config", "preset", "scenario_attacks", "train"]
+           "asgard_teacher", "baseline_rl", "build", "load_train_config", "preset", "recurrent_ppo", "scenario_attacks",
+           "train"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -14,11 +15,14 @@ from asgard.defences.monitor import MonitorDefence
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
 from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
-from asgard.methods.training import TrainConfig, load_train_config
+from asgard.methods.training import RECURRENT_METHOD, TrainConfig, load_train_config
 from asgard.nets import ActorCritic
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
+
+if TYPE_CHECKING:
+    from asgard.deploy.recurrent import RecurrentBatchController
 
 
 class PolicyController:
@@ -87,10 +91,15 @@ def checkpoint_of(run_dir: Path) -> Path:
     return ckpt
 
 
-def load_policy(run_dir: Path) -> tuple[PolicyController, TrainConfig]:
-    """The run's latest controller (a teacher pipeline for teacher runs) and its resolved training config."""
+def load_policy(run_dir: Path) -> tuple[PolicyController | RecurrentBatchController, TrainConfig]:
+    """The run's latest controller (a teacher pipeline for teacher runs; for recurrent-ppo its deployed pipeline,
+    stateful per env) and its resolved training config."""
     ckpt = checkpoint_of(run_dir)
     cfg = load_train_config(run_dir)
+    if cfg.method == RECURRENT_METHOD:
+        from asgard.deploy.recurrent import RecurrentOnboardController
+
+        return RecurrentOnboardController.from_run(run_dir).batched(), cfg
     tensors, _ = read_checkpoint(ckpt)
     source = str(ckpt)
     if cfg.method in TEACHER_METHODS:

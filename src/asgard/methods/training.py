@@ -12,18 +12,24 @@ from pathlib import Path
 from typing import Any
 
 from asgard.algos import PPO, PPOConfig
+from asgard.algos.recurrent_ppo import RecurrentPPO
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
+from asgard.nets.recurrent_actor_critic import RecurrentActorCritic, RecurrentConfig
 from asgard.runner import OnPolicyRunner, RunConfig
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 from asgard.tasks.waypoint import RewardWeights, TaskConfig
 from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
-METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS)
+RECURRENT_METHOD = "recurrent-ppo"
+"""PPO of an LSTM actor-critic over the observations (o_t, a_{t-1}), under the attack mix; no privileged
+information, no monitor (:mod:`asgard.nets.recurrent_actor_critic`, :mod:`asgard.algos.recurrent_ppo`)."""
+
+METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS, RECURRENT_METHOD)
 """Trainable methods (the students come with the student phase)."""
 
 TRAIN_CRASH_PENALTY: float = 1000.0
@@ -37,6 +43,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "armor-teacher": {"method": "armor-teacher", "scenario": "attack-mix"},
     "asgard-student": {},
     "armor-student": {"method": "armor-student"},
+    RECURRENT_METHOD: {"method": RECURRENT_METHOD, "scenario": "attack-mix", "recurrent": {}},
 }
 """Every method as its changes (``asgard.utils.config.with_changes``: dotted field paths, plain values) from the
 defaults of its config: ``TrainConfig()`` for baseline-rl and the teachers, ``StudentConfig(teacher=RUN)`` for the
@@ -71,6 +78,9 @@ class TrainConfig:
     """Budget, seed, output folder."""
     teacher: TeacherConfig = field(default_factory=TeacherConfig)
     """Encoder, expected-state head, monitor and their loss weights (teacher methods only)."""
+    recurrent: RecurrentConfig | None = None
+    """The LSTM memories and their BPTT length (``recurrent-ppo`` only, which needs it; None for every other
+    method: an MLP actor-critic)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -79,6 +89,14 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.scenario={self.scenario!r} is unknown; allowed: {list(SCENARIOS)}")
         if self.env.num_envs != self.run.num_envs:
             raise ConfigError(f"env.num_envs={self.env.num_envs} differs from run.num_envs={self.run.num_envs}")
+        recurrent = self.method == RECURRENT_METHOD
+        if recurrent != (self.recurrent is not None):
+            raise ConfigError(f"TrainConfig.recurrent={self.recurrent!r} with method {self.method!r}: "
+                              f"{RECURRENT_METHOD} needs a RecurrentConfig (e.g. recurrent={{}}), every other method "
+                              "None")
+        if recurrent and self.privileged_critic:
+            raise ConfigError(f"TrainConfig.privileged_critic=True: {RECURRENT_METHOD} reads no privileged "
+                              "information; allowed: False")
 
     def resolved(self) -> TrainConfig:
         """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
@@ -88,6 +106,8 @@ class TrainConfig:
         privileged = teacher or self.privileged_critic  # teachers' critics read x_t too
         model = replace(self.model, actor_input="custom" if teacher else "obs",
                         critic_input="obs+privileged" if privileged else "obs", normalize_privileged=privileged)
+        if self.method == RECURRENT_METHOD:  # each head reads its LSTM memory of the observations
+            model = replace(model, actor_input="custom", critic_input="custom")
         run = self.run
         if run.run_name in (None, f"{run.experiment}_seed{run.seed}"):  # not chosen by the user: derive it
             tag = "_privcritic" if self.privileged_critic else ""
@@ -125,6 +145,12 @@ def armor_teacher(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
     return preset("armor-teacher", scenario, **kwargs)
 
 
+def recurrent_ppo(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
+    """Recurrent PPO: an LSTM actor-critic over (o_t, a_{t-1}) by the shared PPO, truncated BPTT; no privileged
+    information, no monitor (default scenario: attack-mix)."""
+    return preset(RECURRENT_METHOD, scenario, **kwargs)
+
+
 def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
     """Assemble env, algorithm and runner of a resolved config (network init is seeded by ``cfg.run.seed``)."""
     seed_everything(cfg.run.seed)
@@ -137,10 +163,15 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO, OnPolicyRunner]:
             aux.bind(ac)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts.aux_losses,
                   extra_modules=parts.extra_modules, defence=parts.defence, extras=parts.extras)
+    elif cfg.method == RECURRENT_METHOD:
+        ac = RecurrentActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, cfg.recurrent)
+        alg = RecurrentPPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     else:
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     record = to_plain(cfg)
+    if cfg.recurrent is None:  # the other methods' config.json and checkpoints stay as before the field existed
+        del record["recurrent"]
     for name in VOLATILE_RUN_FIELDS:  # may change on resume without changing results
         record["run"].pop(name, None)
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": record})
