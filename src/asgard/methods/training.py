@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from asgard.algos import PPO, PPOConfig
+from asgard.algos.recurrent_ppo import RecurrentPPO
 from asgard.algos.zero_sum import ZeroSumPPO
 from asgard.attacks.learned import LearnedAttackInjector
 from asgard.envs import EnvConfig, WaypointEnv
@@ -20,13 +21,18 @@ from asgard.methods.adversarial import ADVERSARIAL_METHODS, TABLE1_ALL_BOUNDS, A
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
+from asgard.nets.recurrent_actor_critic import RecurrentActorCritic, RecurrentConfig
 from asgard.runner import OnPolicyRunner, RunConfig
 from asgard.runner.config import VOLATILE_RUN_FIELDS
 from asgard.tasks.waypoint import RewardWeights, TaskConfig
 from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
-METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS, *ADVERSARIAL_METHODS)
+RECURRENT_METHOD = "recurrent-ppo"
+"""PPO of an LSTM actor-critic over the observations (o_t, a_{t-1}), under the attack mix; no privileged
+information, no monitor (:mod:`asgard.nets.recurrent_actor_critic`, :mod:`asgard.algos.recurrent_ppo`)."""
+
+METHODS: tuple[str, ...] = ("baseline-rl", *TEACHER_METHODS, *ADVERSARIAL_METHODS, RECURRENT_METHOD)
 """Trainable methods (the students come with the student phase)."""
 
 TRAIN_CRASH_PENALTY: float = 1000.0
@@ -44,6 +50,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "pr-ppo": {"method": "pr-ppo", "adversary.protagonist_iterations": 10},
     "asgard-student": {},
     "armor-student": {"method": "armor-student"},
+    RECURRENT_METHOD: {"method": RECURRENT_METHOD, "scenario": "attack-mix", "recurrent": {}},
 }
 """Every method as its changes (``asgard.utils.config.with_changes``: dotted field paths, plain values) from the
 defaults of its config: ``TrainConfig()`` for the ``TRAIN_PRESETS``, ``StudentConfig(teacher=RUN)`` for the
@@ -53,7 +60,8 @@ adversary) follow from ``method`` in ``resolved()``; ``scenario`` here is the me
 attack mix); rarl, nr-ppo and pr-ppo train against their learned adversary alone (:mod:`asgard.methods.adversarial`:
 the scripted attacks stay off unless a scenario is given)."""
 
-TRAIN_PRESETS: tuple[str, ...] = ("baseline-rl", "baseline-rl-privcritic", *TEACHER_METHODS, *ADVERSARIAL_METHODS)
+TRAIN_PRESETS: tuple[str, ...] = ("baseline-rl", "baseline-rl-privcritic", *TEACHER_METHODS, *ADVERSARIAL_METHODS,
+                                  RECURRENT_METHOD)
 """The ``PRESETS`` rows of a :class:`TrainConfig` (what ``asgard train NAME`` takes besides the students)."""
 
 
@@ -86,6 +94,9 @@ class TrainConfig:
     """Encoder, expected-state head, monitor and their loss weights (teacher methods only)."""
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     """The learned adversary at the attack point: bound, alpha, alternation, network (rarl, nr-ppo, pr-ppo only)."""
+    recurrent: RecurrentConfig | None = None
+    """The LSTM memories and their BPTT length (``recurrent-ppo`` only, which needs it; None for every other
+    method: an MLP actor-critic)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -94,6 +105,14 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.scenario={self.scenario!r} is unknown; allowed: {list(SCENARIOS)}")
         if self.env.num_envs != self.run.num_envs:
             raise ConfigError(f"env.num_envs={self.env.num_envs} differs from run.num_envs={self.run.num_envs}")
+        recurrent = self.method == RECURRENT_METHOD
+        if recurrent != (self.recurrent is not None):
+            raise ConfigError(f"TrainConfig.recurrent={self.recurrent!r} with method {self.method!r}: "
+                              f"{RECURRENT_METHOD} needs a RecurrentConfig (e.g. recurrent={{}}), every other method "
+                              "None")
+        if recurrent and self.privileged_critic:
+            raise ConfigError(f"TrainConfig.privileged_critic=True: {RECURRENT_METHOD} reads no privileged "
+                              "information; allowed: False")
 
     def resolved(self) -> TrainConfig:
         """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
@@ -103,6 +122,8 @@ class TrainConfig:
         privileged = teacher or self.privileged_critic  # teachers' critics read x_t too
         model = replace(self.model, actor_input="custom" if teacher else "obs",
                         critic_input="obs+privileged" if privileged else "obs", normalize_privileged=privileged)
+        if self.method == RECURRENT_METHOD:  # each head reads its LSTM memory of the observations
+            model = replace(model, actor_input="custom", critic_input="custom")
         run = self.run
         if run.run_name in (None, f"{run.experiment}_seed{run.seed}"):  # not chosen by the user: derive it
             tag = "_privcritic" if self.privileged_critic else ""
@@ -142,6 +163,12 @@ def armor_teacher(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
     return preset("armor-teacher", scenario, **kwargs)
 
 
+def recurrent_ppo(scenario: str | None = None, **kwargs: Any) -> TrainConfig:
+    """Recurrent PPO: an LSTM actor-critic over (o_t, a_{t-1}) by the shared PPO, truncated BPTT; no privileged
+    information, no monitor (default scenario: attack-mix)."""
+    return preset(RECURRENT_METHOD, scenario, **kwargs)
+
+
 def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO | ZeroSumPPO, OnPolicyRunner]:
     """Assemble env, algorithm and runner of a resolved config (network init is seeded by ``cfg.run.seed``)."""
     seed_everything(cfg.run.seed)
@@ -160,11 +187,17 @@ def build(cfg: TrainConfig) -> tuple[WaypointEnv, PPO | ZeroSumPPO, OnPolicyRunn
             aux.bind(ac)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs, aux_losses=parts.aux_losses,
                   extra_modules=parts.extra_modules, defence=parts.defence, extras=parts.extras)
+    elif cfg.method == RECURRENT_METHOD:
+        env = WaypointEnv(cfg.env)
+        ac = RecurrentActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model, cfg.recurrent)
+        alg = RecurrentPPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     else:
         env = WaypointEnv(cfg.env)
         ac = ActorCritic(env.obs_dim, env.priv_dim, env.act_dim, cfg.model)
         alg = PPO(ac, cfg.ppo, num_envs=cfg.env.num_envs)
     record = to_plain(cfg)
+    if cfg.recurrent is None:  # the other methods' config.json and checkpoints stay as before the field existed
+        del record["recurrent"]
     for name in VOLATILE_RUN_FIELDS:  # may change on resume without changing results
         record["run"].pop(name, None)
     runner = OnPolicyRunner(env, alg, cfg.run, configs={"train": record})
