@@ -61,6 +61,7 @@ from asgard.errors import ConfigError
 from asgard.layout import OBS
 from asgard.nets.encoder import check_positive_int, gaussian_kl
 from asgard.nets.student import StudentEncoder, StudentMemory, StudentOutput
+from asgard.threat import ThreatModel
 
 if TYPE_CHECKING:
     from asgard.nets import ActorCritic, ExpectedStateHead, Monitor
@@ -160,6 +161,8 @@ class Distillation:
         cfg: hyper-parameters.
         num_envs: parallel envs N of the rollout.
         hooks: the method's parts beside the encoder (ASGARD: the student monitor; ARMOR: none).
+        threat: the rollouts' threat model; it decides which action the student's history records
+            (:meth:`asgard.threat.ThreatModel.history_action`; default ``paper``: the received one).
     """
 
     def __init__(
@@ -170,6 +173,7 @@ class Distillation:
         *,
         num_envs: int,
         hooks: Sequence[DistillHook] = (),
+        threat: ThreatModel | None = None,
     ) -> None:
         if teacher is None or getattr(teacher, "model", None) is None:
             raise ConfigError("Distillation needs a trained teacher to label the student's states; none was given "
@@ -180,6 +184,8 @@ class Distillation:
                               f"{latent}; set StudentEncoderConfig.latent_dim={latent}")
         self.cfg = cfg or DistillConfig()
         self.teacher, self.student = teacher, student
+        self.threat = threat or ThreatModel()
+        """The rollouts' threat model (which action the student's history records)."""
         self.hooks = list(hooks)
         """The method's parts beside the encoder (:class:`DistillHook`)."""
         defences = [h.defence for h in self.hooks if h.defence is not None]
@@ -273,7 +279,9 @@ class Distillation:
         for hook in self.hooks:
             self.storage.write(**hook.on_env_step(self.storage.row(), info))
         self.storage.advance()
-        self.memory.record_received(np.asarray(info["received_action"]))  # what the monitor received (nets.student)
+        # the history's action: what the monitor received (nets.student), or under blind-monitor the policy's own
+        self.memory.record_received(self.threat.history_action(np.asarray(info["clean_action"]),
+                                                               np.asarray(info["received_action"])))
         if done.any():
             self.memory.reset(done)
             if self.defence is not None:

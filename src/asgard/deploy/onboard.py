@@ -47,6 +47,7 @@ import torch
 from torch import nn
 
 from asgard.algos.state import load_module_tensors, module_tensors
+from asgard.defences.blind import BlindMonitorDefence
 from asgard.defences.monitor import MonitorDefence
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence
 from asgard.deploy.pipeline import ONBOARD_KIND, ONBOARD_STEM, OnboardPipeline, OnboardSpec
@@ -56,6 +57,7 @@ from asgard.nets import StudentMemory
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
+from asgard.threat import ThreatModel
 from asgard.utils.config import from_plain, to_plain
 
 __all__ = [
@@ -108,13 +110,17 @@ class OnboardController:
         source: where they came from (recorded in saved artifacts).
         defence: the defence after the attack point (default: the pipeline's own, the student monitor for
             ASGARD and none for ARMOR).
+        threat: the threat model it flies under (:mod:`asgard.threat`; default: the spec's, the one it was
+            distilled under): what its history and its previous command record, and what the defence may read.
     """
 
-    def __init__(self, pipeline: OnboardPipeline, source: str = "", defence: Defence | None = None) -> None:
+    def __init__(self, pipeline: OnboardPipeline, source: str = "", defence: Defence | None = None,
+                 threat: ThreatModel | None = None) -> None:
         self.pipeline = _frozen(pipeline)
         self.spec = pipeline.spec
         self.source = source
-        self._batch = OnboardBatchController(self.pipeline, defence=defence)
+        self._defence = defence
+        self._batch = OnboardBatchController(self.pipeline, defence=defence, threat=threat)
         self.last: StepRecord | None = None
         """The last step's actions, latent and attack-class probabilities (None after :meth:`reset`)."""
         self.reset()
@@ -171,8 +177,9 @@ class OnboardController:
             received = clean + check_array("OnboardController.step: bias", bias, (4,))
         else:
             received = clean.copy()
-        executed = self._batch.execute(received[None], out.context)[0]
-        self.prev_action = clean
+        threat = self._batch.threat
+        executed = self._batch.execute(received[None], threat.defence_context(out.context))[0]
+        self.prev_action = threat.observed_prev_action(clean, np.asarray(received, dtype=np.float64))
         logits = self.pipeline.encoder.classifier(out.context.latent)
         self.last = StepRecord(
             clean_action=clean.copy(),
@@ -189,8 +196,10 @@ class OnboardController:
         return self.step(s, check_array("OnboardController.step_towards: target", target, (3,)) - s[:3], **kwargs)
 
     def batched(self) -> OnboardBatchController:
-        """The same networks behind the evaluator's batched Controller protocol."""
-        return OnboardBatchController(self.pipeline)
+        """The same networks (and a copy of a defence given to this controller, and its threat model) behind the
+        evaluator's batched Controller protocol."""
+        defence = None if self._defence is None else copy.deepcopy(self._defence)
+        return OnboardBatchController(self.pipeline, defence=defence, threat=self._batch.threat)
 
     # ---- size ----
     @property
@@ -243,7 +252,7 @@ class OnboardController:
         run_dir = Path(run_dir)
         scfg = load_student_config(run_dir)
         teacher = from_plain(TrainConfig, json.loads((run_dir / "config.json").read_text())["teacher"]["train"])
-        asgard = scfg.method == "asgard-student"
+        asgard = scfg.method == "asgard-student" and not scfg.threat.blind
         spec = OnboardSpec(
             method=scfg.method,
             encoder=scfg.encoder,
@@ -251,13 +260,15 @@ class OnboardController:
             actor_activation=teacher.model.activation,
             expected_state=teacher.teacher.expected_state if asgard else None,
             monitor=teacher.teacher.monitor if asgard else None,
+            threat=scfg.threat,
+            blind_monitor=scfg.blind_monitor if scfg.method == "asgard-student" and scfg.threat.blind else None,
         )
         ckpt = checkpoint_of(run_dir)
         tensors, _ = read_checkpoint(ckpt)
         pipeline = OnboardPipeline(spec)
         parts: list[tuple[nn.Module | None, str]] = [
             (pipeline.encoder, "student/"), (pipeline.actor, "frozen/actor/"), (pipeline.head, "frozen/head/"),
-            (pipeline.monitor, "monitor/"),
+            (pipeline.monitor, "monitor/"), (pipeline.blind_monitor, "blind_monitor/"),
         ]
         for module, prefix in parts:
             if module is not None:
@@ -297,15 +308,25 @@ class OnboardBatchController:
     Args:
         pipeline: the networks (frozen here).
         defence: the inner defence (default: the pipeline's student monitor; None for ARMOR).
+        threat: the threat model (default: the spec's, the one it was distilled under): the next history entry records
+            :meth:`~asgard.threat.ThreatModel.history_action` (the received action, or under ``blind-monitor``
+            without echo the clean one). Set it to the evaluation env's (``EnvConfig.threat``).
     """
 
-    def __init__(self, pipeline: OnboardPipeline, defence: Defence | None = None) -> None:
+    def __init__(self, pipeline: OnboardPipeline, defence: Defence | None = None,
+                 threat: ThreatModel | None = None) -> None:
         self.pipeline = _frozen(pipeline)
+        self.threat = threat or pipeline.spec.threat
+        """The threat model it flies under (which action the history records)."""
+        self._clean: np.ndarray | None = None  # (N, 4) the clean action of the step in flight
         p = self.pipeline
-        own = MonitorDefence(p.head, p.monitor, chunk=INVARIANT_CHUNK) if p.head is not None and p.monitor is not None \
-            else None
+        own: Defence | None = None
+        if p.head is not None and p.monitor is not None:
+            own = MonitorDefence(p.head, p.monitor, chunk=INVARIANT_CHUNK)
+        elif p.blind_monitor is not None:
+            own = BlindMonitorDefence(p.blind_monitor, chunk=INVARIANT_CHUNK)
         self.inner_defence: Defence | None = defence if defence is not None else own
-        """The defence proper (student monitor, a user's, or None: the received action executes)."""
+        """The defence proper (student monitor, blind monitor, a user's, or None: the received action executes)."""
         self.defence: Defence = _RecordingDefence(self)
         """What the env calls after its attack point: records the received action, then the inner defence."""
         self.memory: StudentMemory | None = None
@@ -334,14 +355,16 @@ class OnboardBatchController:
         action, out, h, c = invariant_rows(self.pipeline.policy, OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
                                            m.h, m.c, m.prev_received)
         m.hidden = (h, c)
-        return PolicyOutput(action.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=out.mu))
+        self._clean = action.numpy().astype(np.float64)
+        return PolicyOutput(self._clean.copy(), DefenceContext(obs=np.asarray(obs), latent=out.mu))
 
     @torch.no_grad()
     def execute(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
-        """Record ``received (N, 4)`` as the next history entry's action and return the executed action."""
-        if self.memory is None:
+        """Record the next history entry's action (``received (N, 4)``, or the clean one under ``blind-monitor``,
+        :attr:`threat`) and return the executed action."""
+        if self.memory is None or self._clean is None:
             raise RuntimeError("OnboardBatchController: the defence ran before act()")
-        self.memory.record_received(np.asarray(received, dtype=np.float32))  # the next entry records the received
+        self.memory.record_received(self.threat.history_action(self._clean, np.asarray(received, dtype=np.float64)))
         return apply_defence(self.inner_defence, received, context)
 
 

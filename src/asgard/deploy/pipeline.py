@@ -8,11 +8,12 @@ keep that state and fly it are in :mod:`asgard.deploy.onboard`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
 
+from asgard.defences.blind import BlindMonitor, BlindMonitorConfig
 from asgard.errors import ConfigError
 from asgard.layout import HISTORY_ENTRY
 from asgard.nets import (
@@ -27,6 +28,7 @@ from asgard.nets import (
     StudentOutput,
     mlp,
 )
+from asgard.threat import ThreatModel
 
 __all__ = ["ONBOARD_KIND", "ONBOARD_METHODS", "ONBOARD_STEM", "OnboardPipeline", "OnboardSpec"]
 
@@ -53,14 +55,25 @@ class OnboardSpec:
     expected_state: ExpectedStateConfig | None = None
     """F, the expected-state head (ASGARD only)."""
     monitor: MonitorConfig | None = None
-    """The student monitor (ASGARD only)."""
+    """The student monitor (ASGARD under the ``paper`` threat model only)."""
+    threat: ThreatModel = field(default_factory=ThreatModel)
+    """The threat model the pipeline was distilled under (:mod:`asgard.threat`): which action its history
+    records, and where its defence sits."""
+    blind_monitor: BlindMonitorConfig | None = None
+    """The blind monitor (ASGARD under ``blind-monitor`` only): it runs on the actuator side, so it is not part of
+    :meth:`OnboardPipeline.forward` (the policy side's step), but its weights travel in the artifact."""
 
     def __post_init__(self) -> None:
         if self.method not in ONBOARD_METHODS:
             raise ConfigError(f"OnboardSpec.method={self.method!r}; allowed: {list(ONBOARD_METHODS)}")
-        with_monitor = self.method == "asgard-student"
+        with_monitor = self.method == "asgard-student" and not self.threat.blind
         if with_monitor != (self.monitor is not None) or with_monitor != (self.expected_state is not None):
-            raise ConfigError("OnboardSpec: asgard-student needs expected_state and monitor; armor-student neither")
+            raise ConfigError("OnboardSpec: asgard-student needs expected_state and monitor (under blind-monitor "
+                              "neither: its monitor is the blind one); armor-student neither")
+        with_blind = self.method == "asgard-student" and self.threat.blind
+        if with_blind != (self.blind_monitor is not None):
+            raise ConfigError("OnboardSpec: blind_monitor is the defence of asgard-student under the blind-monitor "
+                              "threat model, and only of it")
 
 
 class OnboardPipeline(nn.Module):
@@ -78,6 +91,7 @@ class OnboardPipeline(nn.Module):
         self.actor = mlp(spec.encoder.latent_dim, spec.actor_hidden, 4, spec.actor_activation)
         self.head = ExpectedStateHead(spec.encoder.latent_dim, spec.expected_state) if spec.expected_state else None
         self.monitor = Monitor(spec.encoder.latent_dim, cfg=spec.monitor) if spec.monitor else None
+        self.blind_monitor = BlindMonitor(spec.blind_monitor) if spec.blind_monitor else None
 
     def policy(
         self, state: torch.Tensor, current: torch.Tensor, h: torch.Tensor, c: torch.Tensor,
@@ -120,4 +134,5 @@ class OnboardPipeline(nn.Module):
         action, out, h, c = self.policy(state, current, h, c, prev_received)
         received = action + attack_bias
         executed = self.defend(out.mu, received)
-        return executed, action, h, c, action, received  # the next entry records the received action
+        # the next entry records the received action (under blind-monitor, the policy side's own: the clean one)
+        return executed, action, h, c, action, self.spec.threat.history_action(action, received)

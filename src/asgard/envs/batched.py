@@ -2,7 +2,9 @@
 
 Per step (the action path of :mod:`asgard.defences.protocol`): the clean action -> the attack injector (the
 received action) -> an optional :class:`~asgard.defences.Defence` (the executed action) -> velocity PID and
-physics -> task (reward terms, episode ends). Where an episode ends the returned
+physics -> task (reward terms, episode ends). ``EnvConfig.threat`` (:mod:`asgard.threat`) decides what the
+defence may read (``blind-monitor``: the sensed state only, no latent) and what the next observation shows as the
+previous command (``echo``: the received action). Where an episode ends the returned
 observation is already the next episode's first; the finished one's is in ``info["final_obs"]``.
 """
 
@@ -22,7 +24,8 @@ from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch, MissionGenerator
 from asgard.tasks.waypoint import CRASH_KINDS, OBS_DIM, REWARD_TERMS, WaypointTask
 
-_TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action", "remaining", "prev_togo")
+_TASK_ARRAYS = ("target_idx", "step_count", "time_limit", "prev_pos", "prev_action", "remaining", "prev_togo",
+                "prev_observed")
 _MISSION_ARRAYS = ("start", "waypoints", "count", "volume_low", "volume_high", "nominal_s")
 
 class WaypointEnv:
@@ -126,7 +129,9 @@ class WaypointEnv:
             raise ConfigError(f"clean action has shape {action.shape}; expected ({n}, 4)")
         bad = ~np.all(np.isfinite(action), axis=1)
         inj = self.injector.apply(np.where(bad[:, None], 0.0, action), self.task.step_count)
-        executed = inj.received if defence is None else apply_defence(defence, inj.received, context)
+        threat = self.config.threat
+        executed = inj.received if defence is None else \
+            apply_defence(defence, inj.received, threat.defence_context(context))
         info: dict[str, Any] = {}
         if self.config.clean_next_state:
             info["state_before"] = self.state.kinematics().astype(np.float32)
@@ -140,7 +145,7 @@ class WaypointEnv:
             fault = faults[n:] | bad
         else:
             fault = self.sim.step(self.state, executed, on_nonfinite="flag") | bad
-        out = self.task.evaluate(self.state, action, fault)
+        out = self.task.evaluate(self.state, action, fault, observed=threat.observed_prev_action(action, inj.received))
         self._ep_return += out.reward
         for k, v in out.terms.items():
             self._ep_terms[k] += v
@@ -207,7 +212,9 @@ class WaypointEnv:
             raise ConfigError(f"env state holds {np.asarray(state['sim']['pos']).shape[0]} envs; this env has {n}")
         self.state = SimState(**{k: np.array(v) for k, v in state["sim"].items()})
         for k in _TASK_ARRAYS:
-            setattr(self.task, k, np.array(state["task"][k]))
+            # a state saved before the echo threat model has no prev_observed: its observations showed prev_action
+            saved = state["task"].get(k, state["task"]["prev_action"]) if k == "prev_observed" else state["task"][k]
+            setattr(self.task, k, np.array(saved))
         m = state["missions"]
         self.missions = MissionBatch(**{k: np.array(m[k]) for k in _MISSION_ARRAYS}, names=list(m["names"]))
         self.task.missions = self.missions

@@ -9,6 +9,7 @@ from asgard.errors import ConfigError
 from asgard.sim.simulator import SimConfig
 from asgard.tasks.missions import Mission, MissionConfig
 from asgard.tasks.waypoint import TaskConfig
+from asgard.threat import ThreatModel
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,10 @@ class EnvConfig:
     """Also step a copy of the state with the policy's own action and report it as ``info["clean_next_state"]``
     (the target of the expected-state loss), with the state it started from as ``info["state_before"]`` (both
     the 12-d physical state); doubles the simulation cost."""
+    threat: ThreatModel = field(default_factory=ThreatModel)
+    """Which threat model the episodes fly under (:mod:`asgard.threat`): what the observation's previous command
+    holds (``echo``) and what the defence may read (``blind-monitor``: the sensed state and the received command
+    only). Default ``paper``: the defence reads the observation and the latent, the attacker only the action."""
 
     def __post_init__(self) -> None:
         if isinstance(self.num_envs, bool) or not isinstance(self.num_envs, int) or self.num_envs < 1:

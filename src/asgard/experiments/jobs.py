@@ -79,6 +79,10 @@ A path here must be a field of the method's config: a renamed field fails loudly
 ADDED_LATER: dict[str, Any] = {
     "teacher.monitor_loss": "mse",
     "distill.monitor_loss": "mse",
+    "env.threat": {"name": "paper", "echo": False},  # asgard.threat: the paper's threat model
+    "threat": {"name": "paper", "echo": False},  # a student's threat model (StudentConfig.threat)
+    # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
+    "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a

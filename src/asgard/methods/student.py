@@ -31,9 +31,11 @@ from typing import Any
 
 import torch
 
-from asgard.algos.distill import Distillation, DistillConfig, FrozenTeacher
+from asgard.algos.distill import Distillation, DistillConfig, DistillHook, FrozenTeacher
+from asgard.defences.blind import BlindMonitor, BlindMonitorConfig
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
+from asgard.methods.blind_monitor import BlindMonitorHook
 from asgard.methods.policy import TeacherController, checkpoint_of, load_policy
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.student_monitor import StudentMonitorHook
@@ -41,6 +43,7 @@ from asgard.methods.teacher import TEACHER_METHODS, SyntheticAttacks
 from asgard.methods.training import PRESETS, TrainConfig, load_train_config
 from asgard.nets import Monitor, StudentEncoder, StudentEncoderConfig
 from asgard.runner import OnPolicyRunner, RunConfig
+from asgard.threat import ThreatModel
 from asgard.utils.config import from_plain, to_plain, with_changes
 from asgard.utils.seeding import seed_everything
 
@@ -84,8 +87,14 @@ class StudentConfig:
     """Rollout length, epochs, minibatches, learning rate and loss weights."""
     init_monitor_from_teacher: bool = True
     """Start the student monitor (same architecture as the teacher's) from the teacher monitor's weights."""
+    threat: ThreatModel = field(default_factory=ThreatModel)
+    """The threat model of the distillation rollouts (:mod:`asgard.threat`; it replaces the teacher env's). Under
+    ``blind-monitor`` the ASGARD student's defence is a blind monitor (:mod:`asgard.methods.blind_monitor`)
+    instead of the student monitor, and the student's history holds its own clean actions (unless ``echo``)."""
+    blind_monitor: BlindMonitorConfig = field(default_factory=BlindMonitorConfig)
+    """The blind monitor's architecture (asgard-student under ``blind-monitor`` only)."""
     env: EnvConfig = field(default_factory=lambda: EnvConfig(num_envs=64))
-    """The env; :meth:`resolved` replaces it by the teacher's, with this run's size and attacks."""
+    """The env; :meth:`resolved` replaces it by the teacher's, with this run's size, attacks and threat model."""
     run: RunConfig = field(default_factory=lambda: RunConfig(num_envs=64))
     """Budget, seed, output folder (64 envs, as the teachers and the CLI)."""
 
@@ -117,7 +126,7 @@ class StudentConfig:
         teacher_cfg = load_teacher_config(self.teacher, self.method)
         scenario = self.scenario or teacher_cfg.scenario
         env = replace(teacher_cfg.env, num_envs=self.run.num_envs, attack=scenario_attacks(scenario, self.p_attack),
-                      clean_next_state=False)
+                      clean_next_state=False, threat=self.threat)
         run = self.run
         if run.run_name in (None, f"{run.experiment}_seed{run.seed}"):  # not chosen by the user: derive it
             run = replace(run, run_name=f"{self.method}_{scenario}_seed{run.seed}")
@@ -223,8 +232,10 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
     norm = teacher.model.obs_normalizer
     if norm.enabled:
         student.set_observation_stats(norm.mean, norm.var, norm.eps)
-    hooks: list[StudentMonitorHook] = []
-    if cfg.method == "asgard-student":
+    hooks: list[DistillHook] = []
+    if cfg.method == "asgard-student" and cfg.threat.blind:  # the monitor is on the actuator side: a blind one
+        hooks.append(BlindMonitorHook(BlindMonitor(cfg.blind_monitor), cfg.distill))
+    elif cfg.method == "asgard-student":
         assert teacher.monitor is not None
         # the student monitor loss trains the student monitor only (the encoder learns from L_feat, L_act, ...)
         monitor = Monitor(student.out_dim, cfg=replace(teacher_cfg.teacher.monitor, detach_inputs=True))
@@ -233,7 +244,7 @@ def build_student(cfg: StudentConfig) -> tuple[WaypointEnv, Distillation, OnPoli
         specs = cfg.env.attack.drawn_specs
         synthetic = SyntheticAttacks(specs, seed=cfg.run.seed) if specs else None
         hooks.append(StudentMonitorHook(teacher, monitor, cfg.distill, synthetic))
-    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, hooks=hooks)
+    alg = Distillation(teacher, student, cfg.distill, num_envs=cfg.run.num_envs, hooks=hooks, threat=cfg.threat)
     env = WaypointEnv(cfg.env)
     teacher_info = {"run": cfg.teacher, "method": teacher_cfg.method, "checkpoint": ckpt.name,
                     "sha256": alg.fingerprint, "train": to_plain(teacher_cfg)}

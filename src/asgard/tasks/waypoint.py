@@ -3,7 +3,8 @@
 Observation (20 values, float32, world frame, SI units, unscaled; the learners normalise it):
 ``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz, gx - x, gy - y, gz - z, a_prev(4), final]`` = the paper's
 12-d physical state o_t, the current target g_t relative to the drone, the policy's previous action (the reward
-penalises action changes, so the previous action belongs to the Markov state), and 1 if g_t is the mission's
+penalises action changes, so the previous action belongs to the Markov state; under the ``echo`` threat model
+the attacker rewrites it and it holds the received action, :mod:`asgard.threat`), and 1 if g_t is the mission's
 last waypoint, else 0 (the last one must be reached within the tighter success radius, so the policy has to
 know which one it is flying to).
 
@@ -148,7 +149,8 @@ class WaypointTask:
         self.step_count = np.zeros(num_envs, dtype=np.int64)
         self.time_limit = np.ones(num_envs, dtype=np.int64)
         self.prev_pos = np.zeros((num_envs, 3))
-        self.prev_action = np.zeros((num_envs, 4))
+        self.prev_action = np.zeros((num_envs, 4))  # the policy's previous clean action (the reward's a_{t-1})
+        self.prev_observed = np.zeros((num_envs, 4))  # the previous command the observation shows (echo: received)
         self.remaining = np.zeros((num_envs, 1))  # (N, W) path length after each waypoint, m
         self.prev_togo = np.zeros(num_envs)  # distance to go along the path at the previous step, m
         self.cos_max_tilt = np.cos(np.deg2rad(config.max_tilt_deg))
@@ -162,6 +164,7 @@ class WaypointTask:
         self.time_limit[mask] = np.ceil(limit_s * self.ctrl_hz).astype(np.int64)
         self.prev_pos[mask] = state.pos[mask]
         self.prev_action[mask] = 0.0
+        self.prev_observed[mask] = 0.0
         legs = np.linalg.norm(np.diff(missions.waypoints, axis=1), axis=2)  # (N, W - 1); padding adds 0
         remaining = np.concatenate([np.cumsum(legs[:, ::-1], axis=1)[:, ::-1], np.zeros((self.n, 1))], axis=1)
         if self.remaining.shape != remaining.shape:
@@ -182,16 +185,20 @@ class WaypointTask:
     def observe(self, state: SimState) -> np.ndarray:
         """(N, 20) float32 policy observation (see module docstring)."""
         assert self.missions is not None
-        return OBS.pack(state=state.kinematics(), target_rel=self.target() - state.pos, prev_action=self.prev_action,
+        return OBS.pack(state=state.kinematics(), target_rel=self.target() - state.pos, prev_action=self.prev_observed,
                         final=self.target_idx >= self.missions.count - 1)
 
-    def evaluate(self, state: SimState, clean: np.ndarray, fault: np.ndarray) -> StepOutcome:
+    def evaluate(self, state: SimState, clean: np.ndarray, fault: np.ndarray,
+                 observed: np.ndarray | None = None) -> StepOutcome:
         """Score the step that led to ``state``, advance waypoints, decide episode ends.
 
         Args:
             state: state after the control step.
-            clean: (N, 4) the policy's clean action this step (before the attack point).
+            clean: (N, 4) the policy's clean action this step (before the attack point); the reward's
+                action-change term compares it with the previous clean action.
             fault: (N,) bool numerical fault reported by the simulator.
+            observed: (N, 4) the previous command the next observation shows (:meth:`asgard.threat.ThreatModel.
+                observed_prev_action`: the received action under echo); None: ``clean``.
         """
         assert self.missions is not None
         cfg, w, m = self.config, self.config.reward, self.missions
@@ -232,4 +239,6 @@ class WaypointTask:
         truncated = (self.step_count >= self.time_limit) & ~terminated
         self.prev_pos[:] = pos
         self.prev_action[:] = np.where(np.isfinite(clean), clean, 0.0)
+        shown = clean if observed is None else observed
+        self.prev_observed[:] = np.where(np.isfinite(shown), shown, 0.0)
         return StepOutcome(reward, terms, terminated, truncated, success, crash, dist)

@@ -1,0 +1,168 @@
+"""A model-based disturbance observer: estimate the action bias from the drone's velocity response, subtract it.
+
+The reference defence of the classical control answer to an actuator disturbance. Its plant model is asgard's
+own actuator path (:mod:`asgard.sim.control`): an action ``a = [pitch, roll, thrust, gain]`` commands the
+velocity ``v*(a) = speed_limit |a3| unit(a0, a1, a2)`` (capped at the airframe's max speed), and the velocity PID's
+force loop ``m dv/dt = d_force (v* - v)`` (gravity is compensated exactly) makes each velocity axis a first-order
+lag with time constant ``tau = m / d_force`` (0.135 s horizontally, 0.054 s vertically for the CF2X). Per control
+step of ``dt`` the model predicts ``v_t = v_{t-1} + alpha (v*(r_{t-1}) - v_{t-1})``, ``alpha = 1 - exp(-dt / tau)``,
+from a *reference* command r_{t-1}; the observed v_t differs from it by ``alpha (v*(e_{t-1}) - v*(r_{t-1}))``,
+where e_{t-1} is what actually reached the actuators. The observer turns that velocity mismatch into an action
+estimate through the pseudo-inverse of the Jacobian of v* at e_{t-1} (along-track error -> gain channel,
+cross-track error -> direction channels), integrates it with time constant ``time_constant_s`` and executes
+``received - estimate``.
+
+What it can see is set by ``ObserverConfig.reference`` (docs/threat-models.md):
+
+* ``stored``: r_{t-1} is the pipeline's stored previous command, the ``a_{t-1}`` of the observation (the policy's
+  clean action under ``paper``). The mismatch is then the effective bias ``received - clean`` and the estimate
+  converges to it. Under ``echo`` the stored command is the received one, so the mismatch vanishes and the
+  observer sees no attack; under ``blind-monitor`` the stored command is hidden and this reference is refused.
+* ``received``: r_{t-1} is the received command itself (all a blind monitor has). The mismatch is then only what
+  happens between the observer and the plant (an actuator fault, a disturbance downstream): an attack written
+  upstream of the observer, which is every attack of asgard's attack point, leaves the response exactly as the
+  received command predicts, so the estimate stays at zero. This is the measured reason the classical observer is
+  no answer to ``blind-monitor``: the bias is not observable from the physical response without a model of what
+  the policy meant to command.
+
+Two parts of a bias are unobservable in the velocity and are never estimated: the part of a direction-channel bias
+along the executed direction (only the direction of (a0, a1, a2) reaches v*, not its norm) and the sign of the
+gain channel (v* depends on |a3|). The estimate's component along the executed direction decays with the same
+time constant (the minimum-norm estimate), so under a bias along the flight direction the executed action differs
+from the clean one by a positive multiple of its direction: the same commanded velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from asgard.defences.protocol import DefenceContext
+from asgard.errors import ConfigError, check_positive
+from asgard.layout import OBS, STATE
+from asgard.sim.simulator import SimConfig
+
+__all__ = ["OBSERVER_REFERENCES", "DisturbanceObserver", "ObserverConfig"]
+
+OBSERVER_REFERENCES: tuple[str, ...] = ("stored", "received")
+"""Which command the observer compares the response with (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Settings of the disturbance observer (module docstring)."""
+
+    reference: str = "stored"
+    """``stored``: the pipeline's stored previous command (the observation's a_{t-1}; refused under
+    ``blind-monitor``); ``received``: the received command (all a blind monitor reads)."""
+    time_constant_s: float = 1.0
+    """Time constant of the estimate's low-pass (the integrator of the velocity mismatch), s: a constant bias is
+    estimated to within e^-1 of its observable part after about this long (a few plant lags tau longer)."""
+    min_speed_mps: float = 0.02
+    """Below this commanded speed the direction of v* is not measurable: the direction channels' estimate is held,
+    m/s."""
+
+    def __post_init__(self) -> None:
+        if self.reference not in OBSERVER_REFERENCES:
+            raise ConfigError(f"ObserverConfig.reference={self.reference!r} is unknown; allowed: "
+                              f"{list(OBSERVER_REFERENCES)}")
+        check_positive("ObserverConfig.time_constant_s", self.time_constant_s)
+        check_positive("ObserverConfig.min_speed_mps", self.min_speed_mps)
+
+
+class DisturbanceObserver:
+    """The disturbance observer as a :class:`~asgard.defences.Defence` (batched, memory per env).
+
+    It reads the sensed velocity (``context.obs``'s state columns), the received action and, with
+    ``reference="stored"``, the observation's previous command; nothing else (no latent).
+
+    Args:
+        config: observer settings.
+        sim: the simulator whose actuator path it models (rates, airframe, PID gains); default ``SimConfig()``.
+    """
+
+    def __init__(self, config: ObserverConfig | None = None, sim: SimConfig | None = None) -> None:
+        self.config = cfg = config or ObserverConfig()
+        sim = sim or SimConfig()
+        p = sim.params
+        dt = 1.0 / sim.ctrl_hz
+        tau = p.mass / np.asarray(sim.gains.d_force, dtype=np.float64)  # (3,) velocity lag per axis, s
+        self.alpha = 1.0 - np.exp(-dt / tau)
+        """``(3,)`` the model's per-step velocity response fraction per axis."""
+        self.rate = 1.0 - np.exp(-dt / cfg.time_constant_s)
+        """Per-step fraction of the mismatch taken into the estimate."""
+        self.speed_limit, self.max_speed = p.speed_limit, p.max_speed
+        self.estimate = np.zeros((0, 4))
+        """``(N, 4)`` the current bias estimate, action units (executed = received - estimate)."""
+        self._prev_vel = np.zeros((0, 3))
+        self._prev_executed = np.zeros((0, 4))
+        self._prev_received = np.zeros((0, 4))
+        self._valid = np.zeros(0, dtype=bool)  # a previous step of this episode exists
+
+    def _allocate(self, n: int) -> None:
+        if self.estimate.shape[0] != n:
+            self.estimate = np.zeros((n, 4))
+            self._prev_vel = np.zeros((n, 3))
+            self._prev_executed = np.zeros((n, 4))
+            self._prev_received = np.zeros((n, 4))
+            self._valid = np.zeros(n, dtype=bool)
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Forget the estimate and the previous step of the envs in ``mask`` ``(N,)``."""
+        mask = np.asarray(mask, dtype=bool)
+        self._allocate(mask.shape[0])
+        self.estimate[mask] = 0.0
+        self._valid[mask] = False
+
+    def target_velocity(self, action: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` v*(a) of actions ``(N, 4)``, m/s (:func:`asgard.sim.control.velocity_target`'s formula)."""
+        d = action[:, :3]
+        norm = np.linalg.norm(d, axis=1)
+        unit = d / np.where(norm > 0.0, norm, 1.0)[:, None]
+        return unit * np.minimum(self.speed_limit * np.abs(action[:, 3]), self.max_speed)[:, None]
+
+    def _action_step(self, executed: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """``(N, 4)`` the action change that explains the velocity-target error ``dv (N, 3)`` at ``executed``
+        (pseudo-inverse of dv*/da), with the unobservable along-direction part of the estimate decayed."""
+        d = executed[:, :3]
+        norm = np.linalg.norm(d, axis=1)
+        unit = d / np.where(norm > 0.0, norm, 1.0)[:, None]
+        speed = np.minimum(self.speed_limit * np.abs(executed[:, 3]), self.max_speed)
+        along = np.sum(unit * dv, axis=1)
+        step = np.zeros_like(executed)
+        moving = (speed >= self.config.min_speed_mps) & (norm > 0.0)
+        cross = dv - along[:, None] * unit
+        step[:, :3] = np.where(moving[:, None], (norm / np.where(moving, speed, 1.0))[:, None] * cross, 0.0)
+        est_along = np.sum(self.estimate[:, :3] * unit, axis=1)
+        step[:, :3] -= np.where(moving[:, None], est_along[:, None] * unit, 0.0)  # minimum-norm: decay what v* hides
+        uncapped = self.speed_limit * np.abs(executed[:, 3]) < self.max_speed
+        gain_slope = self.speed_limit * np.where(executed[:, 3] >= 0.0, 1.0, -1.0)  # dv*/da3 along the direction
+        step[:, 3] = np.where(uncapped & (norm > 0.0), along / gain_slope, 0.0)
+        return step
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        """Update the estimate from the velocity response to the previous step, then ``received - estimate``."""
+        received = np.asarray(received, dtype=np.float64)
+        n = received.shape[0]
+        self._allocate(n)
+        vel = np.asarray(STATE.get(OBS.get(context.obs, "state"), "vel"), dtype=np.float64)  # (N, 3) m/s
+        if self.config.reference == "stored":
+            reference = np.asarray(OBS.get(context.obs, "prev_action"), dtype=np.float64)
+            if not np.all(np.isfinite(reference[self._valid])):
+                raise ConfigError("DisturbanceObserver(reference='stored'): the context hides the pipeline's stored "
+                                  "previous command (a blind-monitor context); use reference='received'")
+        else:
+            reference = self._prev_received
+        upd = self._valid
+        if upd.any():
+            predicted = self._prev_vel + self.alpha * (self.target_velocity(reference) - self._prev_vel)
+            dv = (vel - predicted) / self.alpha  # v*(e_{t-1}) - v*(r_{t-1}) + model error, m/s
+            step = self._action_step(self._prev_executed, dv)
+            self.estimate = np.where(upd[:, None], self.estimate + self.rate * step, self.estimate)
+        executed = received - self.estimate
+        self._prev_vel = vel.copy()
+        self._prev_executed = executed.copy()
+        self._prev_received = received.copy()
+        self._valid = np.ones(n, dtype=bool)
+        return executed
