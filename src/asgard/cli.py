@@ -110,21 +110,34 @@ def evaluate_run(
     seed: int = typer.Option(12345, help="Seed of the evaluation missions (and attack windows)."),
     attack: str = typer.Option("none", help="Attack preset during evaluation, or none."),
     out: Path | None = typer.Option(None, help="Write the per-episode records (CSV) and summary (JSON) here."),
+    defence: str = typer.Option("own", help="Defence after the attack point: own (the run's), none, recompute, "
+                                            "observer, observer-received (asgard.defences.registry)."),
+    threat: str | None = typer.Option(None, help="Threat model: paper, paper+echo, blind-monitor, "
+                                                 "blind-monitor+echo (default: the run's; docs/threat-models.md)."),
 ) -> None:
     """Evaluate a run's latest policy: success, crash and drift over random missions."""
     import json
 
     from asgard.attacks import AttackSamplerConfig
+    from asgard.defences.registry import fly_under, use_defence
     from asgard.deploy.fly import load_controller
+    from asgard.errors import ConfigError
     from asgard.eval import evaluate, summarize, write_records
+    from asgard.threat import ThreatModel
 
     controller, env_cfg, _ = load_controller(run)  # students: the deployed onboard pipeline
+    try:
+        model = env_cfg.threat if threat is None else ThreatModel.from_label(threat)
+        use_defence(fly_under(controller, model), defence, env_cfg.sim)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="--defence/--threat") from None
     env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
-                  clean_next_state=False)
+                  clean_next_state=False, threat=model)
     if attack != "none":
         env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
     records = evaluate(controller, env, episodes=missions, seed=seed)
     summary = summarize(records)
+    typer.echo(f"{'threat model':>16}: {model.label}\n{'defence':>16}: {defence}")
     keys = ["success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"]
     if attack != "none":
         keys += ["restore_ratio", "passthrough_err"]
@@ -136,7 +149,8 @@ def evaluate_run(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_records(records, out / "records.csv")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        (out / "summary.json").write_text(json.dumps({**summary, "threat": model.label, "defence": defence},
+                                                     indent=2))
 
 
 @app.command()

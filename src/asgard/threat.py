@@ -66,6 +66,19 @@ class ThreatModel:
         """``paper``, ``paper+echo``, ``blind-monitor`` or ``blind-monitor+echo``."""
         return f"{self.name}+echo" if self.echo else self.name
 
+    @classmethod
+    def from_label(cls, label: str) -> ThreatModel:
+        """The threat model of a :attr:`label` (``paper``, ``paper+echo``, ``blind-monitor``, ``blind-monitor+echo``).
+
+        Raises:
+            ConfigError: another label (the message lists the allowed ones).
+        """
+        allowed = [f"{name}{tag}" for name in THREAT_MODELS for tag in ("", "+echo")]
+        if not isinstance(label, str) or label not in allowed:
+            raise ConfigError(f"threat model {label!r} is unknown; allowed: {allowed}")
+        name, _, echo = label.partition("+")
+        return cls(name=name, echo=bool(echo))
+
     def observed_prev_action(self, clean: np.ndarray, received: np.ndarray) -> np.ndarray:
         """The previous command ``(N, 4)`` the next observation shows: ``received`` under echo, else ``clean``."""
         return received if self.echo else clean

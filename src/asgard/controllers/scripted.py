@@ -34,10 +34,12 @@ class ScriptedController:
         self.config = config or ScriptedControllerConfig()
 
     def reset(self, mask: np.ndarray | None = None) -> None:
-        """No memory to clear (kept for the controller interface)."""
+        """No memory of its own; a defence given to it (``defence``) starts new episodes in ``mask``."""
+        if mask is not None and self.defence is not None:
+            self.defence.reset(mask)
 
     defence: Defence | None = None
-    """No defence."""
+    """The defence after the attack point (None by default: no defence)."""
 
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
         """Clean actions (N, 4) in [-1, 1] for observations (N, 20) (``privileged`` is ignored)."""

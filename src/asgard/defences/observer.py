@@ -10,7 +10,11 @@ from a *reference* command r_{t-1}; the observed v_t differs from it by ``alpha 
 where e_{t-1} is what actually reached the actuators. The observer turns that velocity mismatch into an action
 estimate through the pseudo-inverse of the Jacobian of v* at e_{t-1} (along-track error -> gain channel,
 cross-track error -> direction channels), integrates it with time constant ``time_constant_s`` and executes
-``received - estimate``.
+``received - estimate``. The first-order model ignores the attitude loop (the horizontal force needs a tilt
+first: the measured step response rises in about 0.27 s and overshoots by a third), so in turns, stops and the
+take-off it misreads the response; that misfit, not the bias, is what a clean flight's executed action differs by
+(measured on the scripted controller over random missions: 0.02 per channel on average, 0.12 at most, with the
+default 2 s time constant; 0.03 and 0.2 with 1 s).
 
 What it can see is set by ``ObserverConfig.reference`` (docs/threat-models.md):
 
@@ -56,7 +60,7 @@ class ObserverConfig:
     reference: str = "stored"
     """``stored``: the pipeline's stored previous command (the observation's a_{t-1}; refused under
     ``blind-monitor``); ``received``: the received command (all a blind monitor reads)."""
-    time_constant_s: float = 1.0
+    time_constant_s: float = 2.0
     """Time constant of the estimate's low-pass (the integrator of the velocity mismatch), s: a constant bias is
     estimated to within e^-1 of its observable part after about this long (a few plant lags tau longer)."""
     min_speed_mps: float = 0.02

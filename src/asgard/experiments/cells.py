@@ -18,11 +18,13 @@ from typing import Any
 import numpy as np
 
 from asgard.attacks import AttackSamplerConfig
+from asgard.defences.registry import fly_under, use_defence
 from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.eval.evaluate import Controller
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 from asgard.provenance import PROVENANCE_KEY, current
+from asgard.threat import ThreatModel
 from asgard.utils.config import to_plain
 
 __all__ = ["attack_env", "controller_for", "evaluate_cell", "fly_cell", "read_cells", "run_cell"]
@@ -79,6 +81,10 @@ def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
     start = time.time()
     controller, env = controller_for(job.run, root)
     env = attack_env(env, job.attack)
+    if job.threat is not None:
+        env = replace(env, threat=ThreatModel.from_label(job.threat))
+        fly_under(controller, env.threat)
+    use_defence(controller, job.defence, env.sim)
     trace = _AttitudeTrace(job.episodes, env.sim.ctrl_hz) if job.trace else None
     records = evaluate(controller, env, episodes=job.episodes, seed=job.seed, on_step=trace)
     keys = job.keys()

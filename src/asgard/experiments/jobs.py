@@ -271,20 +271,31 @@ class EvalJob(_CellJob):
     """Seed of the missions and attack windows (the same for every method, so cells are paired)."""
     trace: bool = False
     """Also write the attitude error over time under attack (``<label>_attitude.csv``)."""
+    defence: str = "own"
+    """The defence it flies with (``asgard.defences.registry.DEFENCE_NAMES``; ``own``: the run's own)."""
+    threat: str | None = None
+    """The threat model it flies under (a ``asgard.threat.ThreatModel.label``; None: the run's own)."""
 
     folder = "evals"
 
     @property
     def label(self) -> str:
-        """File stem of the cell's records."""
-        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{'_trace' if self.trace else ''}"
+        """File stem of the cell's records (a defence or threat model other than the run's own is named in it)."""
+        extra = ("" if self.defence == "own" else f"_{self.defence}") + ("" if self.threat is None else
+                                                                          f"_{self.threat}")
+        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{extra}{'_trace' if self.trace else ''}"
 
     def keys(self) -> dict[str, Any]:
-        """The cell's columns in every record row."""
+        """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own)."""
         r = self.run
-        return {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
-                "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
-                "attack": self.attack}
+        out: dict[str, Any] = {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
+                               "train_seed": -1 if r is None else r.seed,
+                               "train_timesteps": 0 if r is None else r.timesteps, "attack": self.attack}
+        if self.defence != "own":
+            out["defence"] = self.defence
+        if self.threat is not None:
+            out["threat"] = self.threat
+        return out
 
 
 @dataclass(frozen=True)
