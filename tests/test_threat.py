@@ -262,14 +262,23 @@ def test_a_blind_monitor_student_distils_deploys_and_evaluates(tmp_path):
     from asgard.deploy import OnboardController
     from asgard.deploy.fly import load_controller
     from asgard.eval import evaluate
-    from asgard.methods.student import load_student_config, train_student
+    from asgard.methods import asgard_teacher
+    from asgard.methods.student import build_student, load_student_config, train_student
     from asgard.runner import latest_checkpoint, read_checkpoint
-    from test_student import tiny_student_config, tiny_teacher
+    from test_student import collect, tiny_student_config, tiny_teacher
 
     teacher = tiny_teacher(tmp_path)
     cfg = tiny_student_config(teacher, tmp_path, iterations=2)
     cfg = with_changes(cfg, {"threat.name": "blind-monitor", "blind_monitor.history_steps": 4,
                              "blind_monitor.hidden": [16]})
+    env, alg, _ = build_student(replace(cfg.resolved(), env=replace(cfg.resolved().env, attack_window=PITCH)))
+    assert isinstance(alg.defence, BlindMonitorDefence), "the rollouts' defence is the blind monitor"
+    infos = collect(env, alg, 8)
+    assert np.allclose(alg.memory.prev_received.numpy(), infos[-1]["clean_action"], atol=1e-6), \
+        "under blind-monitor the student's history records its own clean action"
+    assert np.abs(infos[-1]["received_action"] - infos[-1]["clean_action"]).max() > 1, "not the received one"
+    with pytest.raises(ConfigError, match="teacher monitor reads the latent"):
+        with_changes(asgard_teacher(), {"env.threat.name": "blind-monitor"})
     run = train_student(cfg)
     tensors, _ = read_checkpoint(latest_checkpoint(run / "checkpoints"))
     assert any(k.startswith("blind_monitor/") for k in tensors), "the blind monitor is trained and saved"

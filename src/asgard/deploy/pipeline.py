@@ -134,5 +134,8 @@ class OnboardPipeline(nn.Module):
         action, out, h, c = self.policy(state, current, h, c, prev_received)
         received = action + attack_bias
         executed = self.defend(out.mu, received)
-        # the next entry records the received action (under blind-monitor, the policy side's own: the clean one)
-        return executed, action, h, c, action, self.spec.threat.history_action(action, received)
+        # the next entry records the received action (under blind-monitor, the policy side's own: the clean one);
+        # the next observation's previous command is the clean one (under echo, the received one)
+        threat = self.spec.threat
+        return executed, action, h, c, threat.observed_prev_action(action, received), \
+            threat.history_action(action, received)

@@ -79,6 +79,10 @@ class TrainConfig:
             raise ConfigError(f"TrainConfig.scenario={self.scenario!r} is unknown; allowed: {list(SCENARIOS)}")
         if self.env.num_envs != self.run.num_envs:
             raise ConfigError(f"env.num_envs={self.env.num_envs} differs from run.num_envs={self.run.num_envs}")
+        if self.method == "asgard-teacher" and self.env.threat.blind:
+            raise ConfigError("env.threat.name='blind-monitor' with method asgard-teacher: the teacher monitor reads "
+                              "the latent, which a blind monitor may not; train the teacher under 'paper' and distil "
+                              "the student with StudentConfig.threat (its defence is then a blind monitor)")
 
     def resolved(self) -> TrainConfig:
         """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
