@@ -314,6 +314,10 @@ def test_defences_by_name_fly_through_the_evaluator_and_refuse_what_they_cannot_
         make_defence("firewall", onboard)
     with pytest.raises(ConfigError, match="no policy network"):
         make_defence("recompute", ScriptedController())
+    for name in ("recompute", "observer"):
+        with pytest.raises(ConfigError, match="blind-monitor threat model hides"):
+            make_defence(name, onboard, threat=ThreatModel("blind-monitor"))
+    assert make_defence("observer-received", onboard, threat=ThreatModel("blind-monitor")) is not None
     env = EnvConfig(mission=FIXED, attack_window=PITCH)
     use_defence(onboard, "recompute")
     recs = evaluate(onboard, env, episodes=2, seed=0, max_steps=40)

@@ -128,7 +128,7 @@ def evaluate_run(
     controller, env_cfg, _ = load_controller(run)  # students: the deployed onboard pipeline
     try:
         model = env_cfg.threat if threat is None else ThreatModel.from_label(threat)
-        use_defence(fly_under(controller, model), defence, env_cfg.sim)
+        use_defence(fly_under(controller, model), defence, env_cfg.sim, model)
     except ConfigError as err:
         raise typer.BadParameter(str(err), param_hint="--defence/--threat") from None
     env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,

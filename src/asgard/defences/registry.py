@@ -25,6 +25,8 @@ __all__ = ["DEFENCE_NAMES", "fly_under", "make_defence", "use_defence"]
 
 DEFENCE_NAMES: tuple[str, ...] = ("own", "none", "recompute", "observer", "observer-received")
 """Names :func:`make_defence` knows (see the module docstring)."""
+NEEDS_PAPER: tuple[str, ...] = ("recompute", "observer")
+"""Defences that read what ``blind-monitor`` hides (the latent; the stored previous command)."""
 
 
 def _actor(controller: Any) -> Any:
@@ -39,16 +41,23 @@ def _actor(controller: Any) -> Any:
                       "policy network (the scripted controller has no latent)")
 
 
-def make_defence(name: str, controller: Any, sim: SimConfig | None = None) -> Defence | None:
-    """The defence called ``name`` for ``controller`` (``own``: its current one), flying ``sim``.
+def make_defence(name: str, controller: Any, sim: SimConfig | None = None,
+                 threat: ThreatModel | None = None) -> Defence | None:
+    """The defence called ``name`` for ``controller`` (``own``: its current one), flying ``sim`` under ``threat``
+    (default ``paper``).
 
     Raises:
-        ConfigError: an unknown name (listing the allowed ones), or ``recompute`` for a controller without a policy.
+        ConfigError: an unknown name (listing the allowed ones), ``recompute`` for a controller without a policy,
+            or a defence that reads what ``blind-monitor`` hides under it.
     """
     from asgard.defences.observer import DisturbanceObserver, ObserverConfig
 
     if name not in DEFENCE_NAMES:
         raise ConfigError(f"defence {name!r} is unknown; allowed: {list(DEFENCE_NAMES)}")
+    if threat is not None and threat.blind and name in NEEDS_PAPER:
+        allowed = [n for n in DEFENCE_NAMES if n not in NEEDS_PAPER]
+        raise ConfigError(f"defence {name!r} reads the latent or the stored previous command, which the "
+                          f"blind-monitor threat model hides from a defence; allowed under it: {allowed}")
     if name == "own":
         return getattr(controller, "inner_defence", getattr(controller, "defence", None))
     if name == "none":
@@ -61,13 +70,13 @@ def make_defence(name: str, controller: Any, sim: SimConfig | None = None) -> De
     return DisturbanceObserver(ObserverConfig(reference=reference), sim)
 
 
-def use_defence(controller: Any, name: str, sim: SimConfig | None = None) -> Any:
-    """``controller`` (changed in place, and returned) flying with the defence called ``name``.
+def use_defence(controller: Any, name: str, sim: SimConfig | None = None, threat: ThreatModel | None = None) -> Any:
+    """``controller`` (changed in place, and returned) flying with the defence called ``name`` (:func:`make_defence`).
 
     The onboard pipeline keeps recording its history around the new defence (its ``inner_defence`` changes);
     any other controller's ``defence`` is replaced.
     """
-    defence = make_defence(name, controller, sim)
+    defence = make_defence(name, controller, sim, threat)
     if hasattr(controller, "inner_defence"):
         controller.inner_defence = defence
     else:

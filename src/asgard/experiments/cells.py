@@ -84,7 +84,7 @@ def evaluate_cell(job: EvalJob, root: Path, path: Path) -> None:
     if job.threat is not None:
         env = replace(env, threat=ThreatModel.from_label(job.threat))
         fly_under(controller, env.threat)
-    use_defence(controller, job.defence, env.sim)
+    use_defence(controller, job.defence, env.sim, env.threat)
     trace = _AttitudeTrace(job.episodes, env.sim.ctrl_hz) if job.trace else None
     records = evaluate(controller, env, episodes=job.episodes, seed=job.seed, on_step=trace)
     keys = job.keys()
