@@ -20,6 +20,8 @@ from asgard.attacks import AttackSamplerConfig, AttackWindow, get_mix, get_prese
 from asgard.attacks.presets import PRESET_NAMES
 from asgard.attacks.spec import AttackSpec, Profile
 from asgard.controllers.scripted import ScriptedControllerConfig
+from asgard.defences.blind import BlindMonitorConfig
+from asgard.defences.observer import ObserverConfig
 from asgard.deploy.onboard import OnboardSpec
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
@@ -35,6 +37,7 @@ from asgard.sim import QuadrotorParams, SimConfig
 from asgard.sim.control import PIDGains
 from asgard.tasks.missions import MissionConfig
 from asgard.tasks.waypoint import RewardWeights, TaskConfig
+from asgard.threat import ThreatModel
 from asgard.utils.config import from_plain, to_plain, with_changes
 
 CONFIG_SUFFIXES = ("Config", "Params", "Gains", "Weights", "Spec", "Window")
@@ -52,7 +55,9 @@ EXAMPLES: dict[type, list[Any]] = {
     AttackSpec: [get_preset(name) for name in PRESET_NAMES],
     AttackWindow: [WINDOW],
     DistillConfig: [DistillConfig(), DistillConfig(max_grad_norm=None, sample_latent=True)],
-    EnvConfig: [EnvConfig(), EnvConfig(num_envs=3, attack=MIXED, attack_window=WINDOW, clean_next_state=True)],
+    BlindMonitorConfig: [BlindMonitorConfig(), BlindMonitorConfig(history_steps=3, hidden=(), activation="tanh")],
+    EnvConfig: [EnvConfig(), EnvConfig(num_envs=3, attack=MIXED, attack_window=WINDOW, clean_next_state=True,
+                                       threat=ThreatModel("blind-monitor", echo=True))],
     ExpectedStateConfig: [ExpectedStateConfig(), ExpectedStateConfig(hidden=(), detach_inputs=True)],
     MissionConfig: [MissionConfig()],
     MonitorConfig: [MonitorConfig(), MonitorConfig(action_scale=2.0, residual=False)],
@@ -60,7 +65,10 @@ EXAMPLES: dict[type, list[Any]] = {
         OnboardSpec("asgard-student", StudentEncoderConfig(), (64, 64), Activation.ELU, ExpectedStateConfig(),
                     MonitorConfig()),
         OnboardSpec("armor-student", StudentEncoderConfig(input_clip=None), (32,), Activation.TANH),
+        OnboardSpec("asgard-student", StudentEncoderConfig(), (32,), Activation.TANH,
+                    threat=ThreatModel("blind-monitor"), blind_monitor=BlindMonitorConfig(history_steps=4)),
     ],
+    ObserverConfig: [ObserverConfig(), ObserverConfig(reference="received", time_constant_s=0.5)],
     PIDGains: [PIDGains()],
     PPOConfig: [PPOConfig(), PPOConfig(lr_schedule="constant", target_kl=None, value_clip=None)],
     QuadrotorParams: [QuadrotorParams(), QuadrotorParams(mass=0.03)],
@@ -69,10 +77,13 @@ EXAMPLES: dict[type, list[Any]] = {
     ScriptedControllerConfig: [ScriptedControllerConfig()],
     SimConfig: [SimConfig(), SimConfig(params=QuadrotorParams(mass=0.03), ground=False)],
     StudentConfig: [StudentConfig(teacher="runs/t"), StudentConfig(method="armor-student", teacher="runs/t",
-                                                                   scenario="gain-only")],
+                                                                   scenario="gain-only"),
+                    StudentConfig(teacher="runs/t", threat=ThreatModel("blind-monitor"),
+                                  blind_monitor=BlindMonitorConfig(hidden=(8,)))],
     StudentEncoderConfig: [StudentEncoderConfig(), StudentEncoderConfig(head_hidden=(16,), input_clip=None)],
     TaskConfig: [TaskConfig()],
     TeacherConfig: [TeacherConfig()],
+    ThreatModel: [ThreatModel(), ThreatModel("paper", echo=True), ThreatModel("blind-monitor")],
     TrainConfig: [TrainConfig(), *(preset(m, s, privileged_critic=pc).resolved()
                                    for m in METHODS for s in SCENARIOS for pc in (False, True))],
     VAEEncoderConfig: [VAEEncoderConfig(), VAEEncoderConfig(latent_dim=8, activation="tanh", decoder_hidden=(4,))],
