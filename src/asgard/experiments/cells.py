@@ -18,12 +18,14 @@ from typing import Any
 import numpy as np
 
 from asgard.attacks import AttackSamplerConfig
+from asgard.defences.registry import fly_under, use_defence
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
 from asgard.eval import evaluate_cells
 from asgard.eval.evaluate import Controller
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 from asgard.provenance import PROVENANCE_KEY, current
+from asgard.threat import ThreatModel
 from asgard.utils.config import to_plain
 
 __all__ = ["attack_env", "controller_for", "evaluate_group", "fly_cell", "read_cells", "run_cell", "run_group"]
@@ -80,10 +82,15 @@ def evaluate_group(jobs: tuple[EvalJob, ...], root: Path) -> None:
     import time
 
     first = jobs[0]
-    if any((j.run, j.episodes, j.seed) != (first.run, first.episodes, first.seed) for j in jobs):
-        raise ConfigError("evaluate_group: cells of one group must share their run, episodes and seed")
+    if any(j.group_key != first.group_key for j in jobs):
+        raise ConfigError("evaluate_group: cells of one group must share their run, episodes, seed, defence and "
+                          "threat model (EvalJob.group_key)")
     start = time.time()
     controller, env = controller_for(first.run, root)
+    if first.threat is not None:
+        env = replace(env, threat=ThreatModel.from_label(first.threat))
+        fly_under(controller, env.threat)
+    use_defence(controller, first.defence, env.sim, env.threat)
     traces = [_AttitudeTrace(j.episodes, env.sim.ctrl_hz) if j.trace else None for j in jobs]
     cells = evaluate_cells(controller, [attack_env(env, j.attack) for j in jobs], episodes=first.episodes,
                            seed=first.seed, on_step=traces)

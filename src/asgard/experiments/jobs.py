@@ -87,6 +87,10 @@ ADDED_LATER: dict[str, Any] = {
     "teacher.monitor.gate_hidden": [16],
     "teacher.monitor.gate_scale": 0.1,
     "recurrent": None,
+    "env.threat": {"name": "paper", "echo": False},  # asgard.threat: the paper's threat model
+    "threat": {"name": "paper", "echo": False},  # a student's threat model (StudentConfig.threat)
+    # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
+    "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
@@ -275,20 +279,37 @@ class EvalJob(_CellJob):
     """Seed of the missions and attack windows (the same for every method, so cells are paired)."""
     trace: bool = False
     """Also write the attitude error over time under attack (``<label>_attitude.csv``)."""
+    defence: str = "own"
+    """The defence it flies with (``asgard.defences.registry.DEFENCE_NAMES``; ``own``: the run's own)."""
+    threat: str | None = None
+    """The threat model it flies under (a ``asgard.threat.ThreatModel.label``; None: the run's own)."""
+
+    @property
+    def group_key(self) -> tuple[Any, ...]:
+        """Cells with the same key can fly as one batch (:class:`asgard.experiments.sweep.CellGroup`): one run,
+        missions, seed, defence and threat model; only their attacks differ."""
+        return (self.run, self.episodes, self.seed, self.defence, self.threat)
 
     folder = "evals"
 
     @property
     def label(self) -> str:
-        """File stem of the cell's records."""
-        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{'_trace' if self.trace else ''}"
+        """File stem of the cell's records (a defence or threat model other than the run's own is named in it)."""
+        extra = ("" if self.defence == "own" else f"_{self.defence}") + ("" if self.threat is None else
+                                                                          f"_{self.threat}")
+        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{extra}{'_trace' if self.trace else ''}"
 
     def keys(self) -> dict[str, Any]:
-        """The cell's columns in every record row."""
+        """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own)."""
         r = self.run
-        return {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
-                "train_seed": -1 if r is None else r.seed, "train_timesteps": 0 if r is None else r.timesteps,
-                "attack": self.attack}
+        out: dict[str, Any] = {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
+                               "train_seed": -1 if r is None else r.seed,
+                               "train_timesteps": 0 if r is None else r.timesteps, "attack": self.attack}
+        if self.defence != "own":
+            out["defence"] = self.defence
+        if self.threat is not None:
+            out["threat"] = self.threat
+        return out
 
 
 @dataclass(frozen=True)

@@ -55,13 +55,13 @@ class CellGroup:
 
 
 def group_cells(jobs: Sequence[Job], size: int = GROUP_CELLS) -> list[Job | CellGroup]:
-    """``jobs`` with the evaluation cells of one (run, episodes, seed) gathered into :class:`CellGroup`s of at
-    most ``size`` cells, in their order; other jobs unchanged."""
+    """``jobs`` with the evaluation cells of one ``EvalJob.group_key`` (run, episodes, seed, defence, threat)
+    gathered into :class:`CellGroup`s of at most ``size`` cells, in their order; other jobs unchanged."""
     out: list[Job | CellGroup] = []
     groups: dict[tuple[Any, ...], list[EvalJob]] = {}
     for j in jobs:
         if isinstance(j, EvalJob):
-            groups.setdefault((j.run, j.episodes, j.seed), []).append(j)
+            groups.setdefault(j.group_key, []).append(j)
         else:
             out.append(j)
     for cells in groups.values():

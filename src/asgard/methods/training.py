@@ -113,6 +113,10 @@ class TrainConfig:
         if recurrent and self.privileged_critic:
             raise ConfigError(f"TrainConfig.privileged_critic=True: {RECURRENT_METHOD} reads no privileged "
                               "information; allowed: False")
+        if self.method == "asgard-teacher" and self.env.threat.blind:
+            raise ConfigError("env.threat.name='blind-monitor' with method asgard-teacher: the teacher monitor reads "
+                              "the latent, which a blind monitor may not; train the teacher under 'paper' and distil "
+                              "the student with StudentConfig.threat (its defence is then a blind monitor)")
 
     def resolved(self) -> TrainConfig:
         """The config with derived fields filled in (env attacks from the scenario, critic input, run name)."""
