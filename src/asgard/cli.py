@@ -110,6 +110,9 @@ def evaluate_run(
     seed: int = typer.Option(12345, help="Seed of the evaluation missions (and attack windows)."),
     attack: str = typer.Option("none", help="Attack preset during evaluation, or none."),
     out: Path | None = typer.Option(None, help="Write the per-episode records (CSV) and summary (JSON) here."),
+    detect: bool = typer.Option(False, help="Also score every step with the encoder's attack-class head (the "
+                                            "same flight and records); print its detection metrics and write "
+                                            "detection.npz beside the records."),
 ) -> None:
     """Evaluate a run's latest policy: success, crash and drift over random missions."""
     import json
@@ -123,7 +126,13 @@ def evaluate_run(
                   clean_next_state=False)
     if attack != "none":
         env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
-    records = evaluate(controller, env, episodes=missions, seed=seed)
+    trace = None
+    if detect:
+        from asgard.eval.detector import evaluate_detection
+
+        records, trace = evaluate_detection(controller, env, episodes=missions, seed=seed)
+    else:
+        records = evaluate(controller, env, episodes=missions, seed=seed)
     summary = summarize(records)
     keys = ["success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"]
     if attack != "none":
@@ -133,10 +142,46 @@ def evaluate_run(
     kinds = {k[11:]: v for k, v in summary.items() if k.startswith("crash_rate_") and v > 0}
     if kinds:
         typer.echo(f"{'crash kinds':>16}: {kinds}")
+    if trace is not None:
+        from asgard.eval.detection import detection_summary
+
+        found = detection_summary(trace, trace)  # an eval is all clean or all attacked: TPR or FPR, not both
+        names = ["fpr_flight", "fpr_per_min"] if attack == "none" else ["tpr", "delay_mean_s", "class_acc"]
+        for k in names:
+            typer.echo(f"{'detect ' + k:>16}: {found[k]:.3f}")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_records(records, out / "records.csv")
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        if trace is not None:
+            trace.save(out / "detection.npz")
+
+
+@app.command()
+def detect(
+    run: Path = typer.Argument(..., help="Run directory (an ASGARD or ARMOR student or teacher)."),
+    out: Path = typer.Option(..., help="Folder for the traces, records, detection table and ROC plot."),
+    attacks: str = typer.Option("pitch,roll,thrust,gain,all", help="Attack presets, comma-separated (a clean cell "
+                                                                   "is always flown for the false positives)."),
+    missions: int = typer.Option(32, min=1, help="Missions per cell (one batch each)."),
+    seed: int = typer.Option(12345, help="Seed of the evaluation missions and attack windows."),
+    threshold: float = typer.Option(0.5, help="Alarm when P(attack) = 1 - P(none) is at least this."),
+    head: str = typer.Option("own", help="own (the run's encoder head: the deployed detector) or teacher (a "
+                                         "student latent read by its teacher's head)."),
+    teacher: Path | None = typer.Option(None, help="Teacher run for --head teacher (default: the student's)."),
+) -> None:
+    """Measure the encoder's attack-class head as an attack detector: true-positive rate and delay per attack,
+    false positives on clean flights (per flight and per minute), ROC and AUC."""
+    from asgard.errors import ConfigError
+    from asgard.experiments.detection import markdown_detection_table, run_detection
+
+    try:
+        rows = run_detection(run, out, attacks=[a.strip() for a in attacks.split(",") if a.strip()],
+                             missions=missions, seed=seed, threshold=threshold, head=head, teacher=teacher,
+                             echo=typer.echo)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from None
+    typer.echo(markdown_detection_table(rows))
 
 
 @app.command()
