@@ -4,6 +4,7 @@ evaluator without changing its records, and the ``asgard detect`` / ``asgard eva
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -28,7 +29,13 @@ from asgard.eval.detection import (
     window_scores,
 )
 from asgard.eval.detector import DetectionTrace, attack_head, evaluate_detection
-from asgard.experiments.detection import detection_rows, markdown_detection_table, plot_roc, roc_rows
+from asgard.experiments.detection import (
+    detection_rows,
+    markdown_detection_table,
+    plot_roc,
+    roc_rows,
+    write_detection,
+)
 from asgard.methods.policy import PolicyController, TeacherController
 from asgard.methods.teacher import teacher_parts
 from asgard.methods.training import preset
@@ -170,11 +177,22 @@ def test_table_figure_and_trace_files(tmp_path):
     r = rows[0]
     assert (r["tpr"], r["fpr_flight"], r["attacked_flights"], r["clean_flights"]) == (1.0, 0.5, 2, 2)
     assert r["delay_mean_s"] == pytest.approx((0.0 + 0.2) / 2) and r["auc"] == pytest.approx(1.0)
+    # steps: attacked 0.9, 0.9, 0.2, 0.3, 0.95 against clean 0.1 (x8), 0.2, 0.6: 10 + 10 + 8.5 + 9 + 10 of 50 pairs
+    assert r["auc_step"] == pytest.approx(47.5 / 50)
     md = markdown_detection_table(rows)
     assert "| pitch | ASGARD | own | 0.5 | 2 / 2" in md, md
     png = plot_roc(roc_rows("asgard-student", clean, {"pitch": pitch}), tmp_path / "roc.png")
     assert png is not None and png.is_file() and (tmp_path / "roc.csv").is_file()
     assert plot_roc([], tmp_path / "none.png") is None and not (tmp_path / "none.png").exists()
+    clean.save(tmp_path / "none.npz")
+    pitch.save(tmp_path / "pitch.npz")
+    with pytest.raises(ConfigError, match=r"detection\.json"):
+        write_detection(tmp_path)
+    (tmp_path / "detection.json").write_text(json.dumps({"method": "asgard-student", "head": "own",
+                                                         "attacks": ["pitch"], "missions": 2}))
+    assert write_detection(tmp_path, 0.5) == rows, "the table rebuilt from the saved traces"
+    high = write_detection(tmp_path, 0.92)[0]
+    assert (high["tpr"], high["fpr_flight"]) == (0.5, 0.0), "at 0.92 only the 0.95 flight alarms"
     both = DetectionTrace.concat([clean, pitch])
     assert both.score.shape == (4, 6) and both.recorded.sum() == 17, "padded to the longest, lengths kept"
     back = DetectionTrace.load(both.save(tmp_path / "t.npz"))
@@ -237,6 +255,8 @@ def test_cli_detect_and_eval_detect(tmp_path):
     for name in ("none.npz", "pitch.npz", "none_records.csv", "pitch_records.csv", "detection.csv", "detection.md",
                  "roc.png", "roc.csv"):
         assert (out / name).is_file(), name
+    res = runner.invoke(app, ["detect", str(student), "--out", str(out), "--rebuild", "--threshold", "0.9"])
+    assert res.exit_code == 0 and "| pitch | ASGARD | own | 0.9 |" in res.output, res.output
     res = runner.invoke(app, ["detect", str(student), "--out", str(tmp_path / "t"), "--missions", "2", "--attacks",
                               "pitch", "--head", "teacher", "--teacher", str(teacher)])
     assert res.exit_code == 0 and "| pitch | ASGARD | teacher |" in res.output, res.output

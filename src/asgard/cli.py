@@ -169,16 +169,21 @@ def detect(
     head: str = typer.Option("own", help="own (the run's encoder head: the deployed detector) or teacher (a "
                                          "student latent read by its teacher's head)."),
     teacher: Path | None = typer.Option(None, help="Teacher run for --head teacher (default: the student's)."),
+    rebuild: bool = typer.Option(False, help="Fly nothing: rebuild the table and ROC at --threshold from the traces "
+                                             "an earlier `asgard detect` wrote into --out."),
 ) -> None:
     """Measure the encoder's attack-class head as an attack detector: true-positive rate and delay per attack,
     false positives on clean flights (per flight and per minute), ROC and AUC."""
     from asgard.errors import ConfigError
-    from asgard.experiments.detection import markdown_detection_table, run_detection
+    from asgard.experiments.detection import markdown_detection_table, run_detection, write_detection
 
     try:
-        rows = run_detection(run, out, attacks=[a.strip() for a in attacks.split(",") if a.strip()],
-                             missions=missions, seed=seed, threshold=threshold, head=head, teacher=teacher,
-                             echo=typer.echo)
+        if rebuild:
+            rows = write_detection(out, threshold)
+        else:
+            rows = run_detection(run, out, attacks=[a.strip() for a in attacks.split(",") if a.strip()],
+                                 missions=missions, seed=seed, threshold=threshold, head=head, teacher=teacher,
+                                 echo=typer.echo)
     except ConfigError as err:
         raise typer.BadParameter(str(err)) from None
     typer.echo(markdown_detection_table(rows))

@@ -19,6 +19,7 @@ A detector alarms at step t when its score ``P(attack)`` is at least the thresho
   every observed flight score. A flight's score is its highest score over the steps that decide it (the window
   of an attacked flight, the whole of a clean one), so the flight alarms at threshold x exactly when that score
   is >= x. AUC by the trapezoid rule: the probability that an attacked flight outscores a clean one (ties half).
+  The step-level ROC (:func:`step_roc`) compares single steps instead: attacked steps against clean flights' steps.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ __all__ = [
     "detection_summary",
     "false_positives",
     "roc_curve",
+    "step_roc",
     "true_positive_rate",
     "window_scores",
 ]
@@ -189,6 +191,16 @@ def detection_roc(attacked: DetectionTrace, clean: DetectionTrace) -> ROC:
     return roc_curve(pos[np.isfinite(pos)], neg[np.isfinite(neg)])
 
 
+def step_roc(attacked: DetectionTrace, clean: DetectionTrace) -> ROC:
+    """The step-level ROC: the scores of the attacked steps of ``attacked``'s attacked flights against those of
+    every step of ``clean``'s unattacked episodes. It asks whether a step's score tells an attacked step from a
+    clean one, whatever the lengths of windows and flights (the flight-level ROC compares a window's best score
+    with a whole clean flight's, so a long clean flight weighs more)."""
+    pos = attacked.score[attacked.attack_active & attacked_flights(attacked)[:, None]]
+    neg = clean.score[clean.recorded & clean_flights(clean)[:, None]]
+    return roc_curve(pos, neg)
+
+
 def detection_summary(attacked: DetectionTrace, clean: DetectionTrace,
                       threshold: float = DEFAULT_THRESHOLD) -> dict[str, Any]:
     """Every detection metric of one attack at one threshold: TPR, delay, class accuracy from ``attacked``;
@@ -196,16 +208,18 @@ def detection_summary(attacked: DetectionTrace, clean: DetectionTrace,
 
     Keys: ``threshold``, ``attacked_flights``, ``tpr``, ``delay_mean_s``, ``delay_median_s`` (over detected
     flights), ``class_acc``, ``clean_flights``, ``clean_minutes``, ``fpr_flight``, ``fpr_per_min``, ``auc``
-    (NaN when either side has no flight).
+    and ``auc_step`` (:func:`step_roc`) (NaN when either side has no flight).
     """
     delay = detection_delay(attacked, threshold)
     delay = delay[np.isfinite(delay)]
     fp = false_positives(clean, threshold)
     n_att = int(attacked_flights(attacked).sum())
-    auc = detection_roc(attacked, clean).auc if n_att and np.isfinite(clean_scores(clean)).any() else float("nan")
+    both = n_att > 0 and bool(np.isfinite(clean_scores(clean)).any())
+    auc = detection_roc(attacked, clean).auc if both else float("nan")
+    auc_step = step_roc(attacked, clean).auc if both else float("nan")
     return {"threshold": _check_threshold(threshold), "attacked_flights": n_att,
             "tpr": true_positive_rate(attacked, threshold),
             "delay_mean_s": float(delay.mean()) if delay.size else float("nan"),
             "delay_median_s": float(np.median(delay)) if delay.size else float("nan"),
             "class_acc": class_accuracy(attacked), "clean_flights": fp.flights, "clean_minutes": fp.minutes,
-            "fpr_flight": fp.per_flight, "fpr_per_min": fp.per_minute, "auc": auc}
+            "fpr_flight": fp.per_flight, "fpr_per_min": fp.per_minute, "auc": auc, "auc_step": auc_step}

@@ -10,6 +10,7 @@ env as :func:`~asgard.experiments.cells.attack_env`) and writes the traces, reco
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -20,14 +21,18 @@ from asgard.eval.detection import DEFAULT_THRESHOLD, detection_roc, detection_su
 from asgard.eval.detector import DetectionTrace
 from asgard.experiments.presets import ATTACKS
 from asgard.experiments.tables import METHOD_LABELS, write_table_csv
+from asgard.provenance import PROVENANCE_KEY, current
+from asgard.utils.config import to_plain
 
-__all__ = ["DETECTION_ATTACKS", "HEADS", "detection_rows", "markdown_detection_table", "plot_roc", "roc_rows",
-           "run_detection"]
+__all__ = ["DETECTION_ATTACKS", "DETECTION_META", "HEADS", "detection_rows", "markdown_detection_table", "plot_roc",
+           "read_detection", "roc_rows", "run_detection", "write_detection"]
 
 Row = dict[str, Any]
 
 DETECTION_ATTACKS: tuple[str, ...] = ATTACKS
 """The attacks of the detection table by default: Table 2's (pitch, roll, thrust, gain, all)."""
+DETECTION_META = "detection.json"
+"""The file :func:`run_detection` writes beside the traces: run, method, head, attacks, missions, seed, provenance."""
 HEADS: tuple[str, ...] = ("own", "teacher")
 """Which attack-class head scores a run: its own encoder's, or (students) its teacher's on the student latent."""
 
@@ -55,13 +60,14 @@ def _num(v: float, digits: int = 2) -> str:
 def markdown_detection_table(rows: Sequence[Row]) -> str:
     """The detection table as markdown (one line per row; the threshold is a column, rows may differ in it)."""
     head = ["Attack", "Method", "Head", "Threshold", "Flights (attacked / clean)", "TPR", "Delay mean (median), s",
-            "Class acc. in window", "FPR per flight", "FPR per minute", "AUC"]
+            "Class acc. in window", "FPR per flight", "FPR per minute", "AUC flight (step)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         delay = f"{_num(r['delay_mean_s'])} ({_num(r['delay_median_s'])})" if math.isfinite(r["delay_mean_s"]) else "—"
         cells = [r["attack"], r["label"], r["head"], f"{r['threshold']:g}",
                  f"{r['attacked_flights']} / {r['clean_flights']} ({r['clean_minutes']:.1f} min)", _pct(r["tpr"]),
-                 delay, _pct(r["class_acc"]), _pct(r["fpr_flight"]), _num(r["fpr_per_min"], 3), _num(r["auc"], 3)]
+                 delay, _pct(r["class_acc"]), _pct(r["fpr_flight"]), _num(r["fpr_per_min"], 3),
+                 f"{_num(r['auc'], 3)} ({_num(r['auc_step'], 3)})"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -146,8 +152,9 @@ def run_detection(run: Path | str, out: Path | str, attacks: Sequence[str] = DET
                   teacher: Path | str | None = None, echo: Callable[[str], Any] | None = None) -> list[Row]:
     """Fly ``run``'s controller on ``missions`` clean missions and ``missions`` missions under each attack
     (seed ``seed``), scoring every step with the attack-class head, and write into ``out``:
-    ``<attack>.npz`` traces and ``<attack>_records.csv`` (``none`` for the clean cell), ``detection.csv`` and
-    ``detection.md`` (the table at ``threshold``), ``roc.png`` and ``roc.csv``. Returns the table's rows.
+    ``<attack>.npz`` traces and ``<attack>_records.csv`` (``none`` for the clean cell), ``detection.json`` (what
+    was flown, the code's provenance), ``detection.csv`` and ``detection.md`` (the table at ``threshold``;
+    :func:`write_detection` rebuilds them at another), ``roc.png`` and ``roc.csv``. Returns the table's rows.
 
     Args:
         head: ``own`` (the controller's encoder head: the deployed detector) or ``teacher`` (a student run's
@@ -176,10 +183,31 @@ def run_detection(run: Path | str, out: Path | str, attacks: Sequence[str] = DET
         traces[attack] = trace
         if echo is not None:
             echo(f"{attack}: {missions} missions flown")
-    clean = traces.pop("none")
+    meta = {"run": str(run), "method": method, "head": head, "attacks": list(attacks), "missions": missions,
+            "seed": seed, PROVENANCE_KEY: to_plain(current())}
+    (out / DETECTION_META).write_text(json.dumps(meta, indent=2))
+    return write_detection(out, threshold)
+
+
+def read_detection(folder: Path | str) -> tuple[dict[str, Any], DetectionTrace, dict[str, DetectionTrace]]:
+    """What :func:`run_detection` wrote into ``folder``: its metadata, the clean trace and each attack's trace."""
+    folder = Path(folder)
+    if not (folder / DETECTION_META).is_file():
+        raise ConfigError(f"{folder} holds no {DETECTION_META}; write it with run_detection (asgard detect)")
+    meta = json.loads((folder / DETECTION_META).read_text())
+    clean = DetectionTrace.load(folder / "none.npz")
+    return meta, clean, {a: DetectionTrace.load(folder / f"{a}.npz") for a in meta["attacks"]}
+
+
+def write_detection(folder: Path | str, threshold: float = DEFAULT_THRESHOLD) -> list[Row]:
+    """Rebuild the detection table (``detection.csv``, ``detection.md``) at ``threshold`` and the ROC figure
+    (``roc.png``, ``roc.csv``) from the traces in ``folder`` (no flight); returns the table's rows."""
+    folder = Path(folder)
+    meta, clean, traces = read_detection(folder)
+    method, head = meta["method"], meta["head"]
     rows = detection_rows(method, clean, traces, threshold, head)
-    write_table_csv(rows, out / "detection.csv")
-    (out / "detection.md").write_text(markdown_detection_table(rows))
-    plot_roc(roc_rows(method, clean, traces, head), out / "roc.png",
-             f"Attack detection of {_label(method)} ({head} head): ROC per attack, {missions} missions each")
+    write_table_csv(rows, folder / "detection.csv")
+    (folder / "detection.md").write_text(markdown_detection_table(rows))
+    plot_roc(roc_rows(method, clean, traces, head), folder / "roc.png",
+             f"Attack detection of {_label(method)} ({head} head): ROC per attack, {meta['missions']} missions each")
     return rows
