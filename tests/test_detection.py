@@ -180,7 +180,11 @@ def test_table_figure_and_trace_files(tmp_path):
     # steps: attacked 0.9, 0.9, 0.2, 0.3, 0.95 against clean 0.1 (x8), 0.2, 0.6: 10 + 10 + 8.5 + 9 + 10 of 50 pairs
     assert r["auc_step"] == pytest.approx(47.5 / 50)
     md = markdown_detection_table(rows)
-    assert "| pitch | ASGARD | own | 0.5 | 2 / 2" in md, md
+    assert "| pitch | ASGARD | own | 0.5 | 0 | 2 / 2" in md, md
+    muted = detection_rows("asgard-student", clean, {"pitch": pitch}, threshold=0.5, mute_s=0.25)[0]
+    assert (muted["fpr_flight"], muted["tpr"]) == (0.0, 0.5), \
+        "muted for 0.25 s at 10 Hz (3 steps): the clean alarm at step 2 and the pitch alarms at steps 1-2 go"
+    assert muted["delay_mean_s"] == pytest.approx(0.2), "the second pitch flight alarms at step 3, 0.2 s in"
     png = plot_roc(roc_rows("asgard-student", clean, {"pitch": pitch}), tmp_path / "roc.png")
     assert png is not None and png.is_file() and (tmp_path / "roc.csv").is_file()
     assert plot_roc([], tmp_path / "none.png") is None and not (tmp_path / "none.png").exists()
@@ -256,7 +260,7 @@ def test_cli_detect_and_eval_detect(tmp_path):
                  "roc.png", "roc.csv"):
         assert (out / name).is_file(), name
     res = runner.invoke(app, ["detect", str(student), "--out", str(out), "--rebuild", "--threshold", "0.9"])
-    assert res.exit_code == 0 and "| pitch | ASGARD | own | 0.9 |" in res.output, res.output
+    assert res.exit_code == 0 and "| pitch | ASGARD | own | 0.9 | 0 |" in res.output, res.output
     res = runner.invoke(app, ["detect", str(student), "--out", str(tmp_path / "t"), "--missions", "2", "--attacks",
                               "pitch", "--head", "teacher", "--teacher", str(teacher)])
     assert res.exit_code == 0 and "| pitch | ASGARD | teacher |" in res.output, res.output

@@ -169,6 +169,8 @@ def detect(
     head: str = typer.Option("own", help="own (the run's encoder head: the deployed detector) or teacher (a "
                                          "student latent read by its teacher's head)."),
     teacher: Path | None = typer.Option(None, help="Teacher run for --head teacher (default: the student's)."),
+    mute_s: float = typer.Option(0.0, min=0.0, help="Mute the detector for the first seconds of every flight in the "
+                                                    "table (a fresh recurrent state can alarm at once)."),
     rebuild: bool = typer.Option(False, help="Fly nothing: rebuild the table and ROC at --threshold from the traces "
                                              "an earlier `asgard detect` wrote into --out."),
 ) -> None:
@@ -179,11 +181,11 @@ def detect(
 
     try:
         if rebuild:
-            rows = write_detection(out, threshold)
+            rows = write_detection(out, threshold, mute_s)
         else:
             rows = run_detection(run, out, attacks=[a.strip() for a in attacks.split(",") if a.strip()],
                                  missions=missions, seed=seed, threshold=threshold, head=head, teacher=teacher,
-                                 echo=typer.echo)
+                                 mute_s=mute_s, echo=typer.echo)
     except ConfigError as err:
         raise typer.BadParameter(str(err)) from None
     typer.echo(markdown_detection_table(rows))

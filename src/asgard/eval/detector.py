@@ -133,6 +133,19 @@ class DetectionTrace:
         if not np.all(np.isfinite(s) & (s >= 0) & (s <= 1)):
             raise ConfigError("DetectionTrace.score must be a probability in [0, 1] on every recorded step")
 
+    def muted(self, seconds: float) -> DetectionTrace:
+        """The trace of a detector muted for the first ``seconds`` of every episode: scores 0 and class none there
+        (a fresh recurrent state can alarm on an episode's first step; measured: the quick ARMOR student gave
+        P(attack) 0.72 on average at step 0 of clean flights, 0.23 at step 1)."""
+        if isinstance(seconds, bool) or not isinstance(seconds, int | float) or not np.isfinite(seconds) \
+                or seconds < 0:
+            raise ConfigError(f"mute_s={seconds!r} must be a finite number of seconds >= 0")
+        k = int(np.ceil(seconds * self.hz - 1e-9))
+        score, predicted = self.score.copy(), self.predicted.copy()
+        score[:, :k], predicted[:, :k] = 0.0, 0
+        return DetectionTrace(score=score, predicted=predicted, attack_active=self.attack_active,
+                              recorded=self.recorded, attack_label=self.attack_label, hz=self.hz)
+
     @property
     def episodes(self) -> int:
         """N."""

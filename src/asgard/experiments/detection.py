@@ -42,11 +42,14 @@ def _label(method: str) -> str:
 
 
 def detection_rows(method: str, clean: DetectionTrace, attacked: Mapping[str, DetectionTrace],
-                   threshold: float = DEFAULT_THRESHOLD, head: str = "own") -> list[Row]:
-    """One row per attack of ``attacked`` (in its order): the method, the head, the attack and every
-    :func:`~asgard.eval.detection.detection_summary` metric against the clean trace ``clean``."""
+                   threshold: float = DEFAULT_THRESHOLD, head: str = "own", mute_s: float = 0.0) -> list[Row]:
+    """One row per attack of ``attacked`` (in its order): the method, the head, the attack, ``mute_s`` and every
+    :func:`~asgard.eval.detection.detection_summary` metric against the clean trace ``clean``, the detector muted
+    for the first ``mute_s`` seconds of each episode (:meth:`DetectionTrace.muted`; 0: never)."""
+    quiet = clean.muted(mute_s)
     return [{"table": "detection", "method": method, "label": _label(method), "head": head, "attack": attack,
-             **detection_summary(trace, clean, threshold)} for attack, trace in attacked.items()]
+             "mute_s": float(mute_s), **detection_summary(trace.muted(mute_s), quiet, threshold)}
+            for attack, trace in attacked.items()]
 
 
 def _pct(v: float) -> str:
@@ -59,12 +62,12 @@ def _num(v: float, digits: int = 2) -> str:
 
 def markdown_detection_table(rows: Sequence[Row]) -> str:
     """The detection table as markdown (one line per row; the threshold is a column, rows may differ in it)."""
-    head = ["Attack", "Method", "Head", "Threshold", "Flights (attacked / clean)", "TPR", "Delay mean (median), s",
-            "Class acc. in window", "FPR per flight", "FPR per minute", "AUC flight (step)"]
+    head = ["Attack", "Method", "Head", "Threshold", "Muted first, s", "Flights (attacked / clean)", "TPR",
+            "Delay mean (median), s", "Class acc. in window", "FPR per flight", "FPR per minute", "AUC flight (step)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         delay = f"{_num(r['delay_mean_s'])} ({_num(r['delay_median_s'])})" if math.isfinite(r["delay_mean_s"]) else "—"
-        cells = [r["attack"], r["label"], r["head"], f"{r['threshold']:g}",
+        cells = [r["attack"], r["label"], r["head"], f"{r['threshold']:g}", f"{r['mute_s']:g}",
                  f"{r['attacked_flights']} / {r['clean_flights']} ({r['clean_minutes']:.1f} min)", _pct(r["tpr"]),
                  delay, _pct(r["class_acc"]), _pct(r["fpr_flight"]), _num(r["fpr_per_min"], 3),
                  f"{_num(r['auc'], 3)} ({_num(r['auc_step'], 3)})"]
@@ -73,17 +76,19 @@ def markdown_detection_table(rows: Sequence[Row]) -> str:
 
 
 def roc_rows(method: str, clean: DetectionTrace, attacked: Mapping[str, DetectionTrace],
-             head: str = "own") -> list[Row]:
-    """The flight-level ROC of each attack as tidy rows (one per threshold): method, head, attack, threshold,
-    fpr, tpr, auc; attacks without attacked flights, or a clean trace without clean flights, give none."""
+             head: str = "own", mute_s: float = 0.0) -> list[Row]:
+    """The flight-level ROC of each attack as tidy rows (one per threshold): method, head, attack, mute_s,
+    threshold, fpr, tpr, auc; attacks without attacked flights, or a clean trace without clean flights, give
+    none. Muted as :func:`detection_rows`."""
     rows: list[Row] = []
+    quiet = clean.muted(mute_s)
     for attack, trace in attacked.items():
         try:
-            roc = detection_roc(trace, clean)
+            roc = detection_roc(trace.muted(mute_s), quiet)
         except ConfigError:
             continue
-        rows += [{"method": method, "label": _label(method), "head": head, "attack": attack, "threshold": float(x),
-                  "fpr": float(f), "tpr": float(t), "auc": roc.auc}
+        rows += [{"method": method, "label": _label(method), "head": head, "attack": attack, "mute_s": float(mute_s),
+                  "threshold": float(x), "fpr": float(f), "tpr": float(t), "auc": roc.auc}
                  for x, f, t in zip(roc.thresholds, roc.fpr, roc.tpr, strict=True)]
     return rows
 
@@ -108,7 +113,7 @@ def plot_roc(rows: Sequence[Row], path: Path, title: str = "Attack detection: RO
         ax.set(xlim=(-0.02, 1.02), ylim=(-0.02, 1.02), xlabel="false-positive rate (clean flights)",
                ylabel="true-positive rate (attacked flights)", title=f"{mine[0]['label']}, {head} head")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(path)
@@ -149,7 +154,8 @@ def _teacher_run(run: Path, teacher: Path | None) -> Path:
 
 def run_detection(run: Path | str, out: Path | str, attacks: Sequence[str] = DETECTION_ATTACKS, missions: int = 32,
                   seed: int = 12345, threshold: float = DEFAULT_THRESHOLD, head: str = "own",
-                  teacher: Path | str | None = None, echo: Callable[[str], Any] | None = None) -> list[Row]:
+                  teacher: Path | str | None = None, mute_s: float = 0.0,
+                  echo: Callable[[str], Any] | None = None) -> list[Row]:
     """Fly ``run``'s controller on ``missions`` clean missions and ``missions`` missions under each attack
     (seed ``seed``), scoring every step with the attack-class head, and write into ``out``:
     ``<attack>.npz`` traces and ``<attack>_records.csv`` (``none`` for the clean cell), ``detection.json`` (what
@@ -159,6 +165,7 @@ def run_detection(run: Path | str, out: Path | str, attacks: Sequence[str] = DET
     Args:
         head: ``own`` (the controller's encoder head: the deployed detector) or ``teacher`` (a student run's
             teacher head on the student latent; ``teacher`` overrides the teacher run the student's config names).
+        mute_s: the table's detector is muted for this long at each episode's start (the traces keep every step).
     """
     from asgard.deploy.fly import load_controller
     from asgard.errors import check_choice
@@ -186,7 +193,7 @@ def run_detection(run: Path | str, out: Path | str, attacks: Sequence[str] = DET
     meta = {"run": str(run), "method": method, "head": head, "attacks": list(attacks), "missions": missions,
             "seed": seed, PROVENANCE_KEY: to_plain(current())}
     (out / DETECTION_META).write_text(json.dumps(meta, indent=2))
-    return write_detection(out, threshold)
+    return write_detection(out, threshold, mute_s)
 
 
 def read_detection(folder: Path | str) -> tuple[dict[str, Any], DetectionTrace, dict[str, DetectionTrace]]:
@@ -199,15 +206,18 @@ def read_detection(folder: Path | str) -> tuple[dict[str, Any], DetectionTrace, 
     return meta, clean, {a: DetectionTrace.load(folder / f"{a}.npz") for a in meta["attacks"]}
 
 
-def write_detection(folder: Path | str, threshold: float = DEFAULT_THRESHOLD) -> list[Row]:
+def write_detection(folder: Path | str, threshold: float = DEFAULT_THRESHOLD, mute_s: float = 0.0) -> list[Row]:
     """Rebuild the detection table (``detection.csv``, ``detection.md``) at ``threshold`` and the ROC figure
-    (``roc.png``, ``roc.csv``) from the traces in ``folder`` (no flight); returns the table's rows."""
+    (``roc.png``, ``roc.csv``) from the traces in ``folder`` (no flight), the detector muted for the first
+    ``mute_s`` seconds of each episode; returns the table's rows."""
     folder = Path(folder)
     meta, clean, traces = read_detection(folder)
     method, head = meta["method"], meta["head"]
-    rows = detection_rows(method, clean, traces, threshold, head)
+    rows = detection_rows(method, clean, traces, threshold, head, mute_s)
     write_table_csv(rows, folder / "detection.csv")
     (folder / "detection.md").write_text(markdown_detection_table(rows))
-    plot_roc(roc_rows(method, clean, traces, head), folder / "roc.png",
-             f"Attack detection of {_label(method)} ({head} head): ROC per attack, {meta['missions']} missions each")
+    muted = f", muted for the first {mute_s:g} s" if mute_s else ""
+    plot_roc(roc_rows(method, clean, traces, head, mute_s), folder / "roc.png",
+             f"Attack detection of {_label(method)} ({head} head{muted}): ROC per attack, "
+             f"{meta['missions']} missions each")
     return rows
