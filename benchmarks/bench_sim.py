@@ -2,7 +2,8 @@
 
 One control step = velocity target + DSL velocity PID + 8 physics substeps (``Simulator.step``, 30 Hz control,
 240 Hz physics). Drones start at hover at z = 1 m, spread 1 m apart on a grid, and get random velocity actions
-in [-1, 1]. Run: ``.venv/bin/python benchmarks/bench_sim.py [--seconds 2.0] [--sizes 1 64 1024 4096]``.
+in [-1, 1]. Run: ``.venv/bin/python benchmarks/bench_sim.py [--seconds 2.0] [--sizes 1 64 1024 4096]
+[--reference-force-timing]`` (the last: ``SimConfig.reference_force_timing`` on).
 The last line printed is one JSON object with the figures (drone-steps per second).
 """
 
@@ -21,7 +22,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from asgard.sim import Simulator  # noqa: E402
+from asgard.sim import SimConfig, Simulator  # noqa: E402
 
 SIZES = (1, 64, 1024, 4096)
 REFERENCE_STEPS_PER_S = 1700.0
@@ -35,14 +36,15 @@ def start_positions(n: int) -> np.ndarray:
     return np.stack([(idx % side).astype(float), (idx // side).astype(float), np.ones(n)], axis=1)
 
 
-def measure(n: int, seconds: float, seed: int = 0, warmup: int = 20, chunks: int = 5) -> dict[str, float]:
+def measure(n: int, seconds: float, seed: int = 0, warmup: int = 20, chunks: int = 5,
+            config: SimConfig | None = None) -> dict[str, float]:
     """Drone-steps per second for ``n`` drones, stepping for about ``seconds`` in total.
 
     The time is split into ``chunks`` equal slices and the median slice rate is reported (robust to other
     processes on the machine); min and max are returned too. Actions are drawn before timing; the drones are
     put back at hover every 240 control steps (an 8 s episode) so they stay in a realistic regime.
     """
-    sim = Simulator()
+    sim = Simulator(config)
     init = sim.hover_state(start_positions(n))
     state = init.copy()
     rng = np.random.default_rng(seed)
@@ -71,14 +73,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="timed seconds per batch size")
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="batch sizes N")
+    parser.add_argument("--reference-force-timing", action="store_true",
+                        help="SimConfig.reference_force_timing=True (the reference's propeller-link force timing)")
     args = parser.parse_args()
+    config = SimConfig(reference_force_timing=args.reference_force_timing)
     print(f"asgard simulator benchmark: numpy {np.__version__}, python {platform.python_version()}, "
-          f"{platform.processor() or platform.machine()}, single thread")
+          f"{platform.processor() or platform.machine()}, single thread, "
+          f"reference_force_timing={config.reference_force_timing}")
     print(f"{'N':>6} {'steps':>7} {'seconds':>8} {'ms/step':>8} {'drone-steps/s':>14} {'(min - max)':>21} "
           f"{'x reference':>11}")
     result: dict[str, float] = {}
     for n in args.sizes:
-        m = measure(n, args.seconds)
+        m = measure(n, args.seconds, config=config)
         print(f"{n:>6} {m['steps']:>7} {m['seconds']:>8.2f} {1e3 * n / m['rate']:>8.3f} {m['rate']:>14,.0f} "
               f"{m['min']:>10,.0f} - {m['max']:<10,.0f}{m['rate'] / REFERENCE_STEPS_PER_S:>11.1f}")
         result[f"drone_steps_per_s_n{n}"] = round(m["rate"], 1)

@@ -277,6 +277,28 @@ def test_state_dict_round_trip_continues_identically():
         WaypointEnv(EnvConfig(num_envs=2)).load_state_dict(a.state_dict())
 
 
+def test_state_dict_from_before_quat_prev_resumes_without_reference_force_timing():
+    """An env state saved before SimState.quat_prev existed resumes bit for bit with the plain force timing (which
+    never reads the field) and is refused with the reference's (which would need it)."""
+    cfg = EnvConfig(num_envs=3)
+    a, b = WaypointEnv(cfg), WaypointEnv(cfg)
+    a.reset(seed=1)
+    b.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a.step(rng.uniform(-1, 1, (3, 4)))
+    old = a.state_dict()
+    del old["sim"]["quat_prev"]
+    b.load_state_dict(old)
+    for t in range(60):
+        act = rng.uniform(-1, 1, (3, 4))
+        assert np.array_equal(a.step(act)[0], b.step(act)[0]), f"step {t}: restored env diverged"
+    on = WaypointEnv(replace(cfg, sim=replace(cfg.sim, reference_force_timing=True)))
+    on.reset(seed=1)
+    with pytest.raises(ConfigError, match="quat_prev"):
+        on.load_state_dict(old)
+
+
 def test_progress_term_is_the_decrease_of_the_distance_to_go():
     from asgard.tasks import Mission
 

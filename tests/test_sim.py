@@ -114,8 +114,9 @@ def test_motor_order(motor):
     assert np.sign(rpy[0]) == roll_sign and np.sign(rpy[1]) == pitch_sign, f"motor {motor}: attitude {rpy}"
 
 
-def test_drone_alone_equals_drone_in_batch():
-    sim = Simulator()
+@pytest.mark.parametrize("reference_force_timing", [False, True])
+def test_drone_alone_equals_drone_in_batch(reference_force_timing: bool):
+    sim = Simulator(SimConfig(reference_force_timing=reference_force_timing))
     rng = np.random.default_rng(0)
     n = 256
     pos = rng.uniform(-1, 1, (n, 3)) + [0, 0, 2]
@@ -126,7 +127,7 @@ def test_drone_alone_equals_drone_in_batch():
         action = rng.uniform(-1, 1, (n, 4))
         sim.step(big, action)
         sim.step(alone, action[k : k + 1])
-    for name in ("pos", "quat", "vel", "ang_vel", "rpm"):
+    for name in ("pos", "quat", "vel", "ang_vel", "rpm", "quat_prev"):
         a, b = getattr(alone, name)[0], getattr(big, name)[k]
         assert np.array_equal(a, b), f"{name} differs between alone and batched: {a} vs {b}"
 
@@ -141,7 +142,7 @@ def test_masked_reset_changes_only_masked_drones():
     mask = np.array([True, False, False, True, False, True, False, False])
     fresh = sim.hover_state(np.zeros((3, 3)) + [0, 0, 1])
     state.reset(mask, fresh)
-    for name in ("pos", "quat", "vel", "ang_vel", "rpm", "pid_int_rot", "pid_last_rpy"):
+    for name in ("pos", "quat", "vel", "ang_vel", "rpm", "pid_int_rot", "pid_last_rpy", "quat_prev"):
         a, b = getattr(state, name), getattr(before, name)
         assert np.array_equal(a[~mask], b[~mask]), f"{name}: unmasked drones changed"
         assert np.array_equal(a[mask], getattr(fresh, name)), f"{name}: masked drones not reset"
@@ -237,3 +238,65 @@ def test_rates_are_configurable():
     assert len(traj) == 48
     assert traj[-1].vel[0, 2] == pytest.approx(0.25, rel=0.1), "48 Hz control still tracks the z command"
     assert math.isclose(sim.config.ctrl_dt * 48, 1.0)
+
+
+# ---- the reference's force timing (SimConfig.reference_force_timing, see asgard.sim.dynamics) ----------------
+
+
+@pytest.mark.parametrize("reference_force_timing", [False, True])
+def test_quat_prev_is_the_pose_at_the_start_of_the_last_physics_step(reference_force_timing: bool):
+    """After a control step, ``quat_prev`` is the orientation after its second-to-last substep (both modes)."""
+    from asgard.sim.dynamics import motor_wrench, substep
+
+    cfg = SimConfig(reference_force_timing=reference_force_timing)
+    sim = Simulator(cfg)
+    state = sim.hover_state(np.array([[0.0, 0.0, 2.0]]), ang_vel=np.array([[1.0, -2.0, 0.5]]))
+    assert np.array_equal(state.quat_prev, state.quat), "a fresh state's previous pose is its pose"
+    by_substep = state.copy()
+    rpm = np.array([[1.01, 0.99, 1.0, 1.0]]) * cfg.params.hover_rpm
+    sim.step_rpm(state, rpm)
+    for _ in range(cfg.substeps - 1):
+        substep(by_substep, motor_wrench(rpm, cfg.params), cfg.params, cfg.physics_dt,
+                reference_force_timing=reference_force_timing)
+    before_last = by_substep.quat.copy()
+    substep(by_substep, motor_wrench(rpm, cfg.params), cfg.params, cfg.physics_dt,
+            reference_force_timing=reference_force_timing)
+    assert np.array_equal(state.quat_prev, before_last)
+    assert np.array_equal(state.quat, by_substep.quat) and np.array_equal(state.vel, by_substep.vel)
+    assert not np.array_equal(state.quat_prev, state.quat), "the body rotated during the step"
+
+
+def test_reference_force_timing_gives_two_thirds_of_the_horizontal_velocity():
+    """A roll torque from level hover at rest: one control step (8 substeps) later the horizontal velocity with
+    the thrust axis one physics step late is 2/3 of the plain model's.
+
+    By hand, small angles, constant angular acceleration from rest, semi-implicit Euler: after substep k the roll
+    angle is alpha dt^2 k (k + 1) / 2, and substep k accelerates sideways by g times the angle the thrust axis
+    has then: angle_k (plain) or angle_{k-1} (late). After 8 substeps v is proportional to
+    sum_{k<8} k (k + 1) / 2 = 84 (plain) and sum_{k<7} k (k + 1) / 2 = 56 (late): 56 / 84 = 2/3.
+    """
+    h = QuadrotorParams().hover_rpm
+    rpm = np.array([[0.999 * h, 0.999 * h, 1.001 * h, 1.001 * h]])  # motors 2, 3 (y > 0) faster: roll torque
+    vy = {}
+    for timing in (False, True):
+        sim = Simulator(SimConfig(reference_force_timing=timing))
+        state = sim.hover_state(np.array([[0.0, 0.0, 2.0]]))
+        sim.step_rpm(state, rpm)
+        vy[timing] = state.vel[0, 1]
+        assert abs(state.vel[0, 0]) < 1e-12 * abs(vy[timing]), "a pure roll torque moves the drone along y only"
+    assert vy[False] < 0.0, "rolling right-side-down (roll > 0) tilts the thrust toward -y"
+    assert vy[True] / vy[False] == pytest.approx(2.0 / 3.0, abs=2e-3)
+
+
+def test_reference_force_timing_changes_nothing_without_rotation():
+    """Equal motors from level rest (a vertical climb, no rotation): both force timings give the same bits."""
+    h = QuadrotorParams().hover_rpm
+    out = []
+    for timing in (False, True):
+        sim = Simulator(SimConfig(reference_force_timing=timing))
+        state = sim.hover_state(np.array([[0.0, 0.0, 2.0]]), vel=np.array([[0.3, -0.2, 0.1]]))
+        for _ in range(30):
+            sim.step_rpm(state, np.full((1, 4), 1.02 * h))
+        out.append(state)
+    for name in ("pos", "quat", "vel", "ang_vel", "quat_prev"):
+        assert np.array_equal(getattr(out[0], name), getattr(out[1], name)), name

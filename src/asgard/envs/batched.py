@@ -205,7 +205,13 @@ class WaypointEnv:
         n = self.num_envs
         if np.asarray(state["sim"]["pos"]).shape != (n, 3):
             raise ConfigError(f"env state holds {np.asarray(state['sim']['pos']).shape[0]} envs; this env has {n}")
-        self.state = SimState(**{k: np.array(v) for k, v in state["sim"].items()})
+        sim = {k: np.array(v) for k, v in state["sim"].items()}
+        if "quat_prev" not in sim:  # saved before SimState.quat_prev; only the reference force timing reads it
+            if self.config.sim.reference_force_timing:
+                raise ConfigError("env state has no sim.quat_prev (saved before it existed), which "
+                                  "sim.reference_force_timing=True needs; resume it with reference_force_timing=False")
+            sim["quat_prev"] = sim["quat"].copy()
+        self.state = SimState(**sim)
         for k in _TASK_ARRAYS:
             setattr(self.task, k, np.array(state["task"][k]))
         m = state["missions"]

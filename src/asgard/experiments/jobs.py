@@ -79,6 +79,7 @@ A path here must be a field of the method's config: a renamed field fails loudly
 ADDED_LATER: dict[str, Any] = {
     "teacher.monitor_loss": "mse",
     "distill.monitor_loss": "mse",
+    "env.sim.reference_force_timing": False,
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a

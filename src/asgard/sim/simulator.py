@@ -30,6 +30,11 @@ class SimConfig:
     """Apply PyBullet's default multibody damping (the reference's RL envs carry it)."""
     ground: bool = True
     """Keep drones above a ground plane at z = 0 and report contact."""
+    reference_force_timing: bool = False
+    """Rotate the propeller forces with the orientation from the start of the previous physics step, as
+    gym-pybullet-drones' PyBullet does (it applies them to the URDF's zero-mass propeller links, whose cached frames
+    lag the body by one step; see :mod:`asgard.sim.dynamics`). Off (the default, the model every committed result
+    was made with): the forces act in the current body frame, as when they are applied to the base link."""
     params: QuadrotorParams = field(default_factory=QuadrotorParams)
     """The airframe."""
     gains: PIDGains = field(default_factory=PIDGains)
@@ -122,4 +127,4 @@ class Simulator:
         state.rpm[:] = rpm
         state.contact[:] = False
         integrate(state, motor_wrench(rpm, cfg.params), cfg.params, cfg.physics_dt, cfg.substeps,
-                  damping=cfg.damping, ground=cfg.ground)
+                  damping=cfg.damping, ground=cfg.ground, reference_force_timing=cfg.reference_force_timing)

@@ -35,6 +35,11 @@ class SimState:
     """(N, 3) roll, pitch, yaw seen by the PID at its previous call, rad (for its rate term)."""
     contact: np.ndarray
     """(N,) bool: the drone touched the ground plane during the last control step."""
+    quat_prev: np.ndarray
+    """(N, 4) orientation (x, y, z, w) at the start of the last physics step; equal to ``quat`` for a fresh state.
+    PyBullet caches a body's child-link frames at the start of each physics step, and the reference rotates the
+    propeller forces with that cache, so its forces lag one step behind the body; the simulator's
+    ``SimConfig.reference_force_timing`` reproduces that with this field (see :mod:`asgard.sim.dynamics`)."""
 
     @property
     def n(self) -> int:
@@ -62,15 +67,17 @@ class SimState:
         vel = np.zeros((n, 3)) if vel is None else check_array("vel", vel, (n, 3)).copy()
         ang_vel = np.zeros((n, 3)) if ang_vel is None else check_array("ang_vel", ang_vel, (n, 3)).copy()
         rpm_arr = check_array("rpm", np.broadcast_to(np.asarray(rpm, dtype=float), (n, 4)), (n, 4)).copy()
+        quat = rpy_to_quat(rpy)
         return cls(
             pos=pos,
-            quat=rpy_to_quat(rpy),
+            quat=quat,
             vel=vel,
             ang_vel=ang_vel,
             rpm=rpm_arr,
             pid_int_rot=np.zeros((n, 3)),
             pid_last_rpy=np.array(rpy, dtype=float),
             contact=np.zeros(n, dtype=bool),
+            quat_prev=quat.copy(),  # as PyBullet leaves its link cache when it loads or places a body
         )
 
     @classmethod
