@@ -237,7 +237,13 @@ class WaypointEnv:
         n = self.num_envs
         if np.asarray(state["sim"]["pos"]).shape != (n, 3):
             raise ConfigError(f"env state holds {np.asarray(state['sim']['pos']).shape[0]} envs; this env has {n}")
-        self.state = SimState(**{k: np.array(v) for k, v in state["sim"].items()})
+        sim = {k: np.array(v) for k, v in state["sim"].items()}
+        if "quat_prev" not in sim:  # saved before SimState.quat_prev; only the reference force timing reads it
+            if self.config.sim.reference_force_timing:
+                raise ConfigError("env state has no sim.quat_prev (saved before it existed), which "
+                                  "sim.reference_force_timing=True needs; resume it with reference_force_timing=False")
+            sim["quat_prev"] = sim["quat"].copy()
+        self.state = SimState(**sim)
         for k in _TASK_ARRAYS:
             # a state saved before the echo threat model has no prev_observed: its observations showed prev_action
             saved = state["task"].get(k, state["task"]["prev_action"]) if k == "prev_observed" else state["task"][k]

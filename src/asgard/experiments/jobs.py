@@ -91,6 +91,7 @@ ADDED_LATER: dict[str, Any] = {
     "threat": {"name": "paper", "echo": False},  # a student's threat model (StudentConfig.threat)
     # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
     "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
+    "env.sim.reference_force_timing": False,
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
