@@ -200,6 +200,8 @@ def test_blow_up_is_flagged_not_raised():
         ({"physics_hz": -240}, "physics_hz"),
         ({"ctrl_hz": 30, "physics_hz": 250}, "physics_hz"),
         ({"ctrl_hz": 30.5}, "ctrl_hz"),
+        ({"reference_force_timing": 1}, "reference_force_timing"),
+        ({"damping": "yes"}, "damping"),
     ],
 )
 def test_bad_rates_are_config_errors(kwargs, field):

@@ -46,6 +46,9 @@ class SimConfig:
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise ConfigError(f"SimConfig.{name}={value!r} must be a positive integer, Hz")
             check_positive(f"SimConfig.{name}", value)
+        for name in ("damping", "ground", "reference_force_timing"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ConfigError(f"SimConfig.{name}={getattr(self, name)!r} must be True or False")
         if self.physics_hz % self.ctrl_hz != 0:
             raise ConfigError(
                 f"SimConfig.physics_hz={self.physics_hz} is not a multiple of ctrl_hz={self.ctrl_hz}; "
