@@ -159,9 +159,10 @@ def test_untrained_gated_monitor_is_a_near_pass_through() -> None:
     anchor = monitor.anchor(b["latent"], b["expected"])
     moved = (out - b["received"]).abs()
     gap = (anchor - b["received"]).abs()
-    # the gate starts at sigmoid(-4) = 0.018 whatever the gap (the shared gate MLP's weights are small, not zero)
-    worst = float((moved / gap).max())
-    assert bool(torch.all(moved <= 0.05 * gap + 1e-6)), f"untrained gate moved an action by {worst:.3f} of its gap"
+    # near the anchor (clean rows: a gap of at most ~4 units / gate_scale 0.1) the gate is ~sigmoid(-4)
+    rows = ~b["attacked"]
+    worst = float((moved / gap)[rows].max())
+    assert bool(torch.all(moved[rows] <= 0.05 * gap[rows] + 1e-6)), f"untrained gate moved a clean action {worst:.3f}"
     with pytest.raises(ConfigError, match="anchor"):
         Monitor(LATENT_DIM).anchor(b["latent"], b["expected"])
 

@@ -63,10 +63,17 @@ def test_monitor_is_in_the_rollout_path(tmp_path):
 
 
 def test_untrained_monitor_passes_the_received_action(tmp_path):
-    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH)
+    cfg = asgard_teacher()
+    residual = replace(cfg, teacher=replace(cfg.teacher, monitor=replace(cfg.teacher.monitor, gated=False)))
+    env, alg, _ = small(residual, tmp_path, PITCH)
     infos = collect(env, alg, 15)
     for info in infos:
         assert np.allclose(info["executed_action"], info["received_action"], atol=1e-6), "residual zero init"
+    env, alg, _ = small(cfg, tmp_path / "gated", None)  # the default gated form, on clean steps
+    for info in collect(env, alg, 15):
+        moved = np.abs(info["executed_action"] - info["received_action"])
+        # moved = g * |anchor - received|, g ~ sigmoid(-4) near the anchor; an untrained anchor within ~4 units
+        assert np.all(moved <= 0.05 * (np.abs(info["received_action"]) + 4.0)), "gated: a near pass-through"
 
 
 def test_expected_state_target_is_the_clean_next_state(tmp_path):

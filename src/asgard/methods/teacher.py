@@ -61,9 +61,17 @@ class TeacherConfig:
     """The VAE encoder (15-d latent, attack-class head)."""
     expected_state: ExpectedStateConfig = field(default_factory=ExpectedStateConfig)
     """F: latent -> clean next state (ASGARD only)."""
-    monitor: MonitorConfig = field(default_factory=lambda: MonitorConfig(detach_inputs=False))
+    monitor: MonitorConfig = field(default_factory=lambda: MonitorConfig(gated=True, detach_inputs=False))
     """M: (latent, received action, expected state) -> corrected action (ASGARD only); ``detach_inputs=False``:
-    the monitor loss also trains the encoder (the expected state is detached by the teacher's losses)."""
+    the monitor loss also trains the encoder (the expected state is detached by the teacher's losses). The gated
+    form (``gated=True``, :mod:`asgard.nets.monitor`; the student monitor takes the teacher's architecture), not
+    the paper's residual one: measured at the quick budgets (4.1e6 teacher steps, 1e6 student steps, seed 0, 32
+    missions per attack, 2026-12-16), the deployed ASGARD student succeeded at 0.5 m in 100 / 100 / 100 / 97 /
+    100 / 100 % of clean / pitch / roll / thrust / gain / all missions (residual: 62 % clean; within 5 m 97,
+    100, 94, 53, 81, 100 %, thrust crashing in 50 %), clean pass-through 0.0001 (residual 0.028); a pitch-only
+    gated teacher (2e6 steps) left 1.1 % of unseen thrust and 0.3 % of unseen gain biases (roll 45 %). Under the
+    paper's threat model it learns what :class:`~asgard.defences.recompute.RecomputeDefence` computes outright:
+    compare the two in every report."""
     state_weight: float = 1.0
     """Weight of the expected-state loss."""
     monitor_weight: float = 10.0

@@ -197,8 +197,9 @@ class ExpectedStateHead(nn.Module):
 
 # ----------------------------------------------------------------------------- monitor
 _GATE_INIT_BIAS = -4.0
-"""Initial bias of the gate's last layer: sigmoid(-4) = 0.018, so an untrained gated monitor is a near
-pass-through (the residual form's zero init does the same exactly)."""
+"""Initial bias of the gate's last layer: sigmoid(-4) = 0.018 plus what its small default-initialised weights
+add, so an untrained gated monitor passes actions near its anchor almost unchanged (the residual form's zero
+init passes every action exactly)."""
 
 @dataclass(frozen=True)
 class MonitorConfig:
@@ -217,7 +218,9 @@ class MonitorConfig:
     actions through exactly); False outputs the corrected action directly (default init)."""
     gated: bool = False
     """The gated form (module docstring): ``received + g * (anchor - received)``; needs ``residual=True`` (it
-    is a residual form whose correction is gated). Its gate starts shut (g = 0.018), a near pass-through."""
+    is a residual form whose correction is gated). Its gate starts nearly shut where the gap is small (the last
+    layer's bias is -4: g ~ 0.02 on clean steps), a near pass-through of clean actions; at large gaps its
+    default-initialised weights decide (measured with this init, see ``TeacherConfig.monitor``)."""
     gate_hidden: tuple[int, ...] = (16,)
     """Hidden widths of the gated form's per-channel gate MLP (1 input: |received - anchor| / gate_scale)."""
     gate_scale: float = 0.1
