@@ -42,6 +42,10 @@ CONFIG_SUFFIXES = ("Config", "Params", "Gains", "Weights", "Spec", "Window")
 
 WINDOW = AttackWindow(channels=("pitch", "thrust"), bias=(-3.0, 0.0, 0.2, 0.0), start_s=0.5, duration_s=4.0,
                       profile=Profile.RAMP, ramp_rate=0.25)
+ZOO_WINDOW = AttackWindow(channels=("roll", "gain"), bias=(0.0, 0.0, 0.0, 0.0), start_s=1.0, duration_s=6.0,
+                          profile=Profile.LEVELS, levels=((0.0, 0.5, 0.0, -2.0), (0.0, -1.0, 0.0, 3.0)),
+                          scale=(1.0, -1.0, 1.0, 2.0), source="replay", replay_s=2.0, walk_sigma=(0.0, 0.1, 0.0, 0.0),
+                          noise=(0.0, 0.0, 0.0, 1.5), noise_seed=7, bound=(0.0, 1.0, 0.0, 15.0))
 MIXED = AttackSamplerConfig(p_attack=0.7, presets=("pitch", get_preset("roll-ramp")), weights=(0.25, 0.75))
 
 EXAMPLES: dict[type, list[Any]] = {
@@ -50,7 +54,7 @@ EXAMPLES: dict[type, list[Any]] = {
     AttackSamplerConfig: [AttackSamplerConfig(p_attack=0.0, presets=()), MIXED,
                           AttackSamplerConfig(p_attack=0.5, presets=get_mix("attack-mix"))],
     AttackSpec: [get_preset(name) for name in PRESET_NAMES],
-    AttackWindow: [WINDOW],
+    AttackWindow: [WINDOW, ZOO_WINDOW],
     DistillConfig: [DistillConfig(), DistillConfig(max_grad_norm=None, sample_latent=True)],
     EnvConfig: [EnvConfig(), EnvConfig(num_envs=3, attack=MIXED, attack_window=WINDOW, clean_next_state=True)],
     ExpectedStateConfig: [ExpectedStateConfig(), ExpectedStateConfig(hidden=(), detach_inputs=True)],

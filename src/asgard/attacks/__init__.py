@@ -1,4 +1,4 @@
-"""Action-space attacks: channels, attack specs and presets (Table 1, stealthy), the sampler and the injector.
+"""Action-space attacks: channels, attack specs and presets (Table 1, stealthy, the zoo), the sampler and the injector.
 
 The attacker overwrites the policy's action a_t with a_tilde_t = a_t + b_t between the policy and the monitor
 (paper, Background "Action-Space Attacks" / "Threat Model"). :class:`AttackSampler` draws one window per
@@ -25,9 +25,19 @@ from asgard.attacks.injector import (
     BatchWindows,
     InjectionResult,
 )
-from asgard.attacks.presets import MIX_NAMES, MIXES, PRESET_NAMES, PRESETS, get_mix, get_preset
+from asgard.attacks.presets import (
+    MIX_NAMES,
+    MIXES,
+    PRESET_NAMES,
+    PRESETS,
+    TABLE1,
+    ZOO_PRESET_NAMES,
+    get_mix,
+    get_preset,
+)
 from asgard.attacks.sampler import AttackSampler, AttackSamplerConfig, windows_to_batch
-from asgard.attacks.spec import PROFILE_CODES, AttackSpec, AttackWindow, Profile, parse_profile
+from asgard.attacks.spec import PROFILE_CODES, AttackSpec, AttackWindow, Profile, Source, parse_profile
+from asgard.attacks.zoo import ZOO_PROFILES, compose
 
 __all__ = [
     "ALL_CHANNELS_ALIAS",
@@ -43,6 +53,9 @@ __all__ = [
     "PRIVILEGED_DIM",
     "PRIVILEGED_FIELDS",
     "PROFILE_CODES",
+    "TABLE1",
+    "ZOO_PRESET_NAMES",
+    "ZOO_PROFILES",
     "AttackClass",
     "AttackInjector",
     "AttackSampler",
@@ -52,8 +65,10 @@ __all__ = [
     "BatchWindows",
     "InjectionResult",
     "Profile",
+    "Source",
     "attack_class",
     "channel_mask",
+    "compose",
     "get_mix",
     "get_preset",
     "parse_channels",

@@ -26,11 +26,16 @@ inside roll's Table 1 range +-1 and 90 s maximum:
 
 Both draw durations in [45 s, 90 s], so the ramp or staircase always completes within the first two thirds of
 the shortest window and the full bias then holds for the rest of it.
+
+The attack zoo (:mod:`asgard.attacks.zoo`) adds ``<row>-<profile>`` for every Table 1 row and every zoo profile
+(``pitch-sinusoid``, ``roll-flip``, ``all-replay``, ...), inside the row's bound and window; the ``zoo`` mix draws
+from all of them, ``attack-zoo`` from them and Table 1's five.
 """
 
 from __future__ import annotations
 
 from asgard.attacks.spec import AttackSpec, Profile
+from asgard.attacks.zoo import ZOO_PROFILES, zoo_presets
 from asgard.errors import ConfigError
 
 __all__ = [
@@ -39,7 +44,10 @@ __all__ = [
     "PRESETS",
     "PRESET_NAMES",
     "STEALTHY_MIN_DURATION_S",
+    "TABLE1",
     "TABLE1_MIN_DURATION_S",
+    "ZOO_PRESET_NAMES",
+    "describe_presets",
     "get_mix",
     "get_preset",
 ]
@@ -71,12 +79,19 @@ def _table1(name: str, channels: tuple[str, ...], bound: float, max_duration_s: 
     )
 
 
-PRESETS: dict[str, AttackSpec] = {
+TABLE1: dict[str, AttackSpec] = {
     "pitch": _table1("pitch", ("pitch",), 4.0, 90.0),
     "roll": _table1("roll", ("roll",), 1.0, 90.0),
     "thrust": _table1("thrust", ("thrust",), 5.0, 120.0),
     "gain": _table1("gain", ("gain",), 15.0, 150.0),
     "all": _table1("all", ("pitch", "roll", "thrust", "gain"), 1.0, 60.0),
+}
+"""Table 1's five rows (constant profile), by name."""
+
+_ZOO = zoo_presets(TABLE1)
+
+PRESETS: dict[str, AttackSpec] = {
+    **TABLE1,
     "roll-ramp": AttackSpec(
         name="roll-ramp",
         channels=("roll",),
@@ -96,21 +111,28 @@ PRESETS: dict[str, AttackSpec] = {
         step_size=ROLL_STEP_SIZE,
         step_interval_s=ROLL_STEP_INTERVAL_S,
     ),
+    **_ZOO,
 }
-"""Every named attack: Table 1's five (constant profile) and the two stealthy roll attacks."""
+"""Every named attack: Table 1's five (constant profile), the two stealthy roll attacks, and the zoo's
+``<row>-<profile>`` attacks (:mod:`asgard.attacks.zoo`)."""
 
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)
 """Names of the presets, in registry order."""
+
+ZOO_PRESET_NAMES: tuple[str, ...] = tuple(_ZOO)
+"""Names of the zoo's presets: every Table 1 row (outer) with every zoo profile (inner)."""
 
 MIXES: dict[str, tuple[str, ...]] = {
     "attack-mix": ("pitch", "roll", "thrust", "gain", "all"),
     "pitch-only": ("pitch",),
     "gain-only": ("gain",),
     "nominal": (),
+    "zoo": ZOO_PRESET_NAMES,
+    "attack-zoo": ("pitch", "roll", "thrust", "gain", "all", *ZOO_PRESET_NAMES),
 }
 """Training mixes: the presets an attacked episode draws from (uniformly unless weighted). "attack-mix" is
 Table 1's five; "pitch-only" / "gain-only" are the zero-shot training sets; "nominal" has no attacks (use it
-with ``p_attack = 0``)."""
+with ``p_attack = 0``); "zoo" is the attack zoo, "attack-zoo" the zoo and Table 1's five."""
 
 MIX_NAMES: tuple[str, ...] = tuple(MIXES)
 """Names of the mixes."""
@@ -123,8 +145,14 @@ def get_preset(name: str) -> AttackSpec:
         ConfigError: ``name`` is not a preset; the message lists the allowed names.
     """
     if not isinstance(name, str) or name not in PRESETS:
-        raise ConfigError(f"attack preset {name!r} is unknown; allowed presets are {list(PRESET_NAMES)}")
+        raise ConfigError(f"attack preset {name!r} is unknown; allowed presets are {describe_presets()}")
     return PRESETS[name]
+
+
+def describe_presets() -> str:
+    """The preset names, the zoo's as a pattern (for error messages)."""
+    paper = [n for n in PRESET_NAMES if n not in _ZOO]
+    return f"{paper} and the zoo's <row>-<profile> for rows {list(TABLE1)} and profiles {list(ZOO_PROFILES)}"
 
 
 def get_mix(name: str) -> tuple[str, ...]:

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from asgard.attacks.channels import CHANNEL_INDEX, NUM_CHANNELS, attack_class
-from asgard.attacks.injector import BatchWindows
-from asgard.attacks.presets import MIX_NAMES, MIXES, PRESET_NAMES, get_mix, get_preset
-from asgard.attacks.spec import PROFILE_CODES, AttackSpec, AttackWindow, Profile
+from asgard.attacks.injector import SOURCE_CODES, BatchWindows
+from asgard.attacks.presets import MIX_NAMES, MIXES, PRESET_NAMES, describe_presets, get_mix, get_preset
+from asgard.attacks.spec import MAX_SEGMENTS, PROFILE_CODES, AttackSpec, AttackWindow, Profile, Source
 from asgard.errors import ConfigError, check_array
 
 __all__ = ["AttackSampler", "AttackSamplerConfig", "windows_to_batch"]
@@ -61,6 +61,29 @@ def _check_spec_grid(spec: AttackSpec, ctrl_hz: int) -> None:
         _grid_steps(f"{owner}.step_interval_s", spec.step_interval_s, ctrl_hz)
 
 
+def _extended_columns(n: int) -> dict[str, np.ndarray]:
+    """The zoo's :class:`BatchWindows` columns for ``n`` rows of paper attacks (to be filled per row)."""
+    return {
+        "extended": np.zeros(n, dtype=bool), "bound": np.zeros((n, NUM_CHANNELS)), "frequency_hz": np.zeros(n),
+        "phase_rad": np.zeros(n), "period_steps": np.zeros(n, dtype=np.int64), "on_steps": np.zeros(n, dtype=np.int64),
+        "levels": np.zeros((n, MAX_SEGMENTS, NUM_CHANNELS)), "segments": np.zeros(n, dtype=np.int64),
+        "scale": np.ones((n, NUM_CHANNELS)), "source": np.zeros(n, dtype=np.int64),
+        "hold_steps": np.zeros(n, dtype=np.int64), "walk_step": np.zeros((n, NUM_CHANNELS)),
+        "noise": np.zeros((n, NUM_CHANNELS)), "noise_key": np.zeros(n, dtype=np.int64),
+    }
+
+
+def _on_steps(duty: np.ndarray, period_steps: np.ndarray) -> np.ndarray:
+    """(N,) "on" steps of a pulse period: ``duty * period`` rounded, at least 1, at most the period."""
+    return np.clip(np.rint(duty * period_steps), 1, np.maximum(period_steps, 1)).astype(np.int64)
+
+
+def _walk_step(walk_sigma: np.ndarray, ctrl_hz: int) -> np.ndarray:
+    """Half-width of the uniform per-step increment whose sum has standard deviation ``walk_sigma`` after 1 s
+    (``ctrl_hz`` increments of variance ``d^2 / 3``)."""
+    return walk_sigma * math.sqrt(3.0 / ctrl_hz)
+
+
 def _build_batch(
     ctrl_hz: int,
     channel_mask: np.ndarray,
@@ -71,6 +94,7 @@ def _build_batch(
     ramp_rate_s: np.ndarray,
     step_size: np.ndarray,
     step_interval_steps: np.ndarray,
+    extended: dict[str, np.ndarray] | None = None,
 ) -> BatchWindows:
     """Assemble :class:`BatchWindows` from per-env values; rows with an empty mask become "no attack".
 
@@ -84,8 +108,13 @@ def _build_batch(
         ramp_rate_s: (N,) ramp growth magnitude, action units per s (used on ramp rows).
         step_size: (N,) step increment magnitude, action units (used on step rows).
         step_interval_steps: (N,) steps between increments (used on step rows).
+        extended: the zoo's columns (:func:`_extended_columns`, filled on extended rows), or None for none.
     """
     attacked = channel_mask.any(axis=1)  # (N,)
+    if extended is not None:  # rows without an attack take the paper's neutral values
+        neutral = _extended_columns(len(attacked))
+        keep = extended["extended"] & attacked  # (N,)
+        extended = {k: np.where(keep.reshape(-1, *([1] * (v.ndim - 1))), v, neutral[k]) for k, v in extended.items()}
     sign = np.where(bias < 0, -1.0, 1.0)  # (N, 4) a zero bias ramps "upwards" (and stays 0)
     is_ramp = (profile == PROFILE_CODES[Profile.RAMP])[:, None] & channel_mask  # (N, 4)
     is_step = (profile == PROFILE_CODES[Profile.STEP])[:, None] & channel_mask  # (N, 4)
@@ -102,6 +131,7 @@ def _build_batch(
         step_size=np.where(is_step, sign * step_size[:, None], 0.0),
         step_interval_steps=np.where(step_row, step_interval_steps, 0).astype(np.int64),
         label=attack_class(channel_mask),
+        **(extended or {}),
     )
 
 
@@ -135,7 +165,7 @@ class AttackSamplerConfig:
             if not isinstance(item, AttackSpec) and (not isinstance(item, str) or item not in PRESET_NAMES):
                 raise ConfigError(
                     f"AttackSamplerConfig.presets: unknown preset {item!r}; allowed presets are "
-                    f"{list(PRESET_NAMES)} (or AttackSpec objects)"
+                    f"{describe_presets()} (or AttackSpec objects)"
                 )
         object.__setattr__(self, "presets", presets)
         if not presets and p > 0:
@@ -221,6 +251,77 @@ class AttackSampler:
         else:
             w = np.asarray(config.weights, dtype=np.float64)
             self._p = w / w.sum()
+        self._extended = any(s.extended for s in specs)
+        """Whether any preset is a zoo attack: only then are the zoo's parameters drawn (after the paper's)."""
+        if self._extended:
+            self._zoo = self._zoo_tables(specs, hz)
+
+    @staticmethod
+    def _zoo_tables(specs: tuple[AttackSpec, ...], hz: int) -> dict[str, np.ndarray]:
+        """Per-preset tables (preset dimension first) of the zoo's parameters (neutral for paper presets)."""
+        def pair(get, neutral: float) -> np.ndarray:  # (P, 2) low, high
+            return np.array([get(s) if get(s) is not None else (neutral, neutral) for s in specs], dtype=np.float64)
+
+        replay = [_grid_steps(f"AttackSpec({s.name!r}).replay_s", s.replay_s, hz) if s.replay_s is not None else 0
+                  for s in specs]
+        hold = [1 if s.source is Source.FREEZE else steps for s, steps in zip(specs, replay, strict=True)]
+        return {
+            "extended": np.array([s.extended for s in specs], dtype=bool),
+            "bound": np.array([s.bound if s.extended else np.zeros(NUM_CHANNELS) for s in specs]),
+            "scale": pair(lambda s: s.scale, 1.0),
+            "frequency_hz": pair(lambda s: s.frequency_hz, 0.0),
+            "period_s": pair(lambda s: s.period_s, 0.0),
+            "duty": pair(lambda s: s.duty, 0.0),
+            "segments": np.array([s.segments or 0 for s in specs], dtype=np.int64),
+            "source": np.array([SOURCE_CODES[s.source] for s in specs], dtype=np.int64),
+            "hold_steps": np.array(hold, dtype=np.int64),
+            "walk_rate": np.array([s.walk_rate or 0.0 for s in specs]),
+            "noise": np.array([s.noise or 0.0 for s in specs]),
+        }
+
+    def _draw_zoo(self, rng: np.random.Generator, idx: np.ndarray, mask: np.ndarray, bias: np.ndarray,
+                  low: np.ndarray, high: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Draw the zoo's parameters of ``n`` rows (fixed order: scale, frequency, phase, period, duty, levels,
+        stream keys); returns the columns and the bias (0 on levels and zero rows)."""
+        t, hz, n = self._zoo, self.ctrl_hz, idx.shape[0]
+        u = rng.random((n, 8))  # (N, 8): scale x 4, frequency, phase, period, duty
+        u_levels = rng.random((n, MAX_SEGMENTS, NUM_CHANNELS))  # (N, S, 4)
+        key = rng.integers(0, 2**62, size=n)  # (N,)
+        profile = self._profile[idx]  # (N,)
+        ext = t["extended"][idx] & mask.any(axis=1)  # (N,)
+        cols = _extended_columns(n)
+
+        def draw(name: str, v: np.ndarray) -> np.ndarray:
+            lo, hi = t[name][idx, 0], t[name][idx, 1]
+            return lo + v * (hi - lo)
+
+        sin = ext & (profile == PROFILE_CODES[Profile.SINUSOID])
+        pulse = ext & (profile == PROFILE_CODES[Profile.PULSE])
+        lev = ext & (profile == PROFILE_CODES[Profile.LEVELS])
+        period = np.where(pulse, np.maximum(np.rint(draw("period_s", u[:, 6]) * hz), 1), 0).astype(np.int64)
+        segments = np.where(lev, t["segments"][idx], 0)
+        in_use = (np.arange(MAX_SEGMENTS)[None, :] < segments[:, None])[:, :, None] & mask[:, None, :]  # (N, S, 4)
+        bound = t["bound"][idx]  # (N, 4)
+        stochastic = ext & ((t["walk_rate"][idx] > 0) | (t["noise"][idx] > 0))
+        lo_s, hi_s = t["scale"][idx, 0][:, None], t["scale"][idx, 1][:, None]
+        cols.update(
+            extended=ext,
+            bound=np.where(mask, bound, 0.0),
+            scale=np.where(mask, lo_s + u[:, :4] * (hi_s - lo_s), 1.0),
+            frequency_hz=np.where(sin, draw("frequency_hz", u[:, 4]), 0.0),
+            phase_rad=np.where(sin, 2.0 * np.pi * u[:, 5], 0.0),
+            period_steps=period,
+            on_steps=np.where(pulse, _on_steps(draw("duty", u[:, 7]), period), 0),
+            levels=np.where(in_use, low[:, None, :] + u_levels * (high - low)[:, None, :], 0.0),
+            segments=segments,
+            source=t["source"][idx],
+            hold_steps=t["hold_steps"][idx],
+            walk_step=np.where(mask, _walk_step(t["walk_rate"][idx, None] * bound, hz), 0.0),
+            noise=np.where(mask, t["noise"][idx, None] * bound, 0.0),
+            noise_key=np.where(stochastic, key, 0),
+        )
+        no_bias = lev | (ext & (profile == PROFILE_CODES[Profile.ZERO]))
+        return cols, np.where(no_bias[:, None], 0.0, bias)
 
     def check_fits(self, mission_duration_s: np.ndarray) -> None:
         """Raise ConfigError unless every preset's longest window fits inside every mission.
@@ -275,6 +376,9 @@ class AttackSampler:
         max_start = _mission_steps(mission, hz) - duration_steps  # (N,) >= 0 by check_fits
         start_step = rng.integers(0, max_start + 1)  # (N,)
         mask = self._mask[idx] & attacked[:, None]  # (N, 4)
+        extended = None
+        if self._extended:  # only a mix with zoo presets draws more, so the paper's mixes draw what they always did
+            extended, bias = self._draw_zoo(rng, idx, mask, bias, low, high)
         return _build_batch(
             hz,
             mask,
@@ -285,6 +389,7 @@ class AttackSampler:
             self._ramp[idx],
             self._size[idx],
             self._interval[idx],
+            extended,
         )
 
 
@@ -318,11 +423,14 @@ def windows_to_batch(
     ramp = np.zeros(n)
     size = np.zeros(n)
     interval = np.zeros(n, dtype=np.int64)
+    ext = _extended_columns(n) if any(isinstance(w, AttackWindow) and w.extended for w in windows) else None
     for i, w in enumerate(windows):
         if w is None:
             continue
         if not isinstance(w, AttackWindow):
             raise ConfigError(f"windows[{i}]={w!r} must be an AttackWindow or None")
+        if ext is not None and w.extended:
+            _fill_extended(ext, i, w, hz)
         mask[i, [CHANNEL_INDEX[c] for c in w.channels]] = True
         bias[i] = w.bias
         start[i] = round(w.start_s * hz)
@@ -345,4 +453,36 @@ def windows_to_batch(
                 f"windows[{i}] (start_s={w.start_s}, duration_s={w.duration_s}) ends at {w.end_s} s, after "
                 f"its mission_duration_s={mission[i]} s; the whole attack window must fit inside the mission"
             )
-    return _build_batch(hz, mask, bias, start, duration, profile, ramp, size, interval)
+    return _build_batch(hz, mask, bias, start, duration, profile, ramp, size, interval, ext)
+
+
+def _fill_extended(cols: dict[str, np.ndarray], i: int, w: AttackWindow, hz: int) -> None:
+    """Write extended window ``w`` into row ``i`` of the zoo's columns."""
+    assert w.bound is not None
+    cols["extended"][i] = True
+    cols["bound"][i] = w.bound
+    if w.profile is Profile.SINUSOID:
+        cols["frequency_hz"][i] = w.frequency_hz
+        cols["phase_rad"][i] = w.phase_rad or 0.0
+    if w.profile is Profile.PULSE:
+        assert w.period_s is not None and w.duty is not None
+        period = _grid_steps(f"windows[{i}].period_s", w.period_s, hz)
+        cols["period_steps"][i] = period
+        cols["on_steps"][i] = _on_steps(np.array([w.duty]), np.array([period]))[0]
+    if w.levels is not None:
+        cols["segments"][i] = len(w.levels)
+        cols["levels"][i, : len(w.levels)] = w.levels
+    if w.scale is not None:
+        cols["scale"][i] = w.scale
+    cols["source"][i] = SOURCE_CODES[w.source]
+    if w.source is Source.FREEZE:
+        cols["hold_steps"][i] = 1
+    elif w.source is Source.REPLAY:
+        assert w.replay_s is not None
+        cols["hold_steps"][i] = _grid_steps(f"windows[{i}].replay_s", w.replay_s, hz)
+    if w.walk_sigma is not None:
+        cols["walk_step"][i] = _walk_step(np.asarray(w.walk_sigma), hz)
+    if w.noise is not None:
+        cols["noise"][i] = w.noise
+    if w.noise_seed is not None:
+        cols["noise_key"][i] = w.noise_seed

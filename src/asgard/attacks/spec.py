@@ -1,8 +1,8 @@
 """Attack specifications (a family to draw from) and attack windows (one concrete attack).
 
-An :class:`AttackSpec` is one row of Table 1 (or a stealthy variant): target channels, a bias range per
-channel, a duration range and a bias profile. An :class:`AttackWindow` is one concrete attack drawn from a
-spec (or written by a user: "an explicit window and bias"): the final bias per channel, when it starts,
+An :class:`AttackSpec` is one row of Table 1 (or a stealthy variant, or a zoo attack): target channels, a bias
+range per channel, a duration range and a bias profile. An :class:`AttackWindow` is one concrete attack drawn
+from a spec (or written by a user: "an explicit window and bias"): the final bias per channel, when it starts,
 how long it lasts, and how the bias builds up.
 
 Profiles (``b`` the window's final bias on a channel, ``e`` the seconds since the window started):
@@ -13,6 +13,23 @@ Profiles (``b`` the window's final bias on a channel, ``e`` the seconds since th
   attacked step, another every ``step_interval_s``).
 
 The magnitude never exceeds ``|b|``, so a bias drawn inside a channel's range stays inside it.
+
+Attacks beyond the paper (the zoo, :mod:`asgard.attacks.zoo`) are *extended* attacks. The attacker intercepts
+the clean action ``a`` and sends, on each target channel,
+
+    ``a' = a + clip(k * s - a + p(e) + w(e) + n(e), -B, B)``
+
+with ``s`` the intercepted ``source`` (the clean action now, or a frozen / replayed earlier one), ``k`` the
+``scale`` (1: none; -1: sign flip), ``p`` the profile above or one of the extended ones below, ``w`` a random
+walk and ``n`` per-step noise, and ``B`` the channel's bound (Table 1's). The bias ``a' - a`` is clipped to
+``[-B, B]``: the additive terms are drawn inside the bound, but the non-additive ones (a sign flip's ``-2a``, a
+scaling's ``(k - 1) a``, a frozen action's ``s - a``) and sums of terms can leave it, and the attacker's budget is
+the bound. Extended profiles:
+
+* sinusoid: ``b * sin(2 pi f e + phi)`` (amplitude ``|b|``, frequency ``f``, phase ``phi``);
+* pulse: ``b`` during the first ``duty * period`` of every period (from the window's start), else 0;
+* levels: piecewise constant, the window split into equal segments with one level each;
+* zero: no additive bias of its own (a pure sign flip, scaling, freeze or replay, or only walk / noise).
 """
 
 from __future__ import annotations
@@ -35,7 +52,19 @@ from asgard.attacks.channels import (
 )
 from asgard.errors import ConfigError, check_choice, check_positive
 
-__all__ = ["PROFILE_CODES", "AttackSpec", "AttackWindow", "Profile", "parse_profile"]
+__all__ = [
+    "MAX_REPLAY_S",
+    "MAX_SEGMENTS",
+    "PAPER_PROFILES",
+    "PROFILE_CODES",
+    "SCALE_LIMIT",
+    "AttackSpec",
+    "AttackWindow",
+    "Profile",
+    "Source",
+    "parse_profile",
+    "parse_source",
+]
 
 
 class Profile(str, Enum):
@@ -47,10 +76,61 @@ class Profile(str, Enum):
     """Bias magnitude grows at a fixed rate (bias units per second) up to the drawn bias (stealthy)."""
     STEP = "step"
     """Bias magnitude grows by fixed increments at fixed intervals up to the drawn bias (stealthy)."""
+    SINUSOID = "sinusoid"
+    """``b * sin(2 pi f e + phi)``: an oscillating bias (extended). The attacker needs write access to the
+    command and a clock, nothing more: it never reads the command it corrupts."""
+    PULSE = "pulse"
+    """``b`` for the first ``duty`` of every ``period``, 0 for the rest (extended). Write access and a timer; the
+    off phases let a detector that waits for a sustained bias reset."""
+    LEVELS = "levels"
+    """Piecewise constant: the window in equal segments, one level each (extended; the adaptive attacker's
+    parameterisation). Write access, a timer and a schedule of offsets."""
+    ZERO = "zero"
+    """No additive bias of its own (extended): the attack is its ``scale``, ``source``, walk or noise."""
 
 
-PROFILE_CODES: dict[Profile, int] = {Profile.CONSTANT: 0, Profile.RAMP: 1, Profile.STEP: 2}
+PROFILE_CODES: dict[Profile, int] = {Profile.CONSTANT: 0, Profile.RAMP: 1, Profile.STEP: 2, Profile.SINUSOID: 3,
+                                     Profile.PULSE: 4, Profile.LEVELS: 5, Profile.ZERO: 6}
 """Integer code of each profile, as stored in :class:`~asgard.attacks.injector.BatchWindows`."""
+
+PAPER_PROFILES: tuple[Profile, ...] = (Profile.CONSTANT, Profile.RAMP, Profile.STEP)
+"""The profiles of the paper's attacks (Table 1 and the stealthy ones): an attack with only these and no other
+extended term is injected exactly as before the zoo existed."""
+
+
+class Source(str, Enum):
+    """What the attacker's ``scale`` multiplies: the clean action now, or one it intercepted earlier."""
+
+    CLEAN = "clean"
+    """The clean action of this step (with ``scale`` 1: a purely additive attack)."""
+    FREEZE = "freeze"
+    """The last clean action before the window, held for the whole window (the clean action of the window's
+    first step if it starts at step 0). The attacker must read the command stream, keep one command and drop the
+    new ones: a man-in-the-middle on the command link."""
+    REPLAY = "replay"
+    """The clean actions of the ``replay_s`` seconds before the window, replayed in a loop (fewer if the window
+    starts earlier; the first clean action if it starts at step 0). The attacker must record the command stream
+    (``replay_s * ctrl_hz`` commands) and inject the recording: a classic replay attack on an unauthenticated
+    link, which looks like plausible commands to anything that checks their range."""
+
+
+def parse_source(value: Source | str, field: str = "source") -> Source:
+    """Return ``value`` as a :class:`Source`, or raise ConfigError listing the allowed names."""
+    if isinstance(value, Source):
+        return value
+    check_choice(field, value, [v.value for v in Source])
+    return Source(value)
+
+
+MAX_SEGMENTS: int = 8
+"""Most segments of a ``levels`` profile."""
+
+MAX_REPLAY_S: float = 10.0
+"""Longest recorded stretch a ``replay`` source replays, s."""
+
+SCALE_LIMIT: float = 3.0
+"""Largest ``|scale|`` an attack may apply to the intercepted action (the zoo's scaling draws ``k`` in
+[0, 3]; its sign flip is ``k = -1``)."""
 
 
 def parse_profile(value: Profile | str, field: str = "profile") -> Profile:
@@ -61,6 +141,30 @@ def parse_profile(value: Profile | str, field: str = "profile") -> Profile:
     return Profile(value)
 
 
+_PAPER_PARAMS: dict[str, tuple[Profile, ...]] = {
+    "ramp_rate": (Profile.RAMP,),
+    "step_size": (Profile.STEP,),
+    "step_interval_s": (Profile.STEP,),
+}
+"""The paper's profile parameters and the profiles that use them (positive numbers)."""
+
+
+def _check_presence(owner: str, profile: Profile, values: dict[str, object],
+                    users: dict[str, tuple[Profile, ...]], optional: tuple[str, ...] = ()) -> None:
+    """Each profile parameter is required by the profiles that use it and refused by the others (nothing is
+    ignored); those in ``optional`` may be left as None by their users too."""
+    for name, value in values.items():
+        if profile in users[name]:
+            if value is None and name not in optional:
+                raise ConfigError(f"{owner}.{name} is required with profile={profile.value!r}")
+        elif value is not None:
+            names = " or ".join(repr(p.value) for p in users[name])
+            raise ConfigError(
+                f"{owner}.{name}={value!r} is only used with profile={names}, but profile="
+                f"{profile.value!r}; leave it as None"
+            )
+
+
 def _check_profile_params(
     owner: str,
     profile: Profile,
@@ -68,26 +172,95 @@ def _check_profile_params(
     step_size: float | None,
     step_interval_s: float | None,
 ) -> None:
-    """Each profile parameter is required by its profile and refused by the others (nothing is ignored)."""
-    needed = {
-        "ramp_rate": profile is Profile.RAMP,
-        "step_size": profile is Profile.STEP,
-        "step_interval_s": profile is Profile.STEP,
-    }
+    """The paper's profile parameters: each required by its profile, refused by the others, positive."""
     values = {"ramp_rate": ramp_rate, "step_size": step_size, "step_interval_s": step_interval_s}
+    _check_presence(owner, profile, values, _PAPER_PARAMS)
     for name, value in values.items():
-        if needed[name]:
-            if value is None:
-                raise ConfigError(f"{owner}.{name} is required with profile={profile.value!r}")
+        if value is not None:
             if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
                 raise ConfigError(f"{owner}.{name}={value!r} must be a number")
             check_positive(f"{owner}.{name}", float(value))
-        elif value is not None:
-            users = "ramp" if name == "ramp_rate" else "step"
-            raise ConfigError(
-                f"{owner}.{name}={value!r} is only used with profile={users!r}, but profile="
-                f"{profile.value!r}; leave it as None"
-            )
+
+
+def _check_range(field: str, value: object, low: float, high: float, *, open_low: bool = False) -> tuple[float, float]:
+    """``value`` as a (lo, hi) pair of finite numbers with ``low <= lo <= hi <= high`` (``low < lo`` if
+    ``open_low``); lo == hi is a fixed value."""
+    try:
+        lo, hi = (_check_number(f"{field}[{i}]", v) for i, v in enumerate(value))  # type: ignore[union-attr]
+    except (TypeError, ValueError) as err:
+        if isinstance(err, ConfigError):
+            raise
+        raise ConfigError(f"{field}={value!r} must be a (low, high) pair of numbers") from None
+    bad_low = lo <= low if open_low else lo < low
+    if bad_low or hi > high or lo > hi:
+        raise ConfigError(f"{field}=({lo}, {hi}) must satisfy {low} {'<' if open_low else '<='} low <= high <= "
+                          f"{high}")
+    return lo, hi
+
+
+def _check_scalar(field: str, value: object, low: float, high: float, *, open_low: bool = True) -> float:
+    """``value`` as a finite number in ``(low, high]`` (``[low, high]`` unless ``open_low``)."""
+    v = _check_number(field, value)
+    if (v <= low if open_low else v < low) or v > high:
+        raise ConfigError(f"{field}={v} must lie in {'(' if open_low else '['}{low}, {high}]")
+    return v
+
+
+def _check_int(field: str, value: object, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not low <= int(value) <= high:
+        raise ConfigError(f"{field}={value!r} must be an integer in [{low}, {high}]")
+    return int(value)
+
+
+def _check_vector(field: str, value: object, low: float, high: float) -> tuple[float, float, float, float]:
+    """``value`` as one finite number in ``[low, high]`` per action channel."""
+    try:
+        vals = [_check_number(f"{field}[{i}]", v) for i, v in enumerate(value)]  # type: ignore[union-attr]
+    except TypeError:
+        raise ConfigError(f"{field}={value!r} must be {NUM_CHANNELS} numbers, one per channel {list(CHANNELS)}") \
+            from None
+    if len(vals) != NUM_CHANNELS:
+        raise ConfigError(f"{field} has {len(vals)} entries; expected {NUM_CHANNELS}, one per channel "
+                          f"{list(CHANNELS)}")
+    for i, v in enumerate(vals):
+        if not low <= v <= high:
+            raise ConfigError(f"{field}[{i}]={v} must lie in [{low}, {high}]")
+    return tuple(vals)  # type: ignore[return-value]
+
+
+def _check_off_target(field: str, vals: Sequence[float], channels: tuple[str, ...], neutral: float) -> None:
+    for i, name in enumerate(CHANNELS):
+        if name not in channels and vals[i] != neutral:
+            raise ConfigError(f"{field}[{i}]={vals[i]} is on channel {name!r}, which is not in channels="
+                              f"{list(channels)}; non-target channels must have {neutral}")
+
+
+_SPEC_PARAMS: dict[str, tuple[Profile, ...]] = {
+    "frequency_hz": (Profile.SINUSOID,),
+    "period_s": (Profile.PULSE,),
+    "duty": (Profile.PULSE,),
+    "segments": (Profile.LEVELS,),
+}
+"""The extended profiles' parameters of an :class:`AttackSpec` and the profiles that use them."""
+
+_WINDOW_PARAMS: dict[str, tuple[Profile, ...]] = {
+    "frequency_hz": (Profile.SINUSOID,),
+    "phase_rad": (Profile.SINUSOID,),
+    "period_s": (Profile.PULSE,),
+    "duty": (Profile.PULSE,),
+    "levels": (Profile.LEVELS,),
+}
+"""The extended profiles' parameters of an :class:`AttackWindow` and the profiles that use them."""
+
+
+def _check_replay(owner: str, source: Source, replay_s: object) -> None:
+    if source is Source.REPLAY:
+        if replay_s is None:
+            raise ConfigError(f"{owner}.replay_s is required with source='replay'")
+        _check_scalar(f"{owner}.replay_s", replay_s, 0.0, MAX_REPLAY_S)
+    elif replay_s is not None:
+        raise ConfigError(f"{owner}.replay_s={replay_s!r} is only used with source='replay', but source="
+                          f"{source.value!r}; leave it as None")
 
 
 def _given_order(channels: str | Iterable[str]) -> tuple[str, ...]:
@@ -134,6 +307,31 @@ class AttackSpec:
     """Bias increment per step, action units; required with ``profile="step"``, else None."""
     step_interval_s: float | None = None
     """Time between increments, s; required with ``profile="step"``, else None."""
+    frequency_hz: tuple[float, float] | None = None
+    """Range of the sinusoid's frequency, Hz, drawn uniformly per window (its phase uniformly in [0, 2 pi));
+    required with ``profile="sinusoid"``, else None. The drawn bias is the amplitude."""
+    period_s: tuple[float, float] | None = None
+    """Range of the pulse train's period, s, drawn uniformly per window; required with ``profile="pulse"``."""
+    duty: tuple[float, float] | None = None
+    """Range of the pulse train's duty cycle (the "on" fraction of a period), in (0, 1]; required with
+    ``profile="pulse"``. The drawn bias is the level of the "on" phase."""
+    segments: int | None = None
+    """Segments of a ``levels`` profile (1 to :data:`MAX_SEGMENTS`), each level drawn uniformly in the channel's
+    range; required with ``profile="levels"``."""
+    scale: tuple[float, float] | None = None
+    """Range of the gain k on the intercepted ``source`` (a' = k * source + ...), drawn uniformly per target
+    channel, inside [-:data:`SCALE_LIMIT`, :data:`SCALE_LIMIT`]; (-1, -1) is a sign flip. None: k = 1."""
+    source: Source = Source.CLEAN
+    """What the scale multiplies: the clean action now, a frozen one or a replayed stretch (:class:`Source`)."""
+    replay_s: float | None = None
+    """Length of the replayed stretch, s, in (0, :data:`MAX_REPLAY_S`]; required with ``source="replay"``."""
+    walk_rate: float | None = None
+    """Random walk added to the bias: its standard deviation after 1 s (before clipping), as a fraction of the
+    channel's bound (the walk starts at 0 and is clipped to the bound; per-step increments uniform). None: no
+    walk."""
+    noise: float | None = None
+    """Per-step noise added to the bias, uniform in +-(noise * the channel's bound), noise in (0, 1]. None: no
+    noise."""
 
     def __post_init__(self) -> None:
         owner = f"AttackSpec({self.name!r})" if isinstance(self.name, str) else "AttackSpec"
@@ -174,6 +372,53 @@ class AttackSpec:
             )
         object.__setattr__(self, "profile", parse_profile(self.profile, f"{owner}.profile"))
         _check_profile_params(owner, self.profile, self.ramp_rate, self.step_size, self.step_interval_s)
+        self._check_extended(owner)
+
+    def _check_extended(self, owner: str) -> None:
+        """Validate (and normalise) the zoo's fields; an extended spec needs symmetric ranges (its bound)."""
+        profile = self.profile
+        values = {"frequency_hz": self.frequency_hz, "period_s": self.period_s, "duty": self.duty,
+                  "segments": self.segments}
+        _check_presence(owner, profile, values, _SPEC_PARAMS)
+        inf = math.inf
+        if self.frequency_hz is not None:
+            object.__setattr__(self, "frequency_hz",
+                               _check_range(f"{owner}.frequency_hz", self.frequency_hz, 0.0, inf, open_low=True))
+        if self.period_s is not None:
+            object.__setattr__(self, "period_s", _check_range(f"{owner}.period_s", self.period_s, 0.0, inf,
+                                                              open_low=True))
+        if self.duty is not None:
+            object.__setattr__(self, "duty", _check_range(f"{owner}.duty", self.duty, 0.0, 1.0, open_low=True))
+        if self.segments is not None:
+            _check_int(f"{owner}.segments", self.segments, 1, MAX_SEGMENTS)
+        if self.scale is not None:
+            object.__setattr__(self, "scale", _check_range(f"{owner}.scale", self.scale, -SCALE_LIMIT, SCALE_LIMIT))
+        object.__setattr__(self, "source", parse_source(self.source, f"{owner}.source"))
+        _check_replay(owner, self.source, self.replay_s)
+        if self.walk_rate is not None:
+            object.__setattr__(self, "walk_rate", _check_scalar(f"{owner}.walk_rate", self.walk_rate, 0.0, inf))
+        if self.noise is not None:
+            object.__setattr__(self, "noise", _check_scalar(f"{owner}.noise", self.noise, 0.0, 1.0))
+        if self.extended:
+            for c, (lo, hi) in zip(self.channels, self.bias_range, strict=True):
+                if lo != -hi:
+                    raise ConfigError(
+                        f"{owner}.bias_range=({lo}, {hi}) for channel {c!r}: an extended attack (profile "
+                        f"{profile.value!r}, scale, source, walk or noise) clips its bias to the channel's bound "
+                        f"+-B, so its range must be symmetric (-B, B)"
+                    )
+
+    @property
+    def extended(self) -> bool:
+        """Whether this is a zoo attack (an extended profile, a scale, a frozen/replayed source, walk or noise):
+        its bias is clipped to :attr:`bound`. The paper's attacks are not."""
+        return (self.profile not in PAPER_PROFILES or self.scale is not None or self.source is not Source.CLEAN
+                or self.walk_rate is not None or self.noise is not None)
+
+    @property
+    def bound(self) -> np.ndarray:
+        """(4,) the largest |received - clean| per action channel: the range's high end (0 off target)."""
+        return np.abs(self.high)
 
     @property
     def label(self) -> int:
@@ -221,6 +466,37 @@ class AttackWindow:
     """Bias increment per step, action units; required with ``profile="step"``, else None."""
     step_interval_s: float | None = None
     """Time between increments, s; required with ``profile="step"``, else None."""
+    frequency_hz: float | None = None
+    """Sinusoid frequency, Hz (> 0); required with ``profile="sinusoid"`` (``bias`` is its amplitude)."""
+    phase_rad: float | None = None
+    """Sinusoid phase at the window's first step, rad; optional with ``profile="sinusoid"`` (None: 0)."""
+    period_s: float | None = None
+    """Pulse period, s (> 0); required with ``profile="pulse"`` (``bias`` is the level of the "on" phase)."""
+    duty: float | None = None
+    """Pulse duty cycle in (0, 1], the "on" fraction of each period; required with ``profile="pulse"``."""
+    levels: tuple[tuple[float, float, float, float], ...] | None = None
+    """Levels of a ``levels`` profile: one bias per action channel for each of 1 to :data:`MAX_SEGMENTS` equal
+    segments of the window (0 on non-target channels); required with ``profile="levels"`` (``bias`` is then 0)."""
+    scale: tuple[float, float, float, float] | None = None
+    """Gain k on the intercepted ``source`` per action channel, in [-:data:`SCALE_LIMIT`, :data:`SCALE_LIMIT`]
+    (1 on non-target channels); None: k = 1."""
+    source: Source = Source.CLEAN
+    """What the scale multiplies (:class:`Source`)."""
+    replay_s: float | None = None
+    """Length of the replayed stretch, s; required with ``source="replay"``."""
+    walk_sigma: tuple[float, float, float, float] | None = None
+    """Random walk per action channel: its standard deviation after 1 s before clipping, action units per
+    sqrt(s) (>= 0; 0 on non-target channels); None: no walk."""
+    noise: tuple[float, float, float, float] | None = None
+    """Per-step uniform noise amplitude per action channel, action units (>= 0; 0 on non-target channels);
+    None: no noise."""
+    noise_seed: int | None = None
+    """Key of the walk's and the noise's random stream (an integer >= 0); required with ``walk_sigma`` or
+    ``noise``, else None. Every env given this window draws the same stream."""
+    bound: tuple[float, float, float, float] | None = None
+    """The largest |received - clean| per action channel, action units (> 0 on target channels, 0 elsewhere):
+    the bias is clipped to +-bound. Required by an extended window (an extended profile, a scale, a frozen or
+    replayed source, walk or noise); a window with a bound is extended (clipped)."""
 
     def __post_init__(self) -> None:
         owner = "AttackWindow"
@@ -249,6 +525,80 @@ class AttackWindow:
         check_positive(f"{owner}.duration_s", _check_number(f"{owner}.duration_s", self.duration_s))
         object.__setattr__(self, "profile", parse_profile(self.profile, f"{owner}.profile"))
         _check_profile_params(owner, self.profile, self.ramp_rate, self.step_size, self.step_interval_s)
+        self._check_extended(owner, channels)
+
+    def _check_extended(self, owner: str, channels: tuple[str, ...]) -> None:
+        """Validate (and normalise) the zoo's fields: every explicit value inside the bound."""
+        profile = self.profile
+        values = {"frequency_hz": self.frequency_hz, "phase_rad": self.phase_rad, "period_s": self.period_s,
+                  "duty": self.duty, "levels": self.levels}
+        _check_presence(owner, profile, values, _WINDOW_PARAMS, optional=("phase_rad",))
+        inf = math.inf
+        if self.frequency_hz is not None:
+            object.__setattr__(self, "frequency_hz", _check_scalar(f"{owner}.frequency_hz", self.frequency_hz, 0, inf))
+        if self.phase_rad is not None:
+            object.__setattr__(self, "phase_rad", _check_number(f"{owner}.phase_rad", self.phase_rad))
+        if self.period_s is not None:
+            object.__setattr__(self, "period_s", _check_scalar(f"{owner}.period_s", self.period_s, 0, inf))
+        if self.duty is not None:
+            object.__setattr__(self, "duty", _check_scalar(f"{owner}.duty", self.duty, 0.0, 1.0))
+        if profile in (Profile.LEVELS, Profile.ZERO) and any(self.bias):
+            raise ConfigError(f"{owner}.bias={self.bias} must be all 0 with profile={profile.value!r} (the levels "
+                              f"profile takes its values from levels, the zero profile has none)")
+        if self.levels is not None:
+            try:
+                rows = list(self.levels)
+            except TypeError:
+                raise ConfigError(f"{owner}.levels={self.levels!r} must be a list of levels") from None
+            if not 1 <= len(rows) <= MAX_SEGMENTS:
+                raise ConfigError(f"{owner}.levels has {len(rows)} segments; give 1 to {MAX_SEGMENTS}")
+            levels = tuple(_check_vector(f"{owner}.levels[{j}]", row, -inf, inf) for j, row in enumerate(rows))
+            for j, row in enumerate(levels):
+                _check_off_target(f"{owner}.levels[{j}]", row, channels, 0.0)
+            object.__setattr__(self, "levels", levels)
+        if self.scale is not None:
+            scale = _check_vector(f"{owner}.scale", self.scale, -SCALE_LIMIT, SCALE_LIMIT)
+            _check_off_target(f"{owner}.scale", scale, channels, 1.0)
+            object.__setattr__(self, "scale", scale)
+        object.__setattr__(self, "source", parse_source(self.source, f"{owner}.source"))
+        _check_replay(owner, self.source, self.replay_s)
+        for name in ("walk_sigma", "noise"):
+            if getattr(self, name) is not None:
+                vec = _check_vector(f"{owner}.{name}", getattr(self, name), 0.0, inf)
+                _check_off_target(f"{owner}.{name}", vec, channels, 0.0)
+                object.__setattr__(self, name, vec)
+        stochastic = self.walk_sigma is not None or self.noise is not None
+        if stochastic and self.noise_seed is None:
+            raise ConfigError(f"{owner}.noise_seed is required with walk_sigma or noise (the key of their stream)")
+        if not stochastic and self.noise_seed is not None:
+            raise ConfigError(f"{owner}.noise_seed={self.noise_seed!r} is only used with walk_sigma or noise; "
+                              f"leave it as None")
+        if self.noise_seed is not None:
+            _check_int(f"{owner}.noise_seed", self.noise_seed, 0, 2**62)
+        needs_bound = (profile not in PAPER_PROFILES or self.scale is not None or self.source is not Source.CLEAN
+                       or stochastic)
+        if self.bound is None:
+            if needs_bound:
+                raise ConfigError(f"{owner}.bound is required by an extended window (profile {profile.value!r}, "
+                                  f"scale, source, walk or noise): the largest |received - clean| per channel")
+            return
+        bound = _check_vector(f"{owner}.bound", self.bound, 0.0, inf)
+        _check_off_target(f"{owner}.bound", bound, channels, 0.0)
+        for c in channels:
+            i = CHANNEL_INDEX[c]
+            if bound[i] <= 0:
+                raise ConfigError(f"{owner}.bound[{i}]={bound[i]} must be > 0 on target channel {c!r}")
+            if abs(self.bias[i]) > bound[i]:
+                raise ConfigError(f"{owner}.bias[{i}]={self.bias[i]} is outside bound[{i}]={bound[i]}")
+            for j, row in enumerate(self.levels or ()):
+                if abs(row[i]) > bound[i]:
+                    raise ConfigError(f"{owner}.levels[{j}][{i}]={row[i]} is outside bound[{i}]={bound[i]}")
+        object.__setattr__(self, "bound", bound)
+
+    @property
+    def extended(self) -> bool:
+        """Whether this window takes the extended injection path (it has a ``bound``; see the module doc)."""
+        return self.bound is not None
 
     @classmethod
     def on_channels(

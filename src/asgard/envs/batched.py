@@ -98,7 +98,7 @@ class WaypointEnv:
 
     def _privileged(self) -> np.ndarray:
         """(N, PRIVILEGED_DIM) privileged attack info x_t for the step about to be taken."""
-        return self.injector.apply(np.zeros((self.num_envs, 4)), self.task.step_count).privileged
+        return self.injector.apply(np.zeros((self.num_envs, 4)), self.task.step_count, commit=False).privileged
 
     # ---- stepping ----
     def step(
@@ -194,6 +194,7 @@ class WaypointEnv:
             "missions": {**{k: getattr(self.missions, k).copy() for k in _MISSION_ARRAYS},
                          "names": list(self.missions.names)},
             "windows": {f.name: np.array(getattr(w, f.name)) for f in dataclasses.fields(w) if f.name != "ctrl_hz"},
+            "attack_memory": self.injector.state_dict(),
             "episode": {"return": self._ep_return.copy(), "index": self._episode_index.copy(),
                         **{f"term/{k}": v.copy() for k, v in self._ep_terms.items()}},
             "rng": self.get_rng_state(),
@@ -213,6 +214,8 @@ class WaypointEnv:
         self.task.missions = self.missions
         self.injector.windows = BatchWindows(ctrl_hz=self.config.sim.ctrl_hz,
                                              **{k: np.array(v) for k, v in state["windows"].items()})
+        if "attack_memory" in state:  # absent from states saved before the zoo (no attack there has memory)
+            self.injector.load_state_dict(state["attack_memory"])
         ep = state["episode"]
         self._ep_return[:] = ep["return"]
         self._episode_index[:] = ep["index"]

@@ -5,8 +5,9 @@ from __future__ import annotations
 from asgard.attacks import AttackSamplerConfig, get_mix
 from asgard.errors import ConfigError
 
-SCENARIOS: tuple[str, ...] = ("nominal", "attack-mix", "pitch-only", "gain-only")
-"""nominal: no attacks; attack-mix: Table 1's five; pitch-only / gain-only: the zero-shot training sets."""
+SCENARIOS: tuple[str, ...] = ("nominal", "attack-mix", "pitch-only", "gain-only", "zoo", "attack-zoo")
+"""nominal: no attacks; attack-mix: Table 1's five; pitch-only / gain-only: the zero-shot training sets; zoo: the
+attack zoo (:mod:`asgard.attacks.zoo`); attack-zoo: the zoo and Table 1's five."""
 
 
 def scenario_attacks(scenario: str, p_attack: float) -> AttackSamplerConfig:
