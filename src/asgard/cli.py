@@ -108,21 +108,25 @@ def evaluate_run(
     run: Path = typer.Argument(..., help="Run directory (from `asgard train`)."),
     missions: int = typer.Option(100, min=1, help="Random missions to fly (one batch)."),
     seed: int = typer.Option(12345, help="Seed of the evaluation missions (and attack windows)."),
-    attack: str = typer.Option("none", help="Attack preset during evaluation, or none."),
+    attack: str = typer.Option("none", help="Attack during evaluation: a preset (Table 1, stealthy or the zoo's "
+                                            "<row>-<profile>, see `asgard attack list`), an attack file (.json, "
+                                            "e.g. from `asgard attack search`), or none."),
     out: Path | None = typer.Option(None, help="Write the per-episode records (CSV) and summary (JSON) here."),
 ) -> None:
     """Evaluate a run's latest policy: success, crash and drift over random missions."""
     import json
 
-    from asgard.attacks import AttackSamplerConfig
+    from asgard.attacks.files import attack_settings
     from asgard.deploy.fly import load_controller
+    from asgard.errors import ConfigError
     from asgard.eval import evaluate, summarize, write_records
 
     controller, env_cfg, _ = load_controller(run)  # students: the deployed onboard pipeline
-    env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
-                  clean_next_state=False)
-    if attack != "none":
-        env = replace(env, attack=AttackSamplerConfig(p_attack=1.0, presets=(attack,)))
+    try:
+        sampler, window = attack_settings(attack)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="--attack") from None
+    env = replace(env_cfg, attack=sampler, attack_window=window, clean_next_state=False)
     records = evaluate(controller, env, episodes=missions, seed=seed)
     summary = summarize(records)
     keys = ["success_rate", "success_rate_5m", "crash_rate", "timeout_rate", "drift_all_m", "drift_attack_m"]
@@ -247,6 +251,75 @@ def fly(
         typer.echo(f"{k:>18}: {v:.3f}" if isinstance(v, float) else f"{k:>18}: {v}")
     if plot is not None:
         typer.echo(f"plot: {plot_flight(flight, plot, title=None)}")
+
+
+attack_app = typer.Typer(no_args_is_help=True, help="Attacks beyond Table 1: the zoo, and the adaptive attacker.")
+app.add_typer(attack_app, name="attack")
+
+
+@attack_app.command("list")
+def attack_list() -> None:
+    """List the attack presets: Table 1's, the stealthy ones and the zoo's (docs/attacks.md)."""
+    from asgard.attacks import PRESETS, TABLE1, ZOO_PRESET_NAMES, ZOO_PROFILES
+
+    paper = [n for n in PRESETS if n not in ZOO_PRESET_NAMES]
+    typer.echo(f"paper: {', '.join(paper)}")
+    typer.echo(f"zoo: <row>-<profile> for rows {', '.join(TABLE1)} and profiles {', '.join(ZOO_PROFILES)}")
+    for name in ZOO_PRESET_NAMES:
+        spec = PRESETS[name]
+        bound = ", ".join(f"{c} +-{hi:g}" for c, (_, hi) in zip(spec.channels, spec.bias_range, strict=True))
+        typer.echo(f"  {name}: bound {bound}, {spec.min_duration_s:g}-{spec.max_duration_s:g} s")
+
+
+@attack_app.command("search")
+def attack_search(
+    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline) or onboard artifact to attack."),
+    budget: int = typer.Option(64, min=1, help="Candidate attacks to evaluate, each on every search mission."),
+    row: str = typer.Option("all", help="Table 1 row whose bound and window the attack keeps: pitch, roll, thrust, "
+                                        "gain or all."),
+    missions: int = typer.Option(100, min=1, help="Search missions (disjoint from the evaluation missions)."),
+    seed: int = typer.Option(2024, help="Seed of the search missions and the search."),
+    eval_seed: list[int] = typer.Option([12345], help="Evaluation seeds the search missions must not share "
+                                                      "(repeatable; Table 2's is 12345)."),
+    population: int = typer.Option(8, min=2, help="Candidates per generation (cross-entropy method)."),
+    segments: int = typer.Option(4, min=1, help="Piecewise-constant bias levels per channel."),
+    out: Path | None = typer.Option(None, help="Attack file to write (default results/attacks/<run>__<row>_b<budget>"
+                                               "_s<seed>.json)."),
+    progress: bool = typer.Option(True, help="Print every candidate."),
+) -> None:
+    """Search the worst attack inside one Table 1 row's bound and window against a run (black box, cross-entropy
+    method; objective: crash rate + 0.01 x mean drift in m), and save it as an attack file that
+    `asgard eval RUN --attack FILE` replays."""
+    from asgard.attacks import TABLE1, AttackSamplerConfig
+    from asgard.attacks.files import save_attack
+    from asgard.deploy.fly import load_controller
+    from asgard.errors import ConfigError
+    from asgard.eval.search import SearchConfig, search_attack
+
+    if row not in TABLE1:
+        raise typer.BadParameter(f"unknown row {row!r}; allowed: {list(TABLE1)}", param_hint="--row")
+    try:
+        cfg = SearchConfig(budget=budget, population=population, missions=missions, seed=seed,
+                           eval_seeds=tuple(eval_seed), segments=segments)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from None
+    controller, env_cfg, label = load_controller(run)
+    env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
+                  clean_next_state=False)
+
+    def show(c: Any) -> None:
+        if progress:
+            typer.echo(f"[{c.index + 1}/{budget}] generation {c.generation}: objective {c.objective:.3f} (crash "
+                       f"{c.crash_rate:.0%}, drift {c.drift_attack_m:.2f} m, within 5 m {c.success_rate_5m:.0%})")
+
+    result = search_attack(controller, env, TABLE1[row], cfg, progress=show)
+    path = out or Path("results") / "attacks" / f"{Path(run).name}__{row}_b{budget}_s{seed}.json"
+    save_attack(path, result.best.window, {**result.meta(), "run": str(run), "controller": label})
+    b, null = result.best, result.candidates[0]
+    typer.echo(f"{label}, row {row}: best objective {b.objective:.3f} (crash {b.crash_rate:.0%}, drift "
+               f"{b.drift_attack_m:.2f} m) against {null.objective:.3f} unattacked, {len(result.candidates)} "
+               f"candidates x {missions} missions in {result.wall_s:.0f} s")
+    typer.echo(f"attack file: {path}  (replay: asgard eval {run} --attack {path})")
 
 
 def main() -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from asgard.attacks import AttackSamplerConfig
+from asgard.attacks.files import attack_settings
 from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.eval.evaluate import Controller
@@ -41,10 +41,10 @@ def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvCon
 
 
 def attack_env(env: EnvConfig, attack: str) -> EnvConfig:
-    """``env`` with every episode under ``attack`` (a preset name; ``none``: no attack) and no training extras."""
-    sampler = AttackSamplerConfig(p_attack=0.0, presets=()) if attack == "none" else \
-        AttackSamplerConfig(p_attack=1.0, presets=(attack,))
-    return replace(env, attack=sampler, attack_window=None, clean_next_state=False)
+    """``env`` with every episode under ``attack`` (a preset name, the zoo's included; ``none``: no attack; or an
+    attack file, :mod:`asgard.attacks.files`) and no training extras."""
+    sampler, window = attack_settings(attack)
+    return replace(env, attack=sampler, attack_window=window, clean_next_state=False)
 
 
 class _AttitudeTrace:

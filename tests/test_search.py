@@ -1,0 +1,158 @@
+"""Tests of the adaptive attacker (asgard.eval.search) and of attack files (asgard.attacks.files).
+
+The toy controller has one known weakness: its defence restores every attack except a thrust bias below -3,
+which drives the scripted drone into the ground. The search must find it (its objective improves over the
+generations), and a saved attack must replay to identical records through the evaluator.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asgard.attacks import TABLE1, AttackSpec, AttackWindow, get_preset
+from asgard.attacks.files import attack_settings, read_attack_file, save_attack
+from asgard.controllers.scripted import ScriptedController
+from asgard.defences.protocol import DefenceContext
+from asgard.envs import EnvConfig
+from asgard.errors import ConfigError
+from asgard.eval import evaluate
+from asgard.eval.search import AttackSearch, SearchConfig, evaluate_window, records_json, search_attack
+from asgard.tasks.missions import MissionConfig
+
+ENV = EnvConfig(mission=MissionConfig(num_waypoints=2, min_nominal_s=12.0, altitude_m=(0.5, 1.0)))
+"""Short, low generated missions (nominal time >= 12 s, from 0.5 m up) so that a search takes seconds."""
+
+ROW = AttackSpec("thrust-short", ("thrust",), ((-5.0, 5.0),), max_duration_s=8.0, min_duration_s=4.0)
+"""Table 1's thrust bound (+-5) in a window short enough for the test's missions."""
+
+CONFIG = SearchConfig(budget=24, population=8, missions=3, seed=5, segments=2, scale_range=None, settle_s=1.0)
+
+
+class _WeakDefence:
+    """Restores the scripted controller's clean action (it recomputes it from the observation), except the part of
+    a thrust bias below -2, which it lets through (a bias of -5 executes as -3)."""
+
+    def reset(self, mask: np.ndarray) -> None:
+        """No memory."""
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        clean = ScriptedController().act(context.obs).clean
+        executed = clean.copy()
+        executed[:, 2] += np.minimum(received[:, 2] - clean[:, 2] + 2.0, 0.0)
+        return executed
+
+
+class _Toy(ScriptedController):
+    defence = _WeakDefence()
+
+
+@pytest.fixture(scope="module")
+def found():
+    return search_attack(_Toy(), ENV, ROW, CONFIG)
+
+
+def test_the_search_finds_the_known_weakness_and_improves_its_objective(found):
+    null, best = found.candidates[0], found.best
+    assert len(found.candidates) == CONFIG.budget
+    assert null.window.levels == ((0.0, 0.0, 0.0, 0.0),) * CONFIG.segments and null.window.scale is None, \
+        "the first candidate is the null attack"
+    assert null.crash_rate == 0.0, "the toy flies its missions unattacked"
+    assert best.crash_rate == 1.0, f"the search must find the crash: best {best}"
+    assert min(level[2] for level in best.window.levels) < -2.0, "by a thrust bias below -2, the toy's weakness"
+    assert found.centre is not None and min(level[2] for level in found.centre.levels) < -2.0, \
+        "the search distribution moved to the weakness"
+    gens = [g["mean"] for g in found.meta()["generations"]]
+    assert len(gens) == 3 and max(gens[1:]) > gens[0], f"later generations score higher: mean objective {gens}"
+    w = best.window
+    assert w.channels == ("thrust",) and w.bound == (0.0, 0.0, 5.0, 0.0), "inside the row's bound"
+    assert ROW.min_duration_s <= w.duration_s <= ROW.max_duration_s, "inside the row's window"
+    assert w.start_s + w.duration_s <= ENV.mission.min_nominal_s + 1e-9, "ending inside every mission"
+
+
+def test_a_saved_attack_replays_to_identical_records(found, tmp_path: Path):
+    path = save_attack(tmp_path / "best.json", found.best.window, found.meta())
+    attack, meta = read_attack_file(path)
+    assert attack == found.best.window and meta["best"]["objective"] == found.best.objective
+    sampler, window = attack_settings(path)  # what `asgard eval --attack FILE` flies
+    assert sampler.p_attack == 0.0 and window == found.best.window
+    env = replace(ENV, attack=sampler, attack_window=window)
+    cap = round((window.end_s + CONFIG.settle_s) * ENV.sim.ctrl_hz)
+    replayed = evaluate(_Toy(), env, episodes=CONFIG.missions, seed=CONFIG.seed, max_steps=cap)
+    assert records_json(replayed) == records_json(found.best_records), "the search's records, exactly"
+    full = evaluate_window(_Toy(), ENV, window, 2, seed=77)
+    assert records_json(full) == records_json(evaluate(_Toy(), env, episodes=2, seed=77)), "and uncapped"
+    assert all(r.attack_label == 3 for r in full), "recorded as a thrust attack"
+
+
+def test_the_parameters_map_inside_the_row_and_the_search_is_deterministic():
+    space = AttackSearch(TABLE1["all"], SearchConfig(segments=3), horizon_s=160.0, ctrl_hz=30)
+    rng = np.random.default_rng(0)
+    for x in [np.zeros(space.dim), np.ones(space.dim), *rng.random((50, space.dim))]:
+        w = space.window(x)
+        assert 10.0 <= w.duration_s <= 60.0 and w.start_s >= 0 and w.end_s <= 160.0 + 1e-9
+        assert all(abs(v) <= 1.0 for level in w.levels for v in level), "all: +-1 on each channel"
+        assert all(-1.0 <= k <= 3.0 for k in w.scale)
+    short = replace(CONFIG, budget=2, population=2)
+    a, b = search_attack(_Toy(), ENV, ROW, short), search_attack(_Toy(), ENV, ROW, short)
+    assert [c.window for c in a.candidates] == [c.window for c in b.candidates], "same seed, same search"
+
+
+def test_search_missions_must_be_disjoint_from_the_evaluation_missions():
+    with pytest.raises(ConfigError, match="disjoint"):
+        SearchConfig(seed=12345)
+    fixed = EnvConfig(mission=MissionConfig(fixed=("square",)))
+    with pytest.raises(ConfigError, match="disjoint"):
+        search_attack(_Toy(), fixed, ROW, replace(CONFIG, budget=1))
+    with pytest.raises(ConfigError, match="max_duration_s"):
+        search_attack(_Toy(), ENV, TABLE1["thrust"], replace(CONFIG, budget=1))
+
+
+def test_attack_files_and_names_resolve_and_bad_ones_are_config_errors(tmp_path: Path):
+    assert attack_settings("none")[0].p_attack == 0.0
+    assert attack_settings("roll-flip")[0].presets == ("roll-flip",)
+    spec_file = save_attack(tmp_path / "spec.json", get_preset("gain-pulse"))
+    sampler, window = attack_settings(spec_file)
+    assert window is None and sampler.presets == (get_preset("gain-pulse"),), "a family draws per episode"
+    with pytest.raises(ConfigError, match="neither none, a preset"):
+        attack_settings("wind")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "asgard-attack", "version": 1, "window": {"channels": ["roll"]}}))
+    with pytest.raises(ConfigError, match="not a complete AttackWindow"):
+        attack_settings(bad)
+    bad.write_text(json.dumps({"format": "other"}))
+    with pytest.raises(ConfigError, match="format"):
+        read_attack_file(bad)
+    window = AttackWindow.on_channels("roll", 0.5, 1.0, 2.0)
+    assert read_attack_file(save_attack(tmp_path / "w.json", window))[0] == window
+
+
+@pytest.mark.slow
+def test_cli_search_then_eval_replays_the_attack(tmp_path: Path):
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["train", "baseline-rl", "--timesteps", "2048", "--num-envs", "8", "--out",
+                              str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    run = tmp_path / "baseline-rl_nominal_seed0"
+    out = tmp_path / "attack.json"
+    res = runner.invoke(app, ["attack", "search", str(run), "--budget", "2", "--missions", "2", "--row", "roll",
+                              "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "best objective" in res.output and out.is_file()
+    csvs = []
+    for k in range(2):
+        res = runner.invoke(app, ["eval", str(run), "--missions", "2", "--attack", str(out), "--out",
+                                  str(tmp_path / f"ev{k}")])
+        assert res.exit_code == 0, res.output
+        csvs.append((tmp_path / f"ev{k}" / "records.csv").read_text())
+    assert csvs[0] == csvs[1] and ",2," in csvs[0].splitlines()[1], "replayed identically, as a roll attack"
+    res = runner.invoke(app, ["eval", str(run), "--attack", "nonsense"])
+    assert res.exit_code != 0 and "neither none" in res.output
