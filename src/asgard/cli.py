@@ -236,7 +236,8 @@ def export(
 def fly(
     run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline) or onboard artifact."),
     mission: str = typer.Option("straight-then-right", help="Mission name (asgard.tasks.FIXED_MISSIONS)."),
-    attack: str = typer.Option("none", help="Attack preset (e.g. pitch, roll, thrust, gain, all), or none."),
+    attack: str = typer.Option("none", help="Attack preset (e.g. pitch, roll, thrust, gain, all, or the zoo's "
+                                            "<row>-<profile>), an attack file (.json), or none."),
     seed: int = typer.Option(0, help="Seed of the attack window."),
     plot: Path | None = typer.Option(None, help="Draw the 3-D path against the mission path into this PNG."),
     seconds: float | None = typer.Option(None, min=0.1, help="Cap the flight time, s (default: the time limit)."),

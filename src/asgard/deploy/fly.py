@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from asgard.attacks import AttackSamplerConfig
+from asgard.attacks.files import attack_settings
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval.evaluate import Controller
@@ -94,16 +94,16 @@ def load_controller(run: Path | str) -> tuple[Controller, EnvConfig, str]:
 
 def fly_mission(controller: Controller, env_config: EnvConfig, mission: str, attack: str = "none",
                 seed: int = 0, max_s: float | None = None) -> Flight:
-    """Fly ``mission`` once under ``attack`` (a preset name or ``none``; its window is drawn from ``seed``).
+    """Fly ``mission`` once under ``attack`` (a preset name, an attack file or ``none``; a preset's window is drawn
+    from ``seed``).
 
     ``max_s`` caps the flight time (s; default: the task's time limit); a capped flight is a ``timeout``.
     """
     if mission not in FIXED_MISSIONS:
         raise ConfigError(f"unknown mission {mission!r}; allowed: {list(FIXED_MISSIONS)}")
-    sampler = AttackSamplerConfig(p_attack=0.0, presets=()) if attack == "none" else \
-        AttackSamplerConfig(p_attack=1.0, presets=(attack,))
+    sampler, window = attack_settings(attack)
     cfg = replace(env_config, num_envs=1, mission=replace(env_config.mission, fixed=(mission,)), missions=(),
-                  attack=sampler, attack_window=None)
+                  attack=sampler, attack_window=window)
     env = WaypointEnv(cfg)
     obs, info = env.reset(seed=seed)
     controller.reset(np.ones(1, dtype=bool))
