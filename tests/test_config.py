@@ -23,6 +23,7 @@ from asgard.controllers.scripted import ScriptedControllerConfig
 from asgard.deploy.onboard import OnboardSpec
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
+from asgard.eval.search import SearchConfig
 from asgard.methods import METHODS, SCENARIOS, TeacherConfig, TrainConfig, preset
 from asgard.methods.student import STUDENT_METHODS, StudentConfig, student_preset
 from asgard.methods.training import PRESETS, TRAIN_CRASH_PENALTY
@@ -71,6 +72,7 @@ EXAMPLES: dict[type, list[Any]] = {
     RewardWeights: [RewardWeights(), RewardWeights(crash=5.0)],
     RunConfig: [RunConfig(), RunConfig(run_name="mine", torch_threads=None)],
     ScriptedControllerConfig: [ScriptedControllerConfig()],
+    SearchConfig: [SearchConfig(), SearchConfig(scale_range=None, eval_seeds=(1, 2), segments=8)],
     SimConfig: [SimConfig(), SimConfig(params=QuadrotorParams(mass=0.03), ground=False)],
     StudentConfig: [StudentConfig(teacher="runs/t"), StudentConfig(method="armor-student", teacher="runs/t",
                                                                    scenario="gain-only")],
