@@ -88,6 +88,18 @@ def _check_mask(field: str, mask: object, n: int) -> np.ndarray:
     return arr
 
 
+def extended_columns(n: int) -> dict[str, np.ndarray]:
+    """The zoo's :class:`BatchWindows` columns of ``n`` rows that are not extended (their neutral values)."""
+    return {
+        "extended": np.zeros(n, dtype=bool), "bound": np.zeros((n, NUM_CHANNELS)), "frequency_hz": np.zeros(n),
+        "phase_rad": np.zeros(n), "period_steps": np.zeros(n, dtype=np.int64), "on_steps": np.zeros(n, dtype=np.int64),
+        "levels": np.zeros((n, MAX_SEGMENTS, NUM_CHANNELS)), "segments": np.zeros(n, dtype=np.int64),
+        "scale": np.ones((n, NUM_CHANNELS)), "source": np.zeros(n, dtype=np.int64),
+        "hold_steps": np.zeros(n, dtype=np.int64), "walk_step": np.zeros((n, NUM_CHANNELS)),
+        "noise": np.zeros((n, NUM_CHANNELS)), "noise_key": np.zeros(n, dtype=np.int64),
+    }
+
+
 @dataclass(frozen=True)
 class BatchWindows:
     """One attack window (or none) per env, on the control-step grid; env dimension first.
@@ -156,16 +168,7 @@ class BatchWindows:
         if attacked.ndim != 1:
             raise ConfigError(f"BatchWindows.attacked has shape {attacked.shape}; expected (N,)")
         n = attacked.shape[0]
-        defaults = {
-            "extended": np.zeros(n, dtype=bool), "bound": np.zeros((n, NUM_CHANNELS)), "frequency_hz": np.zeros(n),
-            "phase_rad": np.zeros(n), "period_steps": np.zeros(n, dtype=np.int64),
-            "on_steps": np.zeros(n, dtype=np.int64), "levels": np.zeros((n, MAX_SEGMENTS, NUM_CHANNELS)),
-            "segments": np.zeros(n, dtype=np.int64), "scale": np.ones((n, NUM_CHANNELS)),
-            "source": np.zeros(n, dtype=np.int64), "hold_steps": np.zeros(n, dtype=np.int64),
-            "walk_step": np.zeros((n, NUM_CHANNELS)), "noise": np.zeros((n, NUM_CHANNELS)),
-            "noise_key": np.zeros(n, dtype=np.int64),
-        }
-        for name, value in defaults.items():
+        for name, value in extended_columns(n).items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         kinds = {"bool": "b", "int": "iu", "float": "fiu"}

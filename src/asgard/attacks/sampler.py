@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from asgard.attacks.channels import CHANNEL_INDEX, NUM_CHANNELS, attack_class
-from asgard.attacks.injector import SOURCE_CODES, BatchWindows
+from asgard.attacks.injector import SOURCE_CODES, BatchWindows, extended_columns
 from asgard.attacks.presets import MIX_NAMES, MIXES, PRESET_NAMES, describe_presets, get_mix, get_preset
 from asgard.attacks.spec import MAX_SEGMENTS, PROFILE_CODES, AttackSpec, AttackWindow, Profile, Source
 from asgard.errors import ConfigError, check_array
@@ -59,18 +59,6 @@ def _check_spec_grid(spec: AttackSpec, ctrl_hz: int) -> None:
     _grid_steps(f"{owner}.min_duration_s", spec.min_duration_s, ctrl_hz)
     if spec.step_interval_s is not None:
         _grid_steps(f"{owner}.step_interval_s", spec.step_interval_s, ctrl_hz)
-
-
-def _extended_columns(n: int) -> dict[str, np.ndarray]:
-    """The zoo's :class:`BatchWindows` columns for ``n`` rows of paper attacks (to be filled per row)."""
-    return {
-        "extended": np.zeros(n, dtype=bool), "bound": np.zeros((n, NUM_CHANNELS)), "frequency_hz": np.zeros(n),
-        "phase_rad": np.zeros(n), "period_steps": np.zeros(n, dtype=np.int64), "on_steps": np.zeros(n, dtype=np.int64),
-        "levels": np.zeros((n, MAX_SEGMENTS, NUM_CHANNELS)), "segments": np.zeros(n, dtype=np.int64),
-        "scale": np.ones((n, NUM_CHANNELS)), "source": np.zeros(n, dtype=np.int64),
-        "hold_steps": np.zeros(n, dtype=np.int64), "walk_step": np.zeros((n, NUM_CHANNELS)),
-        "noise": np.zeros((n, NUM_CHANNELS)), "noise_key": np.zeros(n, dtype=np.int64),
-    }
 
 
 def _on_steps(duty: np.ndarray, period_steps: np.ndarray) -> np.ndarray:
@@ -112,7 +100,7 @@ def _build_batch(
     """
     attacked = channel_mask.any(axis=1)  # (N,)
     if extended is not None:  # rows without an attack take the paper's neutral values
-        neutral = _extended_columns(len(attacked))
+        neutral = extended_columns(len(attacked))
         keep = extended["extended"] & attacked  # (N,)
         extended = {k: np.where(keep.reshape(-1, *([1] * (v.ndim - 1))), v, neutral[k]) for k, v in extended.items()}
     sign = np.where(bias < 0, -1.0, 1.0)  # (N, 4) a zero bias ramps "upwards" (and stays 0)
@@ -289,7 +277,7 @@ class AttackSampler:
         key = rng.integers(0, 2**62, size=n)  # (N,)
         profile = self._profile[idx]  # (N,)
         ext = t["extended"][idx] & mask.any(axis=1)  # (N,)
-        cols = _extended_columns(n)
+        cols = extended_columns(n)
 
         def draw(name: str, v: np.ndarray) -> np.ndarray:
             lo, hi = t[name][idx, 0], t[name][idx, 1]
@@ -423,7 +411,7 @@ def windows_to_batch(
     ramp = np.zeros(n)
     size = np.zeros(n)
     interval = np.zeros(n, dtype=np.int64)
-    ext = _extended_columns(n) if any(isinstance(w, AttackWindow) and w.extended for w in windows) else None
+    ext = extended_columns(n) if any(isinstance(w, AttackWindow) and w.extended for w in windows) else None
     for i, w in enumerate(windows):
         if w is None:
             continue
