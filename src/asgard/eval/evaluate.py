@@ -127,10 +127,10 @@ def evaluate_cells(
 
     Each cell's missions and attack windows are drawn by an env of its own config and seed, as :func:`evaluate`
     draws them, and then flown side by side in one env of ``len(env_configs) * episodes`` drones. The configs
-    may differ only in what is drawn at an episode's start (the attack sampler); the controllers are batch
-    invariant (:mod:`asgard.nets.invariant`) and the simulator is row-wise, so a drone flies the same in either
-    batch. One batch of many drones costs far less per drone-step than many small ones (measured, 2-core Xeon:
-    a deployed student 612 us per drone-step at 32 drones, 139 us at 480).
+    may differ only in what is drawn at an episode's start (the attack sampler or an explicit window); the
+    controllers are batch invariant (:mod:`asgard.nets.invariant`) and the simulator is row-wise, so a drone flies
+    the same in either batch. One batch of many drones costs far less per drone-step than many small ones
+    (measured, 2-core Xeon: a deployed student 612 us per drone-step at 32 drones, 139 us at 480).
 
     Args:
         controller: the controller (policy plus optional defence), shared by the cells.
@@ -151,9 +151,10 @@ def evaluate_cells(
         raise ConfigError(f"evaluate_cells: {len(hooks)} on_step hooks for {len(configs)} cells; give one per cell")
     base = configs[0]
     for c in configs[1:]:
-        if replace(c, attack=base.attack) != base:
-            raise ConfigError("evaluate_cells: the cells' env configs may differ only in `attack` (the attack "
-                              "sampler); fly cells with other differences separately")
+        if replace(c, attack=base.attack, attack_window=base.attack_window) != base:
+            raise ConfigError("evaluate_cells: the cells' env configs may differ only in `attack` and "
+                              "`attack_window` (what an episode's start draws); fly cells with other differences "
+                              "separately")
     if len(configs) == 1:
         return [evaluate(controller, configs[0], episodes, seed, max_steps, hooks[0])]
     drawn = []
