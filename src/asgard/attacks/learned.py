@@ -105,11 +105,12 @@ class LearnedAttackInjector(AttackInjector):
             raise ConfigError(f"adversary action has {step.action.shape[0]} rows; the env has {self.num_envs}")
         self._next = step
 
-    def apply(self, clean_action: np.ndarray, step: np.ndarray) -> InjectionResult:
+    def apply(self, clean_action: np.ndarray, step: np.ndarray, commit: bool = True) -> InjectionResult:
         """As :meth:`AttackInjector.apply`, the received action then passed through the adversary's step, if one
-        was handed over (x_t, the label and ``bias_now`` describe the scripted windows only)."""
-        out = super().apply(clean_action, step)
-        if self._next is None:
+        was handed over (x_t, the label and ``bias_now`` describe the scripted windows only). A look-ahead call
+        (``commit=False``: the env's privileged information) leaves the adversary's step for the real one."""
+        out = super().apply(clean_action, step, commit=commit)
+        if self._next is None or not commit:
             return out
         adversary, self._next = self._next, None
         return replace(out, received=adversary_received(out.received, adversary))
