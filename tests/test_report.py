@@ -265,3 +265,16 @@ def test_a_metric_missing_for_some_seeds_says_how_many_it_rests_on(plan: Plan, t
     assert "| 0.200 [1 of 2 seeds, 4 episodes] |" in md, f"restore ratio of one seed, no ±: {md}"
     assert "0.350 ± 0.150 [7 of 8 episodes]" in md, f"drift over both seeds, 7 episodes: {md}"
     assert "| 2 × 4 |" in md and "0.000 ± 0.000 |" in md, "the rest rests on every seed and episode, unmarked"
+
+
+def test_a_cell_flown_with_another_defence_is_its_own_row(plan: Plan, tmp_path: Path) -> None:
+    own = next(j for j in plan.evals if j.method == "asgard-student" and j.attack == "gain" and j.defence == "own"
+               and j.run is not None and j.run.seed == 0)
+    ref = next(j for j in plan.evals if j.method == "asgard-student" and j.attack == "gain"
+               and j.defence == "recompute" and j.run is not None and j.run.seed == 0)
+    _write_cell(own, tmp_path, _eps([0, 0, 0, 1], [1, 1, 1, 1], ["none"] * 4, [0.1] * 4))
+    _write_cell(ref, tmp_path, _eps([1, 1, 1, 1], [1, 1, 1, 1], ["none"] * 4, [0.1] * 4))
+    t2 = table2(read_cells(sorted((tmp_path / "evals").glob("*.csv"))))
+    assert _row(t2, "asgard-student", "gain")["success_mean"] == pytest.approx(0.25), "the monitor's own cell"
+    r = _row(t2, "asgard-student+recompute", "gain")
+    assert r["success_mean"] == pytest.approx(1.0) and r["label"] == "ASGARD + recompute (reference)", r

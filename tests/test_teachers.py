@@ -77,7 +77,10 @@ def test_untrained_monitor_passes_the_received_action(tmp_path):
 
 
 def test_expected_state_target_is_the_clean_next_state(tmp_path):
-    env, alg, _ = small(asgard_teacher(), tmp_path, PITCH)
+    cfg = asgard_teacher()  # the residual monitor: an untrained one passes actions exactly, so before the attack
+    # the drone flies the clean action (the gated form's near pass-through would move it by its gate's 2 %)
+    cfg = replace(cfg, teacher=replace(cfg.teacher, monitor=replace(cfg.teacher.monitor, gated=False)))
+    env, alg, _ = small(cfg, tmp_path, PITCH)
     infos = collect(env, alg, 30)
     st = alg.storage
     clean = st.extras["clean_next_state"][:30].numpy()

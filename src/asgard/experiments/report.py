@@ -79,7 +79,11 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], made: Sequence[Made],
         "limit; success ≤5 m: came within the paper's ε = 5 m of the final waypoint before any crash or the time "
         "limit. Drift under attack: mean distance to the mission path over the attacked steps, m. Restore ratio: "
         "sum |executed − clean| / sum |received − clean| over attacked steps (1: no defence, 0: full restoration). "
-        "Crash kinds: share of episodes per kind, where nonzero. ARMOR and ASGARD are the deployed students.",
+        "Crash kinds: share of episodes per kind, where nonzero. ARMOR and ASGARD are the deployed students. "
+        "ASGARD + recompute flies the ASGARD student with the reference defence executed = clip(pi(l_t)) in place "
+        "of its monitor: under the paper's threat model the monitor reads the latent the policy reads, so this "
+        "trivial rule is the upper bound of any monitor, and where ASGARD matches it the learned monitor adds "
+        "nothing the rule does not (docs/threat-models.md).",
         "",
     ]
 

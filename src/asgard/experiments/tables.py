@@ -45,6 +45,7 @@ METHOD_LABELS: dict[str, str] = {
     "armor-teacher": "ARMOR teacher",
     "asgard-teacher": "ASGARD teacher",
     "scripted": "scripted (reference)",
+    "asgard-student+recompute": "ASGARD + recompute (reference)",
 }
 """Report names: the deployed pipelines (students) are ARMOR and ASGARD, as in the paper."""
 TABLE2_METHODS: tuple[str, ...] = tuple(METHOD_LABELS)
@@ -145,7 +146,9 @@ def _paper_columns(cell: PaperCell | None) -> Row:
 
 def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequence[str],
            scenario: dict[str, str], scenario_label: str | None = None) -> list[Row]:
-    """Rows of ``attacks`` × ``methods`` (attack-major), each method from its training ``scenario``."""
+    """Rows of ``attacks`` × ``methods`` (attack-major), each method from its training ``scenario``; a cell flown
+    with another defence than its run's own (a ``defence`` column) is the method ``<method>+<defence>``."""
+    rows = [_with_defence(r) for r in rows]
     wanted = [r for r in rows if r["attack"] in attacks and r["method"] in methods
               and r["train_scenario"] == scenario[r["method"]]]
     summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
@@ -161,6 +164,13 @@ def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequ
                           **{k: v for k, v in s.items() if k.endswith(("_mean", "_std", "_seeds", "_episodes"))},
                           **{k: s[k] for k in ("results_versions",) if k in s}, **_paper_columns(paper)})
     return table
+
+
+def _with_defence(row: Row) -> Row:
+    defence = row.get("defence")
+    if defence in (None, "", "own"):
+        return row
+    return {**row, "method": f"{row['method']}+{defence}"}
 
 
 def table2(rows: Sequence[Row]) -> list[Row]:
