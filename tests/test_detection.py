@@ -256,9 +256,12 @@ def test_cli_detect_and_eval_detect(tmp_path):
     res = runner.invoke(app, ["detect", str(student), "--out", str(out), "--missions", "2", "--attacks", "pitch"])
     assert res.exit_code == 0, res.output
     assert "| pitch | ASGARD | own |" in res.output, res.output
-    for name in ("none.npz", "pitch.npz", "none_records.csv", "pitch_records.csv", "detection.csv", "detection.md",
-                 "roc.png", "roc.csv"):
+    for name in ("none.npz", "pitch.npz", "none_records.csv", "pitch_records.csv", "detection.csv", "detection.md"):
         assert (out / name).is_file(), name
+    # a tiny student can crash before any attack window opens: then there is no attacked flight to draw a ROC of
+    # (plot_roc's own test draws one from hand-made traces)
+    attacked_flights = "| 0 / " not in res.output
+    assert (out / "roc.png").is_file() == attacked_flights and (out / "roc.csv").is_file() == attacked_flights
     res = runner.invoke(app, ["detect", str(student), "--out", str(out), "--rebuild", "--threshold", "0.9"])
     assert res.exit_code == 0 and "| pitch | ASGARD | own | 0.9 | 0 |" in res.output, res.output
     res = runner.invoke(app, ["detect", str(student), "--out", str(tmp_path / "t"), "--missions", "2", "--attacks",
