@@ -108,6 +108,17 @@ def test_a_runs_cells_fly_in_groups_and_write_what_each_writes_alone(tmp_path):
     assert meta["cells_flown_together"] == 2
 
 
+def test_every_method_a_job_takes_has_a_cost_estimate():
+    from asgard.experiments.jobs import BASE_METHODS
+    from asgard.experiments.sweep import estimate_cost_s
+
+    teacher = {"asgard-student": "asgard-teacher", "armor-student": "armor-teacher"}
+    for method in (*BASE_METHODS, *teacher):
+        parent = TrainJob(teacher[method], "attack-mix", 0, 1000) if method in teacher else None
+        run = TrainJob(method, "attack-mix", 0, 1000, teacher=parent)
+        assert estimate_cost_s(run) > 0 and estimate_cost_s(EvalJob(run, "none", 2)) > 0, method
+
+
 def test_a_cell_without_its_run_is_refused(tmp_path):
     run = TrainJob("baseline-rl", "nominal", 0, 1000)
     with pytest.raises(ConfigError, match="neither done"):

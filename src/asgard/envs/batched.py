@@ -71,14 +71,7 @@ class WaypointEnv:
         """Start a new episode in every env; ``seed`` reseeds the env's generator (same seed, same episodes)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        n = self.num_envs
-        everything = np.ones(n, dtype=bool)
-        self.missions = self.generator.sample(self.rng, n)
-        self.state = self.sim.hover_state(self.missions.start)
-        self._episode_index[:] = 0
-        self._start(everything)
-        obs = self.task.observe(self.state)
-        return obs, {"privileged": self._privileged(), "reference": self.task.target()}
+        return self._begin(self.generator.sample(self.rng, self.num_envs))
 
     def reset_given(self, seed: int, missions: MissionBatch,
                     windows: BatchWindows) -> tuple[np.ndarray, dict[str, Any]]:
@@ -93,10 +86,15 @@ class WaypointEnv:
             raise ConfigError(f"reset_given: {missions.start.shape[0]} missions and {windows.num_envs} windows for "
                               f"{n} envs; give one of each per env")
         self.rng = np.random.default_rng(seed)
+        return self._begin(missions, windows)
+
+    def _begin(self, missions: MissionBatch,
+               windows: BatchWindows | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Every env starts its first episode on ``missions``, hovering at the start (windows drawn unless given)."""
         self.missions = missions
         self.state = self.sim.hover_state(missions.start)
         self._episode_index[:] = 0
-        self._start(np.ones(n, dtype=bool), windows)
+        self._start(np.ones(self.num_envs, dtype=bool), windows)
         obs = self.task.observe(self.state)
         return obs, {"privileged": self._privileged(), "reference": self.task.target()}
 

@@ -141,7 +141,8 @@ def evaluate_cells(
         on_step: optional per-cell step hooks (None entries allowed), each called with its cell's rows only.
 
     Raises:
-        ConfigError: no cells, hooks of another count, or configs that differ in more than the attack sampler.
+        ConfigError: no cells, hooks of another count, or configs that differ in more than ``attack`` and
+            ``attack_window``.
     """
     configs = [replace(c, num_envs=episodes) for c in env_configs]
     if not configs:

@@ -33,8 +33,8 @@ drones), while a run's cells still split over the workers."""
 
 @dataclass(frozen=True)
 class CellGroup:
-    """Evaluation cells of one run, episode count and seed, flown as one batch by one worker
-    (:func:`asgard.experiments.cells.run_group`); their records are those each gives alone."""
+    """Evaluation cells of one ``EvalJob.group_key`` (run, episodes, seed, defence, threat model), flown as one
+    batch by one worker (:func:`asgard.experiments.cells.run_group`); their records are those each gives alone."""
 
     cells: tuple[EvalJob, ...]
     """The cells (at least one)."""
@@ -72,9 +72,12 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 
 # measured on the 2-core Xeon, one torch thread per process (docs/benchmarks.md), env steps/s
 _SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 7_500.0,
-          "asgard-student": 9_000.0, "armor-student": 10_000.0}
+          "asgard-student": 9_000.0, "armor-student": 10_000.0,
+          # measured as 0.77 (rarl) and 0.80-0.94 (nr-ppo, pr-ppo) of Baseline-RL's speed (docs/benchmarks.md)
+          "rarl": 15_000.0, "nr-ppo": 16_000.0, "pr-ppo": 16_000.0}
 _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
-                "armor-student": 1.5e-4, "asgard-student": 1.8e-4}
+                "armor-student": 1.5e-4, "asgard-student": 1.8e-4,
+                **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), 4e-5)}  # their protagonist flies as Baseline-RL does
 """Seconds per evaluated env step (batched), by method."""
 
 

@@ -90,11 +90,9 @@ class StudentMonitorHook:
     def losses(self, batch: DistillData, out: StudentOutput) -> dict[str, torch.Tensor]:
         """``monitor`` and (with synthetic attacks) ``monitor_synthetic``, unweighted."""
         latent = out.mu.detach()  # the monitor losses train the monitor only
-        expected = self.head(latent)
-        pred = self.monitor(latent, batch["received"], expected)
+        pred, anchor = self.monitor.forward_parts(latent, batch["received"], self.head(latent))
         terms = {"monitor": monitor_loss(pred, batch["monitor_target"], self.cfg.monitor_loss)}
-        if self.monitor.cfg.gated:  # the anchor learns the student's own clean action (what its latent implies)
-            anchor = self.monitor.anchor(latent, expected)
+        if anchor is not None:  # the anchor learns the student's own clean action (what its latent implies)
             terms["monitor_anchor"] = monitor_loss(anchor, batch["clean_action"], self.cfg.monitor_loss)
         if self.synthetic is not None:
             terms["monitor_synthetic"] = self._synthetic_loss(batch, latent)

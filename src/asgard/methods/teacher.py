@@ -161,10 +161,10 @@ class TeacherLosses:
         terms["expected_state"] = self.cfg.state_weight * self.head.loss(pred_state, target)
         received = batch.extras["received_action"]
         clean = batch.clean_actions  # the policy's clean action (clipped sample) before the attack point
-        corrected = self.monitor(latent, received, pred_state.detach())  # the monitor loss never trains F
+        # the monitor loss never trains F; the gated form's anchor learns the clean action on every row
+        corrected, anchor = self.monitor.forward_parts(latent, received, pred_state.detach())
         terms["monitor"] = self.cfg.monitor_weight * monitor_loss(corrected, clean, self.cfg.monitor_loss)
-        if self.monitor.cfg.gated:  # the gated form's anchor learns the clean action on every row
-            anchor = self.monitor.anchor(latent, pred_state.detach())
+        if anchor is not None:
             terms["monitor_anchor"] = self.cfg.monitor_weight * monitor_loss(anchor, clean, self.cfg.monitor_loss)
         attacked = torch.any(received != clean, dim=-1)
         terms.update({f"diag/{k}": v for k, v in monitor_diagnostics(corrected, received, clean, attacked).items()})
@@ -173,12 +173,11 @@ class TeacherLosses:
             priv_raw, bias = self.synthetic.sample(clean.shape[0])
             priv_syn = self.priv_normalizer(priv_raw).detach()
             latent_syn = self.encoder(batch.obs, priv_syn)
-            expected_syn = self.head(latent_syn).detach()
-            corrected_syn = self.monitor(latent_syn, clean + bias, expected_syn)
+            corrected_syn, anchor_syn = self.monitor.forward_parts(latent_syn, clean + bias,
+                                                                   self.head(latent_syn).detach())
             terms["monitor_synthetic"] = self.cfg.monitor_weight * monitor_loss(corrected_syn, clean,
                                                                                 self.cfg.monitor_loss)
-            if self.monitor.cfg.gated:
-                anchor_syn = self.monitor.anchor(latent_syn, expected_syn)
+            if anchor_syn is not None:
                 terms["monitor_synthetic_anchor"] = self.cfg.monitor_weight * monitor_loss(
                     anchor_syn, clean, self.cfg.monitor_loss)
             ratio = (corrected_syn - clean).abs().sum() / bias.abs().sum().clamp_min(1e-9)

@@ -300,17 +300,24 @@ class Monitor(nn.Module):
             received_action: ``(N, act_dim)`` the action after the attacker (raw action units).
             expected_state: ``(N, state_dim)`` the expected-state head's output (normalised delta).
         """
+        return self.forward_parts(latent, received_action, expected_state)[0]
+
+    def forward_parts(
+        self, latent: torch.Tensor, received_action: torch.Tensor, expected_state: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(corrected action, anchor)``: :meth:`forward`'s output and, for the gated form, the anchor it was
+        computed from (None for the other forms), so a loss on both runs the anchor MLP once."""
         _check_shape("Monitor: received_action", received_action, self.act_dim)
-        latent, expected_state = self._inputs(latent, expected_state)
         scale = self.cfg.action_scale
         if self.cfg.gated:
-            anchor = scale * self.net(torch.cat((latent, expected_state), dim=-1))  # (N, A), action units
+            anchor = self.anchor(latent, expected_state)  # (N, A), action units
             gap = (received_action - anchor.detach()).abs() / self.cfg.gate_scale  # (N, A); never moves the anchor
             gate = torch.sigmoid(self.gate(gap.reshape(-1, 1))).reshape(gap.shape)  # (N, A) in (0, 1)
-            return received_action + gate * (anchor - received_action)
+            return received_action + gate * (anchor - received_action), anchor
+        latent, expected_state = self._inputs(latent, expected_state)
         x = torch.cat((latent, received_action / scale, expected_state), dim=-1)  # (N, L + A + S)
         out = scale * self.net(x)  # (N, A), action units
-        return received_action + out if self.cfg.residual else out
+        return (received_action + out if self.cfg.residual else out), None
 
     def _inputs(self, latent: torch.Tensor, expected_state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         _check_shape("Monitor: latent", latent, self.latent_dim)
