@@ -29,6 +29,17 @@ def demo(
     run_demo(out, drones=drones, seconds=seconds)
 
 
+def _run_arg(run: Path) -> Path:
+    """A RUN argument as a path: itself, or the folder of the pretrained model it names."""
+    from asgard.deploy.pretrained import resolve
+    from asgard.errors import ConfigError
+
+    try:
+        return resolve(run)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="RUN") from None
+
+
 def _apply_sets(cfg: Any, sets: list[str]) -> Any:
     """``cfg`` with the ``--set section.field=value`` changes (value: JSON, else a string) through ``with_changes``."""
     import json
@@ -108,7 +119,8 @@ def train(
 
 @app.command("eval")
 def evaluate_run(
-    run: Path = typer.Argument(..., help="Run directory (from `asgard train`)."),
+    run: Path = typer.Argument(..., help="Run directory (from `asgard train`), onboard artifact, or pretrained model "
+                                         "name (`asgard models list`)."),
     missions: int = typer.Option(100, min=1, help="Random missions to fly (one batch)."),
     seed: int = typer.Option(12345, help="Seed of the evaluation missions (and attack windows)."),
     attack: str = typer.Option("none", help="Attack during evaluation: a preset (Table 1, stealthy or the zoo's "
@@ -133,7 +145,7 @@ def evaluate_run(
     from asgard.eval import evaluate, summarize, write_records
     from asgard.threat import ThreatModel
 
-    controller, env_cfg, _ = load_controller(run)  # students: the deployed onboard pipeline
+    controller, env_cfg, _ = load_controller(_run_arg(run))  # students: the deployed onboard pipeline
     try:
         sampler, window = attack_settings(attack)
     except ConfigError as err:
@@ -283,7 +295,8 @@ def curves(
 
 @app.command()
 def export(
-    run: Path = typer.Argument(..., help="Student or recurrent-ppo run directory, or an onboard artifact folder."),
+    run: Path = typer.Argument(..., help="Student or recurrent-ppo run directory, an onboard artifact folder, or a "
+                                         "pretrained model name (`asgard models list`)."),
     onnx: Path | None = typer.Option(None, help="Write the onboard step as ONNX (opset 17) to this file."),
     artifact: Path | None = typer.Option(None, help="Write the onboard artifact (onboard.safetensors + .json) here."),
 ) -> None:
@@ -293,7 +306,7 @@ def export(
 
     if onnx is None and artifact is None:
         raise typer.BadParameter("give --onnx FILE and/or --artifact DIR", param_hint="--onnx")
-    controller = load_onboard(run)
+    controller = load_onboard(_run_arg(run))
     typer.echo(f"{controller.spec.method}: {controller.num_parameters} parameters, {controller.weight_bytes} bytes")
     if artifact is not None:
         typer.echo(f"artifact: {controller.save(artifact)}")
@@ -303,7 +316,8 @@ def export(
 
 @app.command()
 def fly(
-    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline) or onboard artifact."),
+    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline), onboard artifact, or "
+                                         "pretrained model name (`asgard models list`)."),
     mission: str = typer.Option("straight-then-right", help="Mission name (asgard.tasks.FIXED_MISSIONS)."),
     attack: str = typer.Option("none", help="Attack preset (e.g. pitch, roll, thrust, gain, all, or the zoo's "
                                             "<row>-<profile>), an attack file (.json), or none."),
@@ -314,7 +328,7 @@ def fly(
     """Fly one mission with the deployed pipeline, print the outcome, and optionally plot it."""
     from asgard.deploy.fly import fly_mission, load_controller, plot_flight
 
-    controller, env, label = load_controller(run)
+    controller, env, label = load_controller(_run_arg(run))
     flight = fly_mission(controller, env, mission, attack, seed=seed, max_s=seconds)
     typer.echo(f"{label}: {mission} under {attack}")
     for k, v in flight.summary().items():
@@ -343,7 +357,8 @@ def attack_list() -> None:
 
 @attack_app.command("search")
 def attack_search(
-    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline) or onboard artifact to attack."),
+    run: Path = typer.Argument(..., help="Run directory (student, teacher or baseline), onboard artifact, or "
+                                         "pretrained model name to attack."),
     budget: int = typer.Option(64, min=1, help="Candidate attacks to evaluate, each on every search mission."),
     row: str = typer.Option("all", help="Table 1 row whose bound and window the attack keeps: pitch, roll, thrust, "
                                         "gain or all."),
@@ -373,7 +388,7 @@ def attack_search(
                            eval_seeds=tuple(eval_seed), segments=segments)
     except ConfigError as err:
         raise typer.BadParameter(str(err)) from None
-    controller, env_cfg, label = load_controller(run)
+    controller, env_cfg, label = load_controller(_run_arg(run))
     env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
                   clean_next_state=False)
 
@@ -390,6 +405,44 @@ def attack_search(
                f"{b.drift_attack_m:.2f} m) against {null.objective:.3f} unattacked, {len(result.candidates)} "
                f"candidates x {missions} missions in {result.wall_s:.0f} s")
     typer.echo(f"attack file: {path}  (replay: asgard eval {run} --attack {path})")
+
+
+models_app = typer.Typer(no_args_is_help=True, help="Pretrained models: small saved runs usable by name.")
+app.add_typer(models_app, name="models")
+
+
+@models_app.command("list")
+def models_list() -> None:
+    """List the pretrained models found (``$ASGARD_MODELS``, ./models, the checkout's models/)."""
+    from asgard.deploy.pretrained import list_models, read_card
+
+    found = list_models()
+    if not found:
+        typer.echo("no models found")
+    for name, folder in found.items():
+        c = read_card(folder)
+        typer.echo(f"{name}: {c.method} ({c.scenario}, seed {c.seed}, {c.timesteps:,} steps), {c.num_parameters:,} "
+                   f"parameters, {c.bytes / 1e6:.2f} MB [{folder}]")
+
+
+@models_app.command("save")
+def models_save(
+    run: Path = typer.Argument(..., help="A finished run directory."),
+    name: str = typer.Option(..., help="The model's name (its folder under --out)."),
+    out: Path = typer.Option(Path("models"), help="Parent folder of models."),
+    made_by: str = typer.Option(..., help="The command that trains the run (recorded in the card)."),
+    notes: str = typer.Option("", help="Free text for the card."),
+) -> None:
+    """Save a finished run as a pretrained model (students: the onboard artifact and its env; other runs: the
+    config and latest checkpoint)."""
+    from asgard.deploy.pretrained import save_model
+    from asgard.errors import ConfigError
+
+    try:
+        folder = save_model(run, name, out, made_by=made_by, notes=notes)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from None
+    typer.echo(f"model: {folder}")
 
 
 def main() -> None:

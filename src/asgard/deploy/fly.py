@@ -74,18 +74,21 @@ class Flight:
 def load_controller(run: Path | str) -> tuple[Controller, EnvConfig, str]:
     """A batched controller for any run, the env it was trained in, and a label.
 
-    Student runs and onboard artifacts give the deployed onboard pipeline (an artifact carries no env: the
-    default :class:`EnvConfig` is used); teacher and baseline runs their :func:`load_policy` controller, which
+    ``run`` may be a pretrained model's name (:func:`asgard.deploy.pretrained.resolve`). Student runs and onboard
+    artifacts give the deployed onboard pipeline (an artifact flies in the env saved beside it by
+    :func:`~asgard.deploy.pretrained.save_model`, else in the default :class:`EnvConfig`); teacher and baseline runs their :func:`load_policy` controller, which
     for a recurrent-ppo run is its deployed pipeline (:mod:`asgard.deploy.recurrent`).
     """
     from asgard.deploy.onboard import ONBOARD_STEM, OnboardController, load_onboard
+    from asgard.deploy.pretrained import model_env, resolve
     from asgard.methods.policy import load_policy
     from asgard.methods.student import is_student_run, load_student_config
 
-    run = Path(run)
+    run = resolve(run)
     if (run / f"{ONBOARD_STEM}.json").is_file() or run.suffix in (".json", ".safetensors"):
         ctrl = load_onboard(run)  # a student's or Recurrent PPO's, by its kind
-        return ctrl.batched(), EnvConfig(), f"{ctrl.spec.method} (onboard artifact)"
+        env = model_env(run if run.is_dir() else run.parent)
+        return ctrl.batched(), env or EnvConfig(), f"{ctrl.spec.method} (onboard artifact)"
     if is_student_run(run):
         scfg = load_student_config(run)
         return OnboardController.from_run(run).batched(), scfg.env, f"{scfg.method} (onboard)"

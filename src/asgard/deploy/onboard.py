@@ -408,10 +408,12 @@ class OnboardBatchController:
 
 def load_onboard(source: Path | str) -> Any:
     """An :class:`OnboardController` from an artifact (folder or file) or a student run directory, or Recurrent
-    PPO's :class:`~asgard.deploy.recurrent.RecurrentOnboardController` from its artifact or run."""
+    PPO's :class:`~asgard.deploy.recurrent.RecurrentOnboardController` from its artifact or run; ``source`` may be a
+    pretrained model's name (:func:`asgard.deploy.pretrained.resolve`)."""
+    from asgard.deploy.pretrained import resolve
     from asgard.deploy.recurrent import load_recurrent
 
-    p = Path(source)
+    p = resolve(source)
     recurrent = load_recurrent(p)
     if recurrent is not None:
         return recurrent
