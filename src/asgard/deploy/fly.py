@@ -77,7 +77,8 @@ def load_controller(run: Path | str) -> tuple[Controller, EnvConfig, str]:
     ``run`` may be a pretrained model's name (:func:`asgard.deploy.pretrained.resolve`). Student runs and onboard
     artifacts give the deployed onboard pipeline (an artifact flies in the env saved beside it by
     :func:`~asgard.deploy.pretrained.save_model`, else in the default :class:`EnvConfig`); teacher and baseline
-    runs their :func:`load_policy` controller, which for a recurrent-ppo run is its deployed pipeline (:mod:`asgard.deploy.recurrent`).
+    runs their :func:`load_policy` controller, which for a recurrent-ppo run is its deployed pipeline
+    (:mod:`asgard.deploy.recurrent`).
     """
     from asgard.deploy.onboard import ONBOARD_STEM, OnboardController, load_onboard
     from asgard.deploy.pretrained import model_env, resolve
