@@ -173,6 +173,12 @@ def test_report_only_writes_a_report_without_running_anything(tmp_path):
     text = (tmp_path / "out" / "report.md").read_text()
     assert "Training runs finished: 0 of 5" in text
     assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"
+    added = CliRunner().invoke(app, ["reproduce", "--preset", "quick", "--add", "baselines", "--report-only",
+                                     "--root", str(tmp_path / "root"), "--out", str(tmp_path / "out2")])
+    assert added.exit_code == 0, added.output
+    header = next(line for line in (tmp_path / "out2" / "report.md").read_text().splitlines()
+                  if line.startswith("- Experiments:"))
+    assert header.endswith("fig5, baselines") and "table2" in header, "--add keeps the preset's set"
 
 
 def test_a_sweep_worker_ends_when_its_parent_is_gone():
@@ -275,3 +281,35 @@ def test_jobs_describe_and_cells_fly_one_way():
         {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert "asgard.experiments.cells" not in imported, "jobs.py must not import cells.py (cells imports jobs)"
     assert not hasattr(jobs.EvalJob, "run_cell"), "flying a cell lives in cells.run_cell"
+
+
+def test_the_baselines_experiment_puts_each_robust_baseline_in_table2_and_the_stealthy_table():
+    from asgard.experiments.presets import BASELINES
+
+    plan = build_plan(get_scale("paper", seeds=2), ["baselines"])
+    assert sorted({j.name for j in plan.train}) == sorted(BASELINES) and {j.seed for j in plan.train} == {0, 1}
+    assert all(j.timesteps == 10_000_000 and j.scenario == BASELINES[j.name] for j in plan.train)
+    cells = {(e.method, e.attack) for e in plan.evals}
+    assert cells == {(m, a) for m in BASELINES for a in ("none", *ATTACKS, "roll-ramp", "roll-step")}
+    assert {j.name for j in plan.curves} == set(BASELINES), "each gets its training curve"
+    old = TrainJob("baseline-rl", "attack-mix", 0, 10_000_000)
+    priv = next(j for j in plan.train if j.privileged_critic)
+    assert priv.name == "baseline-rl-privcritic" and old.name == "baseline-rl" and priv.key() != old.key()
+    assert "baselines" not in get_scale("quick").experiments, "make run stays within its time"
+    assert "baselines" in get_scale("paper").experiments
+
+
+@pytest.mark.slow
+def test_tiny_baselines_fill_their_rows(tmp_path):
+    from asgard.experiments.presets import BASELINES
+    from asgard.experiments.tables import stealthy, table2
+
+    scale = Scale("tiny", nominal_timesteps=2048, attack_timesteps=2048, student_timesteps=2048,
+                  nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1)
+    plan = build_plan(scale, ["baselines"])
+    run_jobs([*plan.train, *plan.evals], tmp_path, workers=2)
+    rows = read_cells([e.path(tmp_path) for e in plan.evals])
+    t2, st = table2(rows), stealthy(rows)
+    assert {r["method"] for r in t2} == set(BASELINES) and len(t2) == len(BASELINES) * (len(ATTACKS) + 1)
+    assert {r["method"] for r in st} == set(BASELINES) and len(st) == 2 * len(BASELINES)
+    assert {r["train_scenario"] for r in t2 if r["method"] == "rarl"} == {"nominal"}

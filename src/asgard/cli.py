@@ -225,13 +225,17 @@ def detect(
 
 @app.command()
 def reproduce(
-    preset: str = typer.Option("quick", help="quick (every table and figure, reduced scale, ~15 min on 2 cores) or "
-                                             "paper (the paper's timesteps, 5 seeds, 100 episodes per cell)."),
+    preset: str = typer.Option("quick", help="quick (every table and figure of the paper, reduced scale, ~25 min on "
+                                             "2 cores) or paper (the paper's timesteps, 5 seeds, 100 episodes per "
+                                             "cell, and the robust-RL baselines)."),
     workers: int = typer.Option(2, min=1, help="Parallel worker processes (one torch thread each)."),
     backend: str = typer.Option("local", help="local (process pool) or ray (pip install 'asgard[ray]')."),
     address: str | None = typer.Option(None, help="Ray cluster address (backend ray; default: a local Ray)."),
     only: list[str] | None = typer.Option(None, help="Experiments to run (repeat): table2, zeroshot-pitch, "
-                                                     "zeroshot-gain, stealthy, fig3a, fig3b, fig4, fig5."),
+                                                     "zeroshot-gain, stealthy, fig3a, fig3b, fig4, fig5, "
+                                                     "baselines (default: the preset's set)."),
+    add: list[str] | None = typer.Option(None, help="Experiments to run beside the preset's set (repeat), e.g. "
+                                                    "baselines for the quick preset."),
     seeds: int | None = typer.Option(None, min=1, help="Seeds per method (default: the preset's)."),
     episodes: int | None = typer.Option(None, min=1, help="Missions per cell (default: the preset's)."),
     root: Path | None = typer.Option(None, help="Runs and records folder (default runs/reproduce/PRESET)."),
@@ -248,13 +252,19 @@ def reproduce(
     """Reproduce the paper's tables and figures: train what is missing (cached by config hash), evaluate every
     cell, and write a Markdown report with the paper's numbers beside ours. Resumable: rerun to continue. Refuses
     to mix results of different code versions (see --allow-stale)."""
-    from asgard.experiments.presets import EXPERIMENTS
+    from asgard.errors import ConfigError
+    from asgard.experiments.presets import get_scale
     from asgard.experiments.reproduce import reproduce as run_reproduction
     from asgard.experiments.versions import StaleResultsError
 
     try:
+        chosen = tuple(only) if only else get_scale(preset).experiments
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="--preset") from None
+    chosen = (*chosen, *(e for e in (add or []) if e not in chosen))
+    try:
         run_reproduction(preset, root=root, out=out, workers=workers, backend=backend, address=address,
-                         experiments=tuple(only) if only else EXPERIMENTS, seeds=seeds, episodes=episodes,
+                         experiments=chosen, seeds=seeds, episodes=episodes,
                          progress=progress, report_only=report_only, records=records, allow_stale=allow_stale,
                          echo=typer.echo)
     except StaleResultsError as err:

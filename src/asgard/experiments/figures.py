@@ -19,6 +19,7 @@ import numpy as np
 from asgard.errors import ConfigError
 from asgard.experiments.cells import read_cells
 from asgard.experiments.paper_numbers import FIG4
+from asgard.experiments.presets import BASELINES
 from asgard.experiments.tables import METHOD_LABELS, write_table_csv
 from asgard.report.curves import Curve, load_curve, plateau, plot_curves, timesteps_to_fraction, write_curve_csv
 
@@ -34,8 +35,11 @@ FIG3_PANELS: dict[str, tuple[str, tuple[str, ...], str, str]] = {
            "Fig. 3a: training without attacks"),
     "3b": ("attack-mix", ("asgard-teacher", "asgard-student", "armor-teacher", "armor-student"), "fig3b_attack_mix",
            "Fig. 3b: training under action attacks"),
+    "3c": (None, tuple(BASELINES), "fig3c_baselines",
+           "Fig. 3b style: the robust-RL baselines (adversarial ones: return against their adversary)"),
 }
-"""Panel → (training scenario, methods, file stem, title)."""
+"""Panel → (training scenario, methods, file stem, title); scenario None: each method's own
+(:data:`~asgard.experiments.presets.BASELINES`)."""
 CURVE_LABELS: dict[str, str] = {**METHOD_LABELS, "asgard-student": "ASGARD student", "armor-student": "ARMOR student"}
 """Fig. 3 shows teachers and students side by side, so the students are named as such."""
 FIG3_COLUMN = "train/episode_return"
@@ -82,7 +86,8 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
     for panel, (scenario, methods, stem, title) in FIG3_PANELS.items():
         curves: list[tuple[str, Curve]] = []
         for m in methods:
-            dirs = [d for j in plan.curve_runs(m, scenario) if ((d := j.run_dir(root)) / "metrics.csv").is_file()]
+            trained = BASELINES[m] if scenario is None else scenario
+            dirs = [d for j in plan.curve_runs(m, trained) if ((d := j.run_dir(root)) / "metrics.csv").is_file()]
             curve = _curve(CURVE_LABELS[m], dirs)
             if curve is not None:
                 curves.append((m, curve))
@@ -92,7 +97,8 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
         plot_curves([c for _, c in curves], out_dir / f"{stem}.png", title)
         for m, c in curves:
             level, spread = plateau(c)
-            rows.append({"figure": panel, "method": m, "label": c.label, "scenario": scenario,
+            rows.append({"figure": panel, "method": m, "label": c.label,
+                         "scenario": BASELINES[m] if scenario is None else scenario,
                          "seeds": c.per_seed.shape[0], "plateau_mean": level, "plateau_std": spread,
                          "timesteps_to_90pct": timesteps_to_fraction(c, 0.9), "timesteps_end": float(c.timesteps[-1]),
                          "png": f"{stem}.png", "csv": f"{stem}.csv"})

@@ -28,7 +28,7 @@ from asgard.utils.config import to_plain
 __all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
 
 ADVERSARIAL_METHODS = ("rarl", "nr-ppo", "pr-ppo")
-BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher", *ADVERSARIAL_METHODS)
+BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher", *ADVERSARIAL_METHODS, "recurrent-ppo")
 STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
@@ -169,6 +169,12 @@ class TrainJob:
                               f"{self.method.replace('student', 'teacher')}, not a {self.teacher.method}")
 
     @property
+    def name(self) -> str:
+        """The method as records and tables name it: ``method``, or ``baseline-rl-privcritic`` for Baseline-RL
+        with the privileged critic (the paper's second setting, a row of its own)."""
+        return f"{self.method}-privcritic" if self.privileged_critic else self.method
+
+    @property
     def is_student(self) -> bool:
         """Whether this job distils a student."""
         return self.teacher is not None
@@ -247,7 +253,7 @@ class _CellJob:
     @property
     def method(self) -> str:
         """The evaluated method (``scripted`` for the reference controller)."""
-        return "scripted" if self.run is None else self.run.method
+        return "scripted" if self.run is None else self.run.name
 
     @property
     def label(self) -> str:

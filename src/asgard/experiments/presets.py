@@ -13,7 +13,7 @@ from pathlib import Path
 from asgard.errors import ConfigError
 from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
 
-__all__ = ["ATTACKS", "EXPERIMENTS", "SCALES", "Plan", "Scale", "build_plan", "get_scale"]
+__all__ = ["ATTACKS", "BASELINES", "EXPERIMENTS", "SCALES", "Plan", "Scale", "baseline_job", "build_plan", "get_scale"]
 
 ATTACKS: tuple[str, ...] = ("pitch", "roll", "thrust", "gain", "all")
 """Table 2's attacks (Table 1 presets)."""
@@ -24,9 +24,14 @@ ZERO_SHOT: dict[str, tuple[str, tuple[str, ...]]] = {
 """Zero-shot experiments: training scenario and the unseen attacks evaluated."""
 STEALTHY: tuple[str, ...] = ("roll-ramp", "roll-step")
 """The stealthy table's attacks."""
+BASELINES: dict[str, str] = {"baseline-rl-privcritic": "attack-mix", "recurrent-ppo": "attack-mix",
+                             "nr-ppo": "nominal", "pr-ppo": "nominal", "rarl": "nominal"}
+"""The robust-RL baselines beyond the paper's two (docs/baselines.md) → their training scenario (the preset's:
+the adversarial methods train against their learned adversary instead of the scripted attacks)."""
 EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
-                                "fig5")
-"""Every table and figure of the paper's evaluation."""
+                                "fig5", "baselines")
+"""Every table and figure of the paper's evaluation, and ``baselines``: the :data:`BASELINES` in Table 2 and the
+stealthy table, with their training curves."""
 FIG4_MISSION = "straight-then-right"
 """The fixed mission of Fig. 4."""
 
@@ -62,6 +67,8 @@ class Scale:
     """Attack draws per method in Fig. 4."""
     eval_seed: int = 12345
     """Seed of the evaluation missions (the same for every method)."""
+    experiments: tuple[str, ...] = EXPERIMENTS
+    """What ``asgard reproduce`` runs without ``--only`` (a subset of :data:`EXPERIMENTS`)."""
 
     def __post_init__(self) -> None:
         for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "nominal_student_timesteps",
@@ -73,6 +80,10 @@ class Scale:
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer or None")
+        unknown = [e for e in self.experiments if e not in EXPERIMENTS]
+        if unknown or not self.experiments:
+            raise ConfigError(f"Scale.experiments={list(self.experiments)!r}: unknown {unknown}; allowed: "
+                              f"{list(EXPERIMENTS)}")
 
     def budgets(self, scenario: str) -> tuple[int, int]:
         """``(training, distillation)`` budgets of a scenario's runs, env steps."""
@@ -91,7 +102,9 @@ SCALES: dict[str, Scale] = {
     # (Fig. 3a) runs smaller, to fit make run's time (the report says which are not converged)
     "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=4_096_000, student_timesteps=1_000_000,
                    nominal_student_timesteps=200_000, zeroshot_timesteps=700_000, zeroshot_student_timesteps=200_000,
-                   seeds=1, episodes=32, flights=2),
+                   seeds=1, episodes=32, flights=2,
+                   # make run's time: the robust-RL baselines (five more trainings) only with --only baselines
+                   experiments=tuple(e for e in EXPERIMENTS if e != "baselines")),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
     # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a); the stateful student
     # needs 1e6 (measured: at 3e5 steps it had not left the start of its curve; see DistillConfig.n_epochs), so
@@ -166,8 +179,9 @@ class Plan:
         return [*[j for j in self.train if j in needed], *cells]
 
     def curve_runs(self, method: str, scenario: str) -> list[TrainJob]:
-        """The runs of one method and scenario whose training curves are reported (one per seed)."""
-        return [j for j in self.curves if j.method == method and j.scenario == scenario]
+        """The runs of one method (:attr:`TrainJob.name`) and scenario whose training curves are reported (one per
+        seed)."""
+        return [j for j in self.curves if j.name == method and j.scenario == scenario]
 
 
 def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
@@ -181,6 +195,16 @@ def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
         "asgard-student": TrainJob("asgard-student", scenario, seed, sts, teacher=at),
         "armor-student": TrainJob("armor-student", scenario, seed, sts, teacher=rt),
     }
+
+
+def baseline_job(name: str, scale: Scale, seed: int) -> TrainJob:
+    """The training job of one of the :data:`BASELINES` at ``scale``'s budget under attack (its own scenario)."""
+    if name not in BASELINES:
+        raise ConfigError(f"baseline={name!r} is unknown; allowed: {list(BASELINES)}")
+    scenario = BASELINES[name]
+    if name == "baseline-rl-privcritic":
+        return TrainJob("baseline-rl", scenario, seed, scale.attack_timesteps, privileged_critic=True)
+    return TrainJob(name, scenario, seed, scale.attack_timesteps)
 
 
 def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIMENTS) -> Plan:
@@ -217,6 +241,12 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             for m in ("baseline-rl", "asgard-teacher", "asgard-student"):
                 plan.add_eval(EvalJob(nom[m], "none", n, s0))
                 plan.add_curve(nom[m])
+        if "baselines" in experiments:  # the budget under attack for each: the adversary is their attack
+            for name in BASELINES:
+                job = baseline_job(name, scale, seed)
+                for attack in ("none", *ATTACKS, *STEALTHY):
+                    plan.add_eval(EvalJob(job, attack, n, s0))
+                plan.add_curve(job)
         if "fig4" in experiments and seed == 0:
             for m in ("baseline-rl", "armor-student", "asgard-student"):
                 for k in range(scale.flights):

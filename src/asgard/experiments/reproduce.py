@@ -14,7 +14,7 @@ from pathlib import Path
 
 from asgard.errors import ConfigError
 from asgard.experiments.jobs import EvalJob, TrainJob
-from asgard.experiments.presets import EXPERIMENTS, Plan, build_plan, get_scale
+from asgard.experiments.presets import Plan, build_plan, get_scale
 from asgard.experiments.records import import_records
 from asgard.experiments.sweep import Job, estimate_cost_s, run_jobs
 from asgard.experiments.versions import check_versions, describe_stale, in_records, in_root
@@ -48,13 +48,14 @@ def _phase(job: Job) -> str:
 
 
 def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None = None, workers: int = 2,
-              backend: str = "local", address: str | None = None, experiments: tuple[str, ...] = EXPERIMENTS,
+              backend: str = "local", address: str | None = None, experiments: tuple[str, ...] | None = None,
               seeds: int | None = None, episodes: int | None = None, progress: bool = True,
               report_only: bool = False, records: Path | None = None, allow_stale: bool = False,
               echo=print) -> Path:
     """Run a reproduction preset end to end (``report_only``: only write the report from what exists); returns
     the report's path. ``records``: a report's ``records/`` folder whose cells, flights and run curves are
     imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run.
+    ``experiments``: of :data:`~asgard.experiments.presets.EXPERIMENTS` (None: the preset's ``Scale.experiments``).
 
     Raises:
         StaleResultsError: ``root`` or ``records`` holds runs, cells or flights of another results version than
@@ -62,7 +63,7 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
             With ``allow_stale`` they are reused and the report marks them.
     """
     scale = get_scale(preset, seeds=seeds, episodes=episodes)
-    plan = build_plan(scale, experiments)
+    plan = build_plan(scale, scale.experiments if experiments is None else experiments)
     root = Path(root or Path("runs") / "reproduce" / preset)
     out = Path(out or Path("results") / "reproduce" / preset)
     if records is not None and not Path(records).is_dir():

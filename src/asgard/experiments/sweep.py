@@ -74,10 +74,12 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 _SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 7_500.0,
           "asgard-student": 9_000.0, "armor-student": 10_000.0,
           # measured as 0.77 (rarl) and 0.80-0.94 (nr-ppo, pr-ppo) of Baseline-RL's speed (docs/benchmarks.md)
-          "rarl": 15_000.0, "nr-ppo": 16_000.0, "pr-ppo": 16_000.0}
+          "rarl": 15_000.0, "nr-ppo": 16_000.0, "pr-ppo": 16_000.0,
+          "recurrent-ppo": 9_500.0}  # 0.45-0.53 of Baseline-RL's (docs/benchmarks.md)
 _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
                 "armor-student": 1.5e-4, "asgard-student": 1.8e-4,
-                **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), 4e-5)}  # their protagonist flies as Baseline-RL does
+                **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo", "baseline-rl-privcritic"), 4e-5),  # as Baseline-RL
+                "recurrent-ppo": 1.0e-4}
 """Seconds per evaluated env step (batched), by method."""
 
 

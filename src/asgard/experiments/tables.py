@@ -29,7 +29,7 @@ import numpy as np
 from asgard.errors import ConfigError
 from asgard.eval.metrics import pooled_restore_ratio
 from asgard.experiments.paper_numbers import PaperCell, paper_cell
-from asgard.experiments.presets import ATTACKS, STEALTHY, ZERO_SHOT
+from asgard.experiments.presets import ATTACKS, BASELINES, STEALTHY, ZERO_SHOT
 from asgard.provenance import RESULTS_VERSION
 from asgard.tasks import CRASH_KINDS
 
@@ -40,6 +40,11 @@ Row = dict[str, Any]
 
 METHOD_LABELS: dict[str, str] = {
     "baseline-rl": "Baseline-RL",
+    "baseline-rl-privcritic": "Baseline-RL (privileged critic)",
+    "recurrent-ppo": "Recurrent PPO",
+    "nr-ppo": "NR-MDP PPO",
+    "pr-ppo": "PR-MDP PPO",
+    "rarl": "RARL",
     "armor-student": "ARMOR",
     "asgard-student": "ASGARD",
     "armor-teacher": "ARMOR teacher",
@@ -174,8 +179,9 @@ def _with_defence(row: Row) -> Row:
 
 
 def table2(rows: Sequence[Row]) -> list[Row]:
-    """Table 2: attacks none, pitch, roll, thrust, gain, all; every method trained on attack-mix (scripted: none)."""
-    scenario = {m: "none" if m == "scripted" else "attack-mix" for m in TABLE2_METHODS}
+    """Table 2: attacks none, pitch, roll, thrust, gain, all; every method trained on attack-mix (scripted: none;
+    the :data:`~asgard.experiments.presets.BASELINES` on their own scenario)."""
+    scenario = {m: "none" if m == "scripted" else BASELINES.get(m, "attack-mix") for m in TABLE2_METHODS}
     return _table(rows, "table2", ("none", *ATTACKS), TABLE2_METHODS, scenario)
 
 
@@ -188,8 +194,10 @@ def zero_shot(rows: Sequence[Row], scenario: str) -> list[Row]:
 
 
 def stealthy(rows: Sequence[Row]) -> list[Row]:
-    """The stealthy table: the students trained on attack-mix under roll-ramp and roll-step."""
-    return _table(rows, "stealthy", STEALTHY, STUDENTS, dict.fromkeys(STUDENTS, "attack-mix"))
+    """The stealthy table: the students trained on attack-mix under roll-ramp and roll-step, and the
+    :data:`~asgard.experiments.presets.BASELINES` (on their own scenario) where they were flown."""
+    return _table(rows, "stealthy", STEALTHY, (*BASELINES, *STUDENTS), {**BASELINES, **dict.fromkeys(STUDENTS,
+                                                                                                     "attack-mix")})
 
 
 def write_table_csv(table: Sequence[Row], path: Path) -> None:
