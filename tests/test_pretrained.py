@@ -92,3 +92,23 @@ def test_unfinished_runs_and_bad_names_are_refused(runs, tmp_path):
         save_model(cut, "cut", tmp_path / "m", made_by="tests")
     assert not (tmp_path / "m" / "cut" / MODEL_CARD).exists()
     np.testing.assert_equal(len(list((tmp_path / "m").glob("*"))) if (tmp_path / "m").exists() else 0, 0)
+
+
+def test_export_of_a_run_without_an_onboard_pipeline_says_so(runs, tmp_path):
+    save_model(runs["baseline-rl"], "brl", tmp_path / "models", made_by="tests")
+    out = CliRunner().invoke(app, ["export", str(tmp_path / "models" / "brl"), "--onnx", str(tmp_path / "b.onnx")])
+    assert out.exit_code == 2 and "onboard pipelines of students" in out.output, out.output
+
+
+def test_the_committed_models_load_by_name_and_stay_small():
+    root = Path(__file__).resolve().parents[1] / "models"
+    folders = sorted(p.parent for p in root.glob(f"*/{MODEL_CARD}"))
+    assert {f.name for f in folders} >= {"asgard-student-paper", "armor-student-paper", "baseline-rl-paper"}
+    for folder in folders:
+        card = read_card(folder)
+        size = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+        assert size < 5_000_000 and card.bytes == pytest.approx(size, abs=64), folder.name
+        controller, env, _ = load_controller(folder)
+        assert env.sim == EnvConfig().sim, "paper-scale runs fly the default simulator"
+        if card.kind == "onboard":
+            assert card.num_parameters < 100_000

@@ -316,7 +316,13 @@ def export(
 
     if onnx is None and artifact is None:
         raise typer.BadParameter("give --onnx FILE and/or --artifact DIR", param_hint="--onnx")
-    controller = load_onboard(_run_arg(run))
+    from asgard.errors import ConfigError
+
+    try:
+        controller = load_onboard(_run_arg(run))
+    except ConfigError as err:
+        raise typer.BadParameter(f"{err} (export writes the onboard pipelines of students and recurrent-ppo; "
+                                 "other runs are evaluated and flown as they are)", param_hint="RUN") from None
     typer.echo(f"{controller.spec.method}: {controller.num_parameters} parameters, {controller.weight_bytes} bytes")
     if artifact is not None:
         typer.echo(f"artifact: {controller.save(artifact)}")
