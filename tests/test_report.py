@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from asgard.errors import ConfigError
 from asgard.eval import EpisodeRecord
 from asgard.experiments.cells import read_cells
 from asgard.experiments.figures import FIG4_PNG, FIG5_PNG, fig3, fig4, fig5
@@ -278,3 +279,26 @@ def test_a_cell_flown_with_another_defence_is_its_own_row(plan: Plan, tmp_path: 
     assert _row(t2, "asgard-student", "gain")["success_mean"] == pytest.approx(0.25), "the monitor's own cell"
     r = _row(t2, "asgard-student+recompute", "gain")
     assert r["success_mean"] == pytest.approx(1.0) and r["label"] == "ASGARD + recompute (reference)", r
+
+
+def test_a_curve_by_episode_start_sits_envs_times_length_earlier(tmp_path: Path) -> None:
+    from asgard.report.curves import load_curve, timesteps_to_fraction
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"run": {"num_envs": 8}}))
+    with open(run / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["iteration", "timesteps", "train/episode_return", "train/episode_length"])
+        w.writerow([0, 1000, "nan", "nan"])  # no episode ended yet
+        for i in range(1, 100):  # every episode 500 steps long: logged 8 x 500 = 4000 steps after it began
+            w.writerow([i, 1000 * (i + 1), 100.0 * min(i / 10, 1.0), 500])
+    end = load_curve("x", [run], window=1, points=99)
+    start = load_curve("x", [run], window=1, points=99, align="start")
+    assert end.timesteps[0] == 2000 and start.timesteps[0] == 2000 - 8 * 500
+    np.testing.assert_allclose(timesteps_to_fraction(end) - timesteps_to_fraction(start), 4000, atol=1e-6)
+    with pytest.raises(ConfigError, match="align"):
+        load_curve("x", [run], align="middle")
+    (run / "config.json").unlink()
+    with pytest.raises(ConfigError, match="num_envs"):
+        load_curve("x", [run], align="start")

@@ -61,16 +61,17 @@ def _pyplot() -> Any:
     return plt
 
 
-def _curve(label: str, run_dirs: Sequence[Path]) -> Curve | None:
-    """The curve over the runs that have finished episodes, or None if none has."""
+def _curve(label: str, run_dirs: Sequence[Path], align: str = "end") -> Curve | None:
+    """The curve over the runs that have finished episodes (and, for ``align="start"``, their lengths and env
+    count), or None if none has."""
     usable = []
     for d in run_dirs:
         try:
-            load_curve(label, [d], column=FIG3_COLUMN)
+            load_curve(label, [d], column=FIG3_COLUMN, align=align)
         except ConfigError:
             continue
         usable.append(d)
-    return load_curve(label, usable, column=FIG3_COLUMN) if usable else None
+    return load_curve(label, usable, column=FIG3_COLUMN, align=align) if usable else None
 
 
 def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
@@ -97,10 +98,14 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
         plot_curves([c for _, c in curves], out_dir / f"{stem}.png", title)
         for m, c in curves:
             level, spread = plateau(c)
+            by_start = _curve(c.label, [Path(r) for r in c.runs], align="start")
             rows.append({"figure": panel, "method": m, "label": c.label,
                          "scenario": BASELINES[m] if scenario is None else scenario,
                          "seeds": c.per_seed.shape[0], "plateau_mean": level, "plateau_std": spread,
-                         "timesteps_to_90pct": timesteps_to_fraction(c, 0.9), "timesteps_end": float(c.timesteps[-1]),
+                         "timesteps_to_90pct": timesteps_to_fraction(c, 0.9),
+                         "timesteps_to_90pct_by_start": (float("nan") if by_start is None else
+                                                         timesteps_to_fraction(by_start, 0.9)),
+                         "timesteps_end": float(c.timesteps[-1]),
                          "png": f"{stem}.png", "csv": f"{stem}.csv"})
     return rows
 

@@ -2,12 +2,16 @@
 
 Each run's ``metrics.csv`` has one row per PPO iteration; iterations where no episode ended have no return.
 A seed's curve is the mean return of the episodes that ended, smoothed over a window of iterations, then put
-on a common timestep grid by linear interpolation so seeds can be averaged.
+on a common timestep grid by linear interpolation so seeds can be averaged. A logged return sits at the
+iteration its episodes ended in (``align="end"``, as logged), or at the step they began (``align="start"``,
+:data:`ALIGNMENTS`): with many envs and long episodes the first lags the policy that flew them by
+``num_envs * episode_length`` steps.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from asgard.errors import ConfigError
+
+LENGTH_COLUMN = "train/episode_length"
+"""The metrics.csv column of the mean length of the episodes that ended in an iteration, control steps."""
 
 
 @dataclass
@@ -41,7 +48,16 @@ class Curve:
         return self.per_seed.std(axis=0)
 
 
-def _read_run(run_dir: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+ALIGNMENTS: tuple[str, ...] = ("end", "start")
+"""Where a logged episode sits on the timestep axis: ``end``, the iteration it finished in (as logged); ``start``,
+the env step its episode began at, ``timesteps - num_envs * episode_length`` (the episodes finished in that
+iteration, their mean length). With many envs and long episodes the two differ by a lot: 64 envs flying
+4 800-step missions log at ``end`` a policy 3e5 steps older than the axis says."""
+
+
+def _read_run(run_dir: Path, column: str, align: str = "end") -> tuple[np.ndarray, np.ndarray]:
+    if align not in ALIGNMENTS:
+        raise ConfigError(f"curve align={align!r} is unknown; allowed: {list(ALIGNMENTS)}")
     path = Path(run_dir) / "metrics.csv"
     if not path.exists():
         raise ConfigError(f"{run_dir} has no metrics.csv; is it a run directory?")
@@ -51,12 +67,22 @@ def _read_run(run_dir: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"{path} has no column {column!r}")
     t = np.array([float(r["timesteps"]) for r in rows])
     y = np.array([float(r[column]) if r[column] not in ("", "nan") else np.nan for r in rows])
+    if align == "start":
+        if LENGTH_COLUMN not in rows[0]:
+            raise ConfigError(f"{path} has no column {LENGTH_COLUMN!r} (needed for align='start')")
+        config = Path(run_dir) / "config.json"
+        num_envs = json.loads(config.read_text())["run"]["num_envs"] if config.is_file() else None
+        if num_envs is None:
+            raise ConfigError(f"{run_dir} has no config.json with run.num_envs (needed for align='start')")
+        length = np.array([float(r[LENGTH_COLUMN]) if r[LENGTH_COLUMN] not in ("", "nan") else np.nan
+                           for r in rows])
+        t = t - num_envs * length
     return t, y
 
 
 def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Trailing mean over the last ``window`` iterations that have a value."""
-    ok = np.isfinite(y)
+    ok = np.isfinite(y) & np.isfinite(t)
     t, y = t[ok], y[ok]
     if y.size == 0:
         raise ConfigError("the run has no finished episode yet")
@@ -66,16 +92,22 @@ def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.n
 
 
 def load_curve(label: str, run_dirs: Sequence[Path], points: int = 200, window: int = 10,
-               column: str = "train/episode_return") -> Curve:
-    """Curve of ``column`` over the runs (seeds), on ``points`` timesteps shared by all of them."""
+               column: str = "train/episode_return", align: str = "end") -> Curve:
+    """Curve of ``column`` over the runs (seeds), on ``points`` timesteps shared by all of them; ``align`` places
+    each logged value at its iteration's end or at its episodes' start (:data:`ALIGNMENTS`)."""
     if not run_dirs:
         raise ConfigError(f"curve {label!r}: no run directories given")
-    series = [_smooth(*_read_run(d, column), window) for d in run_dirs]
+    series = [_sorted(*_smooth(*_read_run(d, column, align), window)) for d in run_dirs]
     start = max(s[0][0] for s in series)
     end = min(s[0][-1] for s in series)
     grid = np.linspace(start, end, points)
     per_seed = np.stack([np.interp(grid, t, y) for t, y in series])
     return Curve(label, grid, per_seed, [str(d) for d in run_dirs])
+
+
+def _sorted(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(t, kind="stable")
+    return t[order], y[order]
 
 
 def timesteps_to_fraction(curve: Curve, fraction: float = 0.9, tail: float = 0.1) -> float:
