@@ -233,9 +233,10 @@ def reproduce(
     address: str | None = typer.Option(None, help="Ray cluster address (backend ray; default: a local Ray)."),
     only: list[str] | None = typer.Option(None, help="Experiments to run (repeat): table2, zeroshot-pitch, "
                                                      "zeroshot-gain, stealthy, fig3a, fig3b, fig4, fig5, "
-                                                     "baselines (default: the preset's set)."),
+                                                     "baselines, robustness (default: the preset's set)."),
     add: list[str] | None = typer.Option(None, help="Experiments to run beside the preset's set (repeat), e.g. "
-                                                    "baselines for the quick preset."),
+                                                    "baselines for the quick preset, robustness for either "
+                                                    "(docs/robustness.md)."),
     seeds: int | None = typer.Option(None, min=1, help="Seeds per method (default: the preset's)."),
     episodes: int | None = typer.Option(None, min=1, help="Missions per cell (default: the preset's)."),
     root: Path | None = typer.Option(None, help="Runs and records folder (default runs/reproduce/PRESET)."),
@@ -385,11 +386,11 @@ def attack_search(
     """Search the worst attack inside one Table 1 row's bound and window against a run (black box, cross-entropy
     method; objective: crash rate + 0.01 x mean drift in m), and save it as an attack file that
     `asgard eval RUN --attack FILE` replays."""
-    from asgard.attacks import TABLE1, AttackSamplerConfig
+    from asgard.attacks import TABLE1
     from asgard.attacks.files import save_attack
     from asgard.deploy.fly import load_controller
     from asgard.errors import ConfigError
-    from asgard.eval.search import SearchConfig, search_attack
+    from asgard.eval.search import SearchConfig, search_attack, search_env
 
     if row not in TABLE1:
         raise typer.BadParameter(f"unknown row {row!r}; allowed: {list(TABLE1)}", param_hint="--row")
@@ -399,8 +400,7 @@ def attack_search(
     except ConfigError as err:
         raise typer.BadParameter(str(err)) from None
     controller, env_cfg, label = load_controller(_run_arg(run))
-    env = replace(env_cfg, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
-                  clean_next_state=False)
+    env = search_env(env_cfg)
 
     def show(c: Any) -> None:
         if progress:

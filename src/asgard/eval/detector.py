@@ -39,10 +39,11 @@ from asgard.attacks.channels import NUM_ATTACK_CLASSES
 from asgard.defences.protocol import Defence, PolicyOutput
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
-from asgard.eval.evaluate import Controller, EpisodeRecord, StepHook, evaluate
+from asgard.eval.evaluate import Controller, EpisodeRecord, StepHook, evaluate_cells
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
 
-__all__ = ["DetectionRecorder", "DetectionTrace", "attack_head", "evaluate_detection", "teacher_attack_head"]
+__all__ = ["DetectionRecorder", "DetectionTrace", "attack_head", "evaluate_cells_detection", "evaluate_detection",
+           "teacher_attack_head"]
 
 
 # ----------------------------------------------------------------------------- heads
@@ -198,11 +199,15 @@ class DetectionRecorder:
     Args:
         controller: the controller to fly (its context latent must be the encoder latent the head reads).
         head: ``latent (B, D) -> logits (B, 6)``; default :func:`attack_head` of ``controller``.
+        block: score the rows in consecutive blocks of this many (the cells of a batch flown together, so each
+            cell's scores are computed exactly as when it flies alone: the softmax's float64 rounding depends on
+            a row's place in its call); None: all rows in one call.
     """
 
-    def __init__(self, controller: Controller, head: nn.Module | None = None) -> None:
+    def __init__(self, controller: Controller, head: nn.Module | None = None, block: int | None = None) -> None:
         self.controller = controller
         self.head = (head if head is not None else attack_head(controller)).eval()
+        self.block = block
         self._rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
         self._live: np.ndarray | None = None
@@ -228,11 +233,9 @@ class DetectionRecorder:
         if not isinstance(latent, torch.Tensor) or latent.ndim != 2:
             raise ConfigError(f"DetectionRecorder: {type(self.controller).__name__} gave no (N, D) latent tensor "
                               "in its context; the attack head reads one")
-        logits = invariant_rows(self.head, latent.float(), chunk=INVARIANT_CHUNK)  # (N, 6)
-        if logits.shape != (latent.shape[0], NUM_ATTACK_CLASSES):
-            raise ConfigError(f"DetectionRecorder: the head gave logits of shape {tuple(logits.shape)}; expected "
-                              f"({latent.shape[0]}, {NUM_ATTACK_CLASSES}) (classes none, pitch, ..., multi)")
-        probs = torch.softmax(logits.double(), dim=-1)
+        n = latent.shape[0]
+        block = n if self.block is None else self.block
+        probs = torch.cat([self._probs(latent[s:s + block].float()) for s in range(0, n, block)])
         self._pending = ((1.0 - probs[:, 0]).clamp(0.0, 1.0).numpy(), probs.argmax(-1).numpy())
         return out
 
@@ -247,6 +250,14 @@ class DetectionRecorder:
         active = np.asarray(info["attack_active"], dtype=bool) & live
         self._rows.append((np.where(live, score, 0.0), np.where(live, predicted, 0), active, live.copy()))
         self._pending, self._live = None, np.asarray(recording, dtype=bool) & live
+
+    def _probs(self, latent: torch.Tensor) -> torch.Tensor:
+        """The head's class probabilities ``(B, 6)`` (float64) of latents ``(B, D)``."""
+        logits = invariant_rows(self.head, latent, chunk=INVARIANT_CHUNK)  # (B, 6)
+        if logits.shape != (latent.shape[0], NUM_ATTACK_CLASSES):
+            raise ConfigError(f"DetectionRecorder: the head gave logits of shape {tuple(logits.shape)}; expected "
+                              f"({latent.shape[0]}, {NUM_ATTACK_CLASSES}) (classes none, pitch, ..., multi)")
+        return torch.softmax(logits.double(), dim=-1)
 
     def trace(self, records: Sequence[EpisodeRecord], hz: int) -> DetectionTrace:
         """The recorded steps as a :class:`DetectionTrace` (attack labels from the evaluation's ``records``)."""
@@ -271,13 +282,51 @@ def evaluate_detection(
     Arguments as :func:`~asgard.eval.evaluate`; ``head`` as :class:`DetectionRecorder`. The records are those
     :func:`~asgard.eval.evaluate` gives without detection (the same flight).
     """
-    recorder = DetectionRecorder(controller, head)
-    recorder.begin(episodes)
+    (records, trace), = evaluate_cells_detection(controller, [env_config], episodes, seed, max_steps, head,
+                                                 None if on_step is None else [on_step])
+    return records, trace
 
-    def hook(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
-        recorder(step, obs, info, recording)
-        if on_step is not None:
-            on_step(step, obs, info, recording)
 
-    records = evaluate(recorder, env_config, episodes, seed=seed, max_steps=max_steps, on_step=hook)
-    return records, recorder.trace(records, env_config.sim.ctrl_hz)
+def evaluate_cells_detection(
+    controller: Controller,
+    env_configs: Sequence[EnvConfig],
+    episodes: int,
+    seed: int = 0,
+    max_steps: int | None = None,
+    head: nn.Module | None = None,
+    on_step: Sequence[StepHook | None] | None = None,
+) -> list[tuple[list[EpisodeRecord], DetectionTrace]]:
+    """:func:`asgard.eval.evaluate_cells` (several cells of one controller as one batch) with the attack-class
+    head's scores recorded at every step: per cell, its records (those it gives alone) and its trace, that of
+    :func:`evaluate_detection` of the cell alone, bitwise (the head scores each cell's rows in a call of their own,
+    and the batch's steps after the cell's last episode ended are cut off)."""
+    cells = len(env_configs)
+    hooks = list(on_step) if on_step is not None else [None] * cells
+    if len(hooks) != cells:
+        raise ConfigError(f"evaluate_cells_detection: {len(hooks)} on_step hooks for {cells} cells; give one per cell")
+    recorder = DetectionRecorder(controller, head, block=episodes)
+    recorder.begin(cells * episodes)
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def cell_hook(g: int) -> StepHook:
+        def hook(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
+            parts.append((np.asarray(info["attack_active"], dtype=bool), np.asarray(recording, dtype=bool)))
+            if g == cells - 1:  # every cell's rows of this step are in: the recorder takes the whole batch
+                active, rec = (np.concatenate(col) for col in zip(*parts, strict=True))
+                parts.clear()
+                recorder(step, obs, {"attack_active": active}, rec)
+            if hooks[g] is not None:
+                hooks[g](step, obs, info, recording)
+        return hook
+
+    flown = evaluate_cells(recorder, env_configs, episodes, seed, max_steps, [cell_hook(g) for g in range(cells)])
+    whole = recorder.trace([r for records in flown for r in records], env_configs[0].sim.ctrl_hz)
+    out = []
+    for g, records in enumerate(flown):
+        rows = slice(g * episodes, (g + 1) * episodes)
+        steps = int(np.flatnonzero(whole.recorded[rows].any(axis=0)).max()) + 1
+        out.append((records, DetectionTrace(score=whole.score[rows, :steps], predicted=whole.predicted[rows, :steps],
+                                            attack_active=whole.attack_active[rows, :steps],
+                                            recorded=whole.recorded[rows, :steps],
+                                            attack_label=whole.attack_label[rows], hz=whole.hz)))
+    return out

@@ -44,7 +44,7 @@ from asgard.tasks.missions import MissionGenerator
 from asgard.utils.config import to_plain
 
 __all__ = ["AttackSearch", "Candidate", "SearchConfig", "SearchResult", "evaluate_window", "records_json",
-           "search_attack"]
+           "search_attack", "search_env"]
 
 
 @dataclass(frozen=True)
@@ -273,10 +273,16 @@ def evaluate_window(controller: Controller, env: EnvConfig, window: AttackWindow
                     settle_s: float | None = None) -> list[EpisodeRecord]:
     """Every episode of ``env`` under exactly ``window``, through :func:`evaluate`; with ``settle_s``, the flights
     stop that long after the window ends (None: the full episodes, as ``asgard eval --attack FILE``)."""
-    attacked = replace(env, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=window,
-                       clean_next_state=False)
+    attacked = replace(search_env(env), attack_window=window)
     cap = None if settle_s is None else math.ceil((window.end_s + settle_s) * env.sim.ctrl_hz - 1e-9)
     return evaluate(controller, attacked, episodes=episodes, seed=seed, max_steps=cap)
+
+
+def search_env(env: EnvConfig) -> EnvConfig:
+    """A run's env as the search flies it: no attack of its own (each candidate sets its window) and no training
+    extras; its missions, sim and threat model are the run's."""
+    return replace(env, attack=AttackSamplerConfig(p_attack=0.0, presets=()), attack_window=None,
+                   clean_next_state=False)
 
 
 def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, config: SearchConfig | None = None,

@@ -23,12 +23,13 @@ from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
 from asgard.eval import evaluate_cells
 from asgard.eval.evaluate import Controller
-from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+from asgard.experiments.jobs import EvalJob, FlightJob, SearchJob, TrainJob
 from asgard.provenance import PROVENANCE_KEY, current
 from asgard.threat import ThreatModel
 from asgard.utils.config import to_plain
 
-__all__ = ["attack_env", "controller_for", "evaluate_group", "fly_cell", "read_cells", "run_cell", "run_group"]
+__all__ = ["attack_env", "controller_for", "evaluate_group", "fly_cell", "read_cells", "run_cell", "run_group",
+           "run_search"]
 
 
 def controller_for(job: TrainJob | None, root: Path) -> tuple[Controller, EnvConfig]:
@@ -92,10 +93,17 @@ def evaluate_group(jobs: tuple[EvalJob, ...], root: Path) -> None:
         fly_under(controller, env.threat)
     use_defence(controller, first.defence, env.sim, env.threat)
     traces = [_AttitudeTrace(j.episodes, env.sim.ctrl_hz) if j.trace else None for j in jobs]
-    cells = evaluate_cells(controller, [attack_env(env, j.attack) for j in jobs], episodes=first.episodes,
-                           seed=first.seed, on_step=traces)
+    envs = [attack_env(env, j.attack_source(root)) for j in jobs]
+    detections: list[Any] = [None] * len(jobs)
+    if first.detect:  # the same flight, each step scored by the run's attack-class head
+        from asgard.eval.detector import evaluate_cells_detection
+
+        flown = evaluate_cells_detection(controller, envs, first.episodes, seed=first.seed, on_step=traces)
+        cells, detections = [r for r, _ in flown], [d for _, d in flown]
+    else:
+        cells = evaluate_cells(controller, envs, episodes=first.episodes, seed=first.seed, on_step=traces)
     share = (time.time() - start) / len(jobs)
-    for job, records, trace in zip(jobs, cells, traces, strict=True):
+    for job, records, trace, detection in zip(jobs, cells, traces, detections, strict=True):
         path = job.path(root)
         keys = job.keys()
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -107,6 +115,8 @@ def evaluate_group(jobs: tuple[EvalJob, ...], root: Path) -> None:
             writer.writerows(rows)
         if trace is not None:
             trace.write(path.with_name(f"{path.stem}_attitude.csv"), keys)
+        if detection is not None:
+            detection.save(job.detection_path(root))
         path.with_suffix(".json").write_text(json.dumps({**keys, "episodes": job.episodes, "wall_s": share,
                                                          "cells_flown_together": len(jobs),
                                                          PROVENANCE_KEY: to_plain(current())}))
@@ -146,6 +156,30 @@ def run_cell(job: EvalJob | FlightJob, root: Path) -> Path:
             evaluate_group((job,), root)
         else:
             fly_cell(job, root, path)
+    return path
+
+
+def run_search(job: SearchJob, root: Path) -> Path:
+    """Run the adaptive attacker of ``job`` unless it is done (:func:`asgard.eval.search.search_attack` against
+    the run's deployed controller on its own env, defence and threat model) and write the best attack as the
+    job's attack file (its ``meta``: the search's record, the job, the wall time, the code's provenance);
+    returns the file's path."""
+    import time
+
+    from asgard.attacks import TABLE1
+    from asgard.attacks.files import save_attack
+    from asgard.eval.search import search_attack, search_env
+
+    path = job.path(root)
+    if job.done(root):
+        return path
+    start = time.time()
+    controller, env = controller_for(job.run, root)
+    result = search_attack(controller, search_env(env), TABLE1[job.row], job.config())
+    tmp = save_attack(path.with_suffix(".tmp"), result.best.window,
+                      {**result.meta(), "job": job.label, "attack": job.attack, "searched_against": job.target,
+                       "wall_s": time.time() - start, PROVENANCE_KEY: to_plain(current())})
+    tmp.replace(path)  # the attack file appears last: a search is done exactly when it exists
     return path
 
 

@@ -23,9 +23,11 @@ from typing import Any, ClassVar
 from asgard.errors import ConfigError
 from asgard.provenance import PROVENANCE_KEY, Provenance, current, read_provenance
 from asgard.runner.config import VOLATILE_RUN_FIELDS
+from asgard.threat import ThreatModel
 from asgard.utils.config import to_plain
 
-__all__ = ["ADDED_LATER", "UNUSED", "EvalJob", "FlightJob", "TrainJob", "Unused", "config_hash", "key_of"]
+__all__ = ["ADDED_LATER", "DETECTION_SUFFIX", "UNUSED", "EvalJob", "FlightJob", "SearchJob", "TrainJob", "Unused",
+           "config_hash", "key_of"]
 
 ADVERSARIAL_METHODS = ("rarl", "nr-ppo", "pr-ppo")
 BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher", *ADVERSARIAL_METHODS, "recurrent-ppo")
@@ -33,6 +35,9 @@ STUDENT_METHODS = ("asgard-student", "armor-student")
 
 
 ALL_METHODS = (*BASE_METHODS, *STUDENT_METHODS)
+DETECTION_SUFFIX = "_detection.npz"
+"""A detection cell's trace (:class:`~asgard.eval.detector.DetectionTrace`) is ``<label>_detection.npz`` beside
+its CSV (:attr:`EvalJob.detect`)."""
 STARTED_FILE = "provenance.json"
 """File a run directory gets when :meth:`TrainJob.run` starts it: the :class:`~asgard.provenance.Provenance` of
 the code that started it (a run resumed by other code descends from it, so its ``done.json`` records this one,
@@ -156,11 +161,21 @@ class TrainJob:
     """The teacher job (students only)."""
     privileged_critic: bool = False
     """Baseline-RL with x_t given to the critic only."""
+    threat: str | None = None
+    """A student's threat model (a :attr:`asgard.threat.ThreatModel.label` other than ``paper``: ``paper+echo``,
+    ``blind-monitor``, ``blind-monitor+echo``; :attr:`StudentConfig.threat <asgard.methods.student.StudentConfig>`);
+    None: the paper's, and the job's label and key are what they were before threat models existed."""
 
     def __post_init__(self) -> None:
         allowed = (*BASE_METHODS, *STUDENT_METHODS)
         if self.method not in allowed:
             raise ConfigError(f"TrainJob.method={self.method!r} is unknown; allowed: {list(allowed)}")
+        if self.threat is not None:
+            if self.method not in STUDENT_METHODS:
+                raise ConfigError(f"TrainJob.threat={self.threat!r}: only the students {list(STUDENT_METHODS)} take "
+                                  f"a threat model here, not {self.method}")
+            if ThreatModel.from_label(self.threat).label == "paper":
+                raise ConfigError("TrainJob.threat='paper' is the default: give None, so the job keeps its name")
         if (self.method in STUDENT_METHODS) != (self.teacher is not None):
             raise ConfigError(f"TrainJob.teacher: {self.method} {'needs' if self.teacher is None else 'takes no'} "
                               "teacher job")
@@ -182,7 +197,7 @@ class TrainJob:
     @property
     def label(self) -> str:
         """``<method>_<scenario>_seed<S>`` (human part of the run name)."""
-        tag = "_privcritic" if self.privileged_critic else ""
+        tag = ("_privcritic" if self.privileged_critic else "") + ("" if self.threat is None else f"_{self.threat}")
         return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
 
     def config(self, root: Path, run_name: str | None = None) -> Any:
@@ -192,8 +207,9 @@ class TrainJob:
 
         out = str(Path(root) / "runs")
         if self.teacher is not None:
-            return student_preset(self.method, self.teacher.run_dir(root), seed=self.seed, timesteps=self.timesteps,
-                                  out_dir=out, run_name=run_name, progress=False)
+            cfg = student_preset(self.method, self.teacher.run_dir(root), seed=self.seed, timesteps=self.timesteps,
+                                 out_dir=out, run_name=run_name, progress=False)
+            return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
         return preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
                       privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
 
@@ -273,6 +289,72 @@ class _CellJob:
 
 
 @dataclass(frozen=True)
+class SearchJob(_CellJob):
+    """The adaptive attacker against one run: a black-box search (:func:`asgard.eval.search.search_attack`) for the
+    worst attack inside one Table 1 row's bound and window, on search missions disjoint from the evaluation
+    missions of ``eval_seed``. It writes the best attack as an attack file ``root/attacks/<label>.json``
+    (:mod:`asgard.attacks.files`, its provenance and wall time in its ``meta``) that evaluation cells replay
+    (:attr:`EvalJob.search`); :func:`asgard.experiments.cells.run_search` runs it."""
+
+    run: TrainJob | None
+    """The run searched against (its deployed pipeline with its own defence and threat model); None: the
+    scripted controller."""
+    row: str
+    """The Table 1 row whose bound and window the attack keeps (``asgard.attacks.TABLE1``)."""
+    budget: int
+    """Candidate attacks evaluated (each on every search mission)."""
+    missions: int
+    """Search missions."""
+    seed: int = 2024
+    """Seed of the search missions and of the search's own draws."""
+    population: int = 8
+    """Candidates per generation of the cross-entropy method."""
+    eval_seed: int = 12345
+    """Seed of the evaluation missions the search missions must be disjoint from (Table 2's); the cells that fly
+    the attack use it."""
+
+    folder = "attacks"
+
+    def __post_init__(self) -> None:
+        from asgard.attacks import TABLE1
+
+        if self.row not in TABLE1:
+            raise ConfigError(f"SearchJob.row={self.row!r} is unknown; allowed: {list(TABLE1)}")
+        self.config()  # its checks: budget, missions, population, a search seed apart from the evaluation seed
+
+    def config(self) -> Any:
+        """The :class:`~asgard.eval.search.SearchConfig` of this search (the other settings at their defaults)."""
+        from asgard.eval.search import SearchConfig
+
+        return SearchConfig(budget=self.budget, population=self.population, missions=self.missions, seed=self.seed,
+                            eval_seeds=(self.eval_seed,))
+
+    @property
+    def target(self) -> str:
+        """What was searched against: the method, with the run's threat model where it has one."""
+        return self.method + ("" if self.run is None or self.run.threat is None else f"_{self.run.threat}")
+
+    @property
+    def attack(self) -> str:
+        """The name the cells flying this attack give it: ``adaptive-<row>-vs-<target>``."""
+        return f"adaptive-{self.row}-vs-{self.target}"
+
+    def key(self) -> str:
+        """Hash of the run searched (its key) and the search's settings."""
+        return config_hash({"run": "scripted" if self.run is None else self.run.key(), "row": self.row,
+                            "search": to_plain(self.config())})
+
+    @property
+    def label(self) -> str:
+        """File stem of the attack file."""
+        return f"{self._who}__search-{self.row}_b{self.budget}_m{self.missions}_s{self.seed}_{self.key()[:8]}"
+
+    def path(self, root: Path) -> Path:
+        """``root/attacks/<label>.json``."""
+        return Path(root) / self.folder / f"{self.label}.json"
+
+
+@dataclass(frozen=True)
 class EvalJob(_CellJob):
     """One evaluation cell: a trained run (or the scripted controller) under one attack preset."""
 
@@ -290,12 +372,42 @@ class EvalJob(_CellJob):
     """The defence it flies with (``asgard.defences.registry.DEFENCE_NAMES``; ``own``: the run's own)."""
     threat: str | None = None
     """The threat model it flies under (a ``asgard.threat.ThreatModel.label``; None: the run's own)."""
+    detect: bool = False
+    """Also score every step with the run's attack-class head (:mod:`asgard.eval.detector`, the same flight) and
+    write the trace beside the records, ``<label>_detection.npz``; such a cell is named ``..._detect``."""
+    search: SearchJob | None = None
+    """Fly the attack this search found (its attack file) instead of a preset: ``attack`` is then the search's
+    :attr:`SearchJob.attack` and ``seed`` its ``eval_seed`` (:meth:`searched` builds such a cell)."""
+
+    def __post_init__(self) -> None:
+        if self.search is None:
+            return
+        if self.attack != self.search.attack:
+            raise ConfigError(f"EvalJob.attack={self.attack!r} must be its search's name {self.search.attack!r}")
+        if self.seed != self.search.eval_seed:
+            raise ConfigError(f"EvalJob.seed={self.seed}: the search {self.search.label} kept its missions apart "
+                              f"from evaluation seed {self.search.eval_seed} only; fly its attack on that seed")
+
+    @classmethod
+    def searched(cls, run: TrainJob | None, search: SearchJob, episodes: int, defence: str = "own",
+                 threat: str | None = None) -> EvalJob:
+        """The cell of ``run`` under the attack ``search`` found, on the search's evaluation missions."""
+        return cls(run, search.attack, episodes, search.eval_seed, defence=defence, threat=threat, search=search)
+
+    def detection_path(self, root: Path) -> Path:
+        """Where a detection cell's trace is: ``<label>_detection.npz`` beside its CSV."""
+        path = self.path(root)
+        return path.with_name(f"{path.stem}{DETECTION_SUFFIX}")
+
+    def attack_source(self, root: Path) -> str:
+        """What the cell's env is attacked by: the preset name, or the search's attack file under ``root``."""
+        return self.attack if self.search is None else str(self.search.path(root))
 
     @property
     def group_key(self) -> tuple[Any, ...]:
         """Cells with the same key can fly as one batch (:class:`asgard.experiments.sweep.CellGroup`): one run,
-        missions, seed, defence and threat model; only their attacks differ."""
-        return (self.run, self.episodes, self.seed, self.defence, self.threat)
+        missions, seed, defence, threat model and detection; only their attacks differ."""
+        return (self.run, self.episodes, self.seed, self.defence, self.threat, self.detect)
 
     folder = "evals"
 
@@ -304,10 +416,13 @@ class EvalJob(_CellJob):
         """File stem of the cell's records (a defence or threat model other than the run's own is named in it)."""
         extra = ("" if self.defence == "own" else f"_{self.defence}") + ("" if self.threat is None else
                                                                           f"_{self.threat}")
-        return f"{self._who}__{self.attack}_n{self.episodes}_s{self.seed}{extra}{'_trace' if self.trace else ''}"
+        searched = "" if self.search is None else f"_{self.search.key()[:8]}"
+        tail = ("_trace" if self.trace else "") + ("_detect" if self.detect else "")
+        return f"{self._who}__{self.attack}{searched}_n{self.episodes}_s{self.seed}{extra}{tail}"
 
     def keys(self) -> dict[str, Any]:
-        """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own)."""
+        """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own; the run's
+        ``train_threat`` where it has one; ``detect`` on a detection cell; the search's on a searched attack)."""
         r = self.run
         out: dict[str, Any] = {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
                                "train_seed": -1 if r is None else r.seed,
@@ -316,6 +431,14 @@ class EvalJob(_CellJob):
             out["defence"] = self.defence
         if self.threat is not None:
             out["threat"] = self.threat
+        if r is not None and r.threat is not None:
+            out["train_threat"] = r.threat
+        if self.detect:
+            out["detect"] = True
+        if self.search is not None:
+            out.update({"searched_against": self.search.target, "search_row": self.search.row,
+                        "search_budget": self.search.budget, "search_missions": self.search.missions,
+                        "search_seed": self.search.seed})
         return out
 
 

@@ -10,10 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from asgard.attacks import ZOO_PRESET_NAMES
 from asgard.errors import ConfigError
-from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+from asgard.experiments.jobs import EvalJob, FlightJob, SearchJob, TrainJob
 
-__all__ = ["ATTACKS", "BASELINES", "EXPERIMENTS", "SCALES", "Plan", "Scale", "baseline_job", "build_plan", "get_scale"]
+__all__ = ["ATTACKS", "BASELINES", "EXPERIMENTS", "OPT_IN", "SCALES", "Plan", "Scale", "baseline_job", "build_plan",
+           "get_scale"]
 
 ATTACKS: tuple[str, ...] = ("pitch", "roll", "thrust", "gain", "all")
 """Table 2's attacks (Table 1 presets)."""
@@ -29,9 +31,22 @@ BASELINES: dict[str, str] = {"baseline-rl-privcritic": "attack-mix", "recurrent-
 """The robust-RL baselines beyond the paper's two (docs/baselines.md) → their training scenario (the preset's:
 the adversarial methods train against their learned adversary instead of the scripted attacks)."""
 EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
-                                "fig5", "baselines")
-"""Every table and figure of the paper's evaluation, and ``baselines``: the :data:`BASELINES` in Table 2 and the
-stealthy table, with their training curves."""
+                                "fig5", "baselines", "robustness")
+"""Every table and figure of the paper's evaluation; ``baselines``: the :data:`BASELINES` in Table 2 and the
+stealthy table, with their training curves; ``robustness`` (beyond the paper: the attack zoo, the adaptive attacker
+and its cross-application, the threat models, detection; :func:`_robustness`)."""
+OPT_IN: tuple[str, ...] = ("robustness",)
+"""Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds it."""
+ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-student")
+"""The deployed methods of the robustness experiment (trained on attack-mix); each is also searched against."""
+REFERENCE_DEFENCES: tuple[str, ...] = ("recompute", "observer")
+"""The reference defences flown on the ASGARD student in the robustness experiment (asgard.defences.registry)."""
+QUICK_ZOO: tuple[str, ...] = ("all-sinusoid", "all-pulse", "all-walk", "all-flip", "all-scale", "all-freeze",
+                              "all-replay", "all-noise", "all-levels", "all-flip-noise", "all-freeze-sinusoid",
+                              "all-walk-pulse")
+"""The zoo attacks of a small robustness experiment: every zoo profile once, on Table 1's row ``all``."""
+THREAT_MODELS: tuple[str, ...] = ("blind-monitor", "paper+echo", "blind-monitor+echo")
+"""The threat models (besides the paper's) the robustness experiment trains ASGARD students under."""
 FIG4_MISSION = "straight-then-right"
 """The fixed mission of Fig. 4."""
 
@@ -67,8 +82,26 @@ class Scale:
     """Attack draws per method in Fig. 4."""
     eval_seed: int = 12345
     """Seed of the evaluation missions (the same for every method)."""
-    experiments: tuple[str, ...] = EXPERIMENTS
-    """What ``asgard reproduce`` runs without ``--only`` (a subset of :data:`EXPERIMENTS`)."""
+    experiments: tuple[str, ...] = tuple(e for e in EXPERIMENTS if e not in OPT_IN)
+    """What ``asgard reproduce`` runs without ``--only`` (a subset of :data:`EXPERIMENTS`; ``--add`` adds to it):
+    never the :data:`OPT_IN` ones by default."""
+    zoo_attacks: tuple[str, ...] = QUICK_ZOO
+    """The robustness experiment's zoo attacks (``asgard.attacks.ZOO_PRESET_NAMES``)."""
+    search_rows: tuple[str, ...] = ("thrust",)
+    """Table 1 rows the adaptive attacker searches (``asgard.attacks.TABLE1``), against each deployed method."""
+    search_budget: int = 16
+    """Candidate attacks per search (each flown on every search mission)."""
+    search_missions: int = 16
+    """Search missions per candidate (drawn from ``search_seed``, disjoint from the evaluation missions)."""
+    search_population: int = 8
+    """Candidates per generation of the search's cross-entropy method."""
+    search_seed: int = 2024
+    """Seed of the search missions (must differ from ``eval_seed``)."""
+    threat_models: tuple[str, ...] = THREAT_MODELS
+    """Threat models (``asgard.threat.ThreatModel`` labels other than ``paper``) the robustness experiment trains
+    and evaluates ASGARD students under, beside the paper's."""
+    robustness_seeds: int | None = None
+    """Training seeds the robustness experiment covers (0 .. n - 1; None: all ``seeds``)."""
 
     def __post_init__(self) -> None:
         for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "nominal_student_timesteps",
@@ -76,7 +109,7 @@ class Scale:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer")
-        for name in ("zeroshot_timesteps", "zeroshot_student_timesteps"):
+        for name in ("zeroshot_timesteps", "zeroshot_student_timesteps", "robustness_seeds"):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer or None")
@@ -84,6 +117,27 @@ class Scale:
         if unknown or not self.experiments:
             raise ConfigError(f"Scale.experiments={list(self.experiments)!r}: unknown {unknown}; allowed: "
                               f"{list(EXPERIMENTS)}")
+        self._check_robustness()
+
+    def _check_robustness(self) -> None:
+        """The robustness fields name known zoo attacks, rows and threat models."""
+        from asgard.attacks import TABLE1
+        from asgard.threat import ThreatModel
+
+        for name, allowed in (("zoo_attacks", ZOO_PRESET_NAMES), ("search_rows", tuple(TABLE1))):
+            bad = [v for v in getattr(self, name) if v not in allowed]
+            if bad:
+                raise ConfigError(f"Scale.{name}: {bad} unknown; allowed: {list(allowed)}")
+        for name in ("search_budget", "search_missions", "search_population"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise ConfigError(f"Scale.{name}={v!r} must be a positive integer")
+        if self.search_seed == self.eval_seed:
+            raise ConfigError(f"Scale.search_seed={self.search_seed} equals eval_seed: the search missions must be "
+                              "disjoint from the evaluation missions")
+        for label in self.threat_models:
+            if ThreatModel.from_label(label).label == "paper":
+                raise ConfigError("Scale.threat_models: 'paper' is Table 2's student already; list the others")
 
     def budgets(self, scenario: str) -> tuple[int, int]:
         """``(training, distillation)`` budgets of a scenario's runs, env steps."""
@@ -103,14 +157,22 @@ SCALES: dict[str, Scale] = {
     "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=4_096_000, student_timesteps=1_000_000,
                    nominal_student_timesteps=200_000, zeroshot_timesteps=700_000, zeroshot_student_timesteps=200_000,
                    seeds=1, episodes=32, flights=2,
-                   # make run's time: the robust-RL baselines (five more trainings) only with --only baselines
-                   experiments=tuple(e for e in EXPERIMENTS if e != "baselines")),
+                   # make run's time: the robust-RL baselines (five more trainings) only with --only baselines;
+                   # robustness (opt-in: 0.6 h of worker time) at a smoke scale: every zoo profile once on row all,
+                   # a 16-candidate search of the thrust row over 16 missions per method (the issue's target is
+                   # >= 500 candidates over 100 missions), the three other threat models
+                   experiments=tuple(e for e in EXPERIMENTS if e not in ("baselines", *OPT_IN)),
+                   zoo_attacks=QUICK_ZOO, search_rows=("thrust",), search_budget=16, search_missions=16),
     # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
     # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a); the stateful student
     # needs 1e6 (measured: at 3e5 steps it had not left the start of its curve; see DistillConfig.n_epochs), so
     # 1e6 for every student, Fig. 3a's whole axis; 100 episodes per cell (ours)
     "paper": Scale("paper", nominal_timesteps=1_000_000, attack_timesteps=10_000_000, student_timesteps=1_000_000,
-                   nominal_student_timesteps=1_000_000, seeds=5, episodes=100, flights=4),
+                   nominal_student_timesteps=1_000_000, seeds=5, episodes=100, flights=4,
+                   # robustness (opt-in): every zoo preset; the issue's adaptive target, >= 500 candidates over 100
+                   # search missions, on the thrust and gain rows; seed 0 first (the issue's order)
+                   zoo_attacks=ZOO_PRESET_NAMES, search_rows=("thrust", "gain"), search_budget=512,
+                   search_missions=100, search_population=16, robustness_seeds=1),
 }
 """The reproduction presets."""
 
@@ -135,6 +197,8 @@ class Plan:
     """Evaluation cells."""
     flights: list[FlightJob] = field(default_factory=list)
     """Fig. 4 flights."""
+    searches: list[SearchJob] = field(default_factory=list)
+    """Adaptive-attacker searches (the robustness experiment), each before the cells that fly its attack."""
     curves: list[TrainJob] = field(default_factory=list)
     """Runs whose training curves are reported (Fig. 3)."""
 
@@ -148,8 +212,17 @@ class Plan:
     def add_eval(self, job: EvalJob) -> None:
         if job.run is not None:
             self.add_train(job.run)
+        if job.search is not None:
+            self.add_search(job.search)
         if job not in self.evals:
             self.evals.append(job)
+
+    def add_search(self, job: SearchJob) -> SearchJob:
+        if job.run is not None:
+            self.add_train(job.run)
+        if job not in self.searches:
+            self.searches.append(job)
+        return job
 
     def add_flight(self, job: FlightJob) -> None:
         if job.run is not None:
@@ -162,13 +235,16 @@ class Plan:
         if job not in self.curves:
             self.curves.append(job)
 
-    def todo(self, root: Path) -> list[TrainJob | EvalJob | FlightJob]:
-        """The unfinished jobs that something needs: every unfinished cell and flight, every unfinished run whose
-        curve is reported or that such a job (a cell, a flight, a student) needs. A run whose every cell has
-        records (e.g. imported, :mod:`asgard.experiments.records`) is not retrained."""
+    def todo(self, root: Path) -> list[TrainJob | SearchJob | EvalJob | FlightJob]:
+        """The unfinished jobs that something needs: every unfinished cell and flight, every unfinished search such
+        a cell flies, every unfinished run whose curve is reported or that such a job (a cell, a flight, a search,
+        a student) needs. A run whose every cell has records (e.g. imported, :mod:`asgard.experiments.records`) is
+        not retrained, a search whose every cell has records is not rerun."""
         cells = [j for j in [*self.evals, *self.flights] if not j.done(root)]
+        wanted = {j.search for j in cells if isinstance(j, EvalJob) and j.search is not None}
+        searches = [j for j in self.searches if j in wanted and not j.done(root)]
         needed: set[TrainJob] = set()
-        stack = [*(j.run for j in cells if j.run is not None), *self.curves]
+        stack = [*(j.run for j in [*cells, *searches] if j.run is not None), *self.curves]
         while stack:
             job = stack.pop()
             if job in needed or job.done(root):
@@ -176,7 +252,7 @@ class Plan:
             needed.add(job)
             if job.teacher is not None:
                 stack.append(job.teacher)
-        return [*[j for j in self.train if j in needed], *cells]
+        return [*[j for j in self.train if j in needed], *searches, *cells]
 
     def curve_runs(self, method: str, scenario: str) -> list[TrainJob]:
         """The runs of one method (:attr:`TrainJob.name`) and scenario whose training curves are reported (one per
@@ -205,6 +281,57 @@ def baseline_job(name: str, scale: Scale, seed: int) -> TrainJob:
     if name == "baseline-rl-privcritic":
         return TrainJob("baseline-rl", scenario, seed, scale.attack_timesteps, privileged_critic=True)
     return TrainJob(name, scenario, seed, scale.attack_timesteps)
+
+
+def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -> None:
+    """The robustness experiment of one training seed (beyond the paper; docs/robustness.md), every cell on Table
+    2's missions (``scale.eval_seed``) through Table 2's evaluator:
+
+    * the zoo: the deployed methods (:data:`ROBUSTNESS_METHODS`) and the ASGARD student with each reference
+      defence (:data:`REFERENCE_DEFENCES`) under every ``scale.zoo_attacks``;
+    * the adaptive attacker: a search (:class:`SearchJob`) of every ``scale.search_rows`` row against each
+      deployed method, its attack flown against every method and reference (cross-application), beside the
+      row's Table 1 draws;
+    * the threat models: an ASGARD student distilled under each ``scale.threat_models`` from the attack-mix
+      teacher, under Table 2's attacks (and the paper's student and its recompute rule beside them); a blind
+      one also with the disturbance observer on the received command, the classical reference under
+      ``blind-monitor``; the paper's student under each ``paper+echo`` model it was not trained for;
+    * detection: a detection cell (:attr:`EvalJob.detect`) of each student under no attack and Table 2's.
+    """
+    from asgard.threat import ThreatModel
+
+    n, s0 = scale.episodes, scale.eval_seed
+    asgard = mix["asgard-student"]
+
+    def table2_cell(run: TrainJob, attack: str, defence: str = "own") -> EvalJob:
+        """The cell Table 2 flies (its thrust cells of the own defence also trace Fig. 5), so that it is one cell."""
+        return EvalJob(run, attack, n, s0, trace=attack == "thrust" and defence == "own", defence=defence)
+
+    flown = [*((mix[m], "own") for m in ROBUSTNESS_METHODS), *((asgard, d) for d in REFERENCE_DEFENCES)]
+    for attack in scale.zoo_attacks:
+        for run, defence in flown:
+            plan.add_eval(EvalJob(run, attack, n, s0, defence=defence))
+    for row in scale.search_rows:
+        searches = [SearchJob(mix[m], row, scale.search_budget, scale.search_missions, scale.search_seed,
+                              scale.search_population, s0) for m in ROBUSTNESS_METHODS]
+        for run, defence in flown:
+            plan.add_eval(table2_cell(run, row, defence))
+            for search in searches:
+                plan.add_eval(EvalJob.searched(run, search, n, defence=defence))
+    sts = scale.budgets("attack-mix")[1]
+    for attack in ("none", *ATTACKS):
+        for defence in ("own", "recompute"):
+            plan.add_eval(table2_cell(asgard, attack, defence))
+        for label in scale.threat_models:
+            model = ThreatModel.from_label(label)
+            student = TrainJob("asgard-student", "attack-mix", seed, sts, teacher=mix["asgard-teacher"], threat=label)
+            plan.add_eval(EvalJob(student, attack, n, s0))
+            if model.blind:
+                plan.add_eval(EvalJob(student, attack, n, s0, defence="observer-received"))
+            else:
+                plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
+        for m in ("armor-student", "asgard-student"):
+            plan.add_eval(EvalJob(mix[m], attack, n, s0, detect=True))
 
 
 def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIMENTS) -> Plan:
@@ -247,6 +374,8 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
                 for attack in ("none", *ATTACKS, *STEALTHY):
                     plan.add_eval(EvalJob(job, attack, n, s0))
                 plan.add_curve(job)
+        if "robustness" in experiments and seed < (scale.robustness_seeds or scale.seeds):
+            _robustness(plan, scale, seed, mix)
         if "fig4" in experiments and seed == 0:
             for m in ("baseline-rl", "armor-student", "asgard-student"):
                 for k in range(scale.flights):

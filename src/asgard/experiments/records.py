@@ -2,7 +2,8 @@
 
 The run folders (checkpoints, full metrics) are large and not committed; the records are small and are. A report
 copies into ``<out>/records/``: every finished cell's CSV, attitude trace and JSON (worker time), the flights, and
-for every finished run its training curve and ``done.json`` (``runs/<run name>/``). :func:`import_records` copies
+for every finished run its training curve and ``done.json`` (``runs/<run name>/``), and the adaptive attacker's
+attack files (``attacks/``, so the cells that fly them can be flown again). :func:`import_records` copies
 them back into a reproduction root, so that on a fresh machine a reproduction retrains and re-evaluates only what
 its records lack: a cell, a flight or a run is imported only where the root has none of it. Names carry the config
 hash, so a record is only ever reused by the job that made it. An imported run has its config and curve but no
@@ -18,7 +19,7 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from asgard.experiments.jobs import TrainJob
+from asgard.experiments.jobs import DETECTION_SUFFIX, TrainJob
 from asgard.runner import IMPORTED_MARKER
 
 __all__ = ["CURVE_COLUMNS", "IMPORT_LOG", "RUN_FILES", "copy_records", "import_records", "importable",
@@ -35,13 +36,20 @@ run is finished exactly when its ``done.json`` exists)."""
 
 
 def _companions(cell: Path) -> list[Path]:
-    """A cell CSV's attitude trace and JSON, where they exist."""
-    return [p for p in (cell.with_name(f"{cell.stem}_attitude.csv"), cell.with_suffix(".json")) if p.is_file()]
+    """A cell CSV's attitude trace, detection trace and JSON, where they exist."""
+    return [p for p in (cell.with_name(f"{cell.stem}_attitude.csv"), cell.with_name(f"{cell.stem}{DETECTION_SUFFIX}"),
+                        cell.with_suffix(".json")) if p.is_file()]
 
 
 def _json_of(flight: Path) -> list[Path]:
     """A flight CSV's JSON summary, where it exists."""
     return [p for p in (flight.with_suffix(".json"),) if p.is_file()]
+
+
+def _extras(kind: str, record: Path) -> list[Path]:
+    """The files that travel with a record of ``kind``: a cell's companions, a flight's JSON (an attack file has
+    none)."""
+    return _companions(record) if kind == "cells" else _json_of(record) if kind == "flights" else []
 
 
 def _copy_curve(src: Path, dest: Path) -> None:
@@ -57,16 +65,18 @@ def _copy_curve(src: Path, dest: Path) -> None:
 
 
 def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
-                 dest: Path) -> list[Path]:
-    """Copy the finished ``cells`` (with their companions), ``flights`` (CSV and JSON) and ``runs`` (curve and
-    ``done.json``) into ``dest``, emptied first so it holds exactly the records of one report; returns the copies."""
+                 dest: Path, attacks: Sequence[Path] = ()) -> list[Path]:
+    """Copy the finished ``cells`` (with their companions), ``flights`` (CSV and JSON), ``runs`` (curve and
+    ``done.json``) and ``attacks`` (attack files) into ``dest``, emptied first so it holds exactly the records of one
+    report; returns the copies."""
     if dest.is_dir():
         shutil.rmtree(dest)
     dest.mkdir(parents=True)
     copies = [Path(shutil.copy2(p, dest / p.name)) for c in cells for p in (c, *_companions(c))]
-    for p in flights:
-        (dest / "flights").mkdir(exist_ok=True)
-        copies += [Path(shutil.copy2(q, dest / "flights" / q.name)) for q in (p, *_json_of(p))]
+    for folder, paths in (("flights", flights), ("attacks", attacks)):
+        for p in paths:
+            (dest / folder).mkdir(exist_ok=True)
+            copies += [Path(shutil.copy2(q, dest / folder / q.name)) for q in (p, *_extras(folder, p))]
     for job in runs:
         run_dir = job.run_dir(root)
         if not job.done(root) or not (run_dir / "metrics.csv").is_file():
@@ -80,18 +90,21 @@ def copy_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seque
 
 def imported(root: Path) -> dict[str, list[str]]:
     """What :func:`import_records` brought into ``root`` so far: file or folder names per kind (runs, cells,
-    flights) and the record folders they came from (sources)."""
+    flights, attacks) and the record folders they came from (sources)."""
     log = Path(root) / IMPORT_LOG
-    return json.loads(log.read_text()) if log.is_file() else {"sources": [], "runs": [], "cells": [], "flights": []}
+    empty: dict[str, list[str]] = {"sources": [], "runs": [], "cells": [], "flights": [], "attacks": []}
+    return {**empty, **json.loads(log.read_text())} if log.is_file() else empty
 
 
 def importable(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
-               src: Path) -> list[tuple[str, Path, Path]]:
+               src: Path, attacks: Sequence[Path] = ()) -> list[tuple[str, Path, Path]]:
     """What :func:`import_records` would copy from ``src`` into ``root``: ``(kind, record, target)`` per cell,
-    flight (record: its CSV under ``src``) and run (record: its folder under ``src/runs``) that ``root`` lacks."""
+    flight, attack file (record: its file under ``src``) and run (record: its folder under ``src/runs``) that
+    ``root`` lacks."""
     src = Path(src)
     out: list[tuple[str, Path, Path]] = []
-    for kind, paths, folder in (("cells", cells, src), ("flights", flights, src / "flights")):
+    for kind, paths, folder in (("cells", cells, src), ("flights", flights, src / "flights"),
+                                ("attacks", attacks, src / "attacks")):
         out += [(kind, folder / p.name, p) for p in paths if not p.is_file() and (folder / p.name).is_file()]
     for job in runs:
         run_dir, record = job.run_dir(root), src / "runs" / job.run_dir(root).name
@@ -102,13 +115,14 @@ def importable(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequenc
 
 
 def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Sequence[Path], root: Path,
-                   src: Path) -> dict[str, int]:
+                   src: Path, attacks: Sequence[Path] = ()) -> dict[str, int]:
     """Copy into ``root`` the records under ``src`` of the given jobs that ``root`` lacks (:func:`importable`);
-    returns how many of each kind were imported (and adds their names to ``root``'s :data:`IMPORT_LOG`).
-    ``cells`` and ``flights`` are the paths the jobs write under ``root``."""
+    returns how many of each kind were imported (attack files only where ``attacks`` are given) and adds their
+    names to ``root``'s :data:`IMPORT_LOG`. ``cells``, ``flights`` and ``attacks`` are the paths the jobs write
+    under ``root``."""
     log = imported(root)
-    new: dict[str, list[str]] = {"runs": [], "cells": [], "flights": []}
-    for kind, record, target in importable(runs, cells, flights, root, src):
+    new: dict[str, list[str]] = {"runs": [], "cells": [], "flights": [], **({"attacks": []} if attacks else {})}
+    for kind, record, target in importable(runs, cells, flights, root, src, attacks):
         target.parent.mkdir(parents=True, exist_ok=True)
         if kind == "runs":
             target.mkdir()
@@ -116,9 +130,9 @@ def import_records(runs: Sequence[TrainJob], cells: Sequence[Path], flights: Seq
             for name in ("metrics.csv", *RUN_FILES):  # done.json last: the run counts as finished from there
                 shutil.copy2(record / name, target / name)
         else:
-            for p in (_companions if kind == "cells" else _json_of)(record):
+            for p in _extras(kind, record):
                 shutil.copy2(p, target.parent / p.name)
-            shutil.copy2(record, target)  # the CSV last: a cell is done exactly when its CSV exists
+            shutil.copy2(record, target)  # the CSV (attack file) last: a job is done exactly when it exists
         new[kind].append(target.name)
     if any(new.values()):
         for kind, names in new.items():

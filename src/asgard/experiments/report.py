@@ -21,6 +21,7 @@ from asgard.experiments.figures import FIG4_CSV, FIG4_PNG, FIG5_CSV, FIG5_PNG, f
 from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import ZERO_SHOT, Plan, Scale
 from asgard.experiments.records import copy_records, imported
+from asgard.experiments.robustness import robustness_section
 from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
 from asgard.experiments.versions import Made, cell_versions, describe_stale, in_root, stale
 from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION, current, describe_version
@@ -104,6 +105,7 @@ def _provenance_lines(made: Sequence[Made]) -> list[str]:
     for v in sorted({m.provenance.results_version for m in made}):
         mine = [m for m in made if m.provenance.results_version == v]
         counts = ", ".join(f"{sum(m.kind == k for m in mine)} {k}" for k in ("runs", "cells", "flights"))
+        counts += f", {n} attack files" if (n := sum(m.kind == "attacks" for m in mine)) else ""
         parts.append(f"{describe_version(v)}, commit(s) {', '.join(sorted({m.provenance.short for m in mine}))}: "
                      f"{counts}")
     return [f"- Code: written by asgard of {describe_version(RESULTS_VERSION)} (asgard.provenance.RESULTS_VERSION), "
@@ -116,7 +118,8 @@ def _stale_section(bad: Sequence[Made], via_runs: Sequence[str]) -> list[str]:
     """The loud section on results of another code version, or nothing when there are none."""
     if not bad and not via_runs:
         return []
-    kinds = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights") if (n := sum(m.kind == k for m in bad)))
+    kinds = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights", "attacks")
+                      if (n := sum(m.kind == k for m in bad)))
     made = f"{kinds} were made by another results version (reused with `--allow-stale`)" if bad else ""
     flown = f"{len(via_runs)} cells or flights were flown by this code from stale runs" if via_runs else ""
     lines = [f"## ⚠ STALE RESULTS: not made by this code's results version {RESULTS_VERSION}", "",
@@ -232,7 +235,8 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     done = [j for j in plan.evals if j.done(root)]
     cells = [j.path(root) for j in done]
     flights = [j.path(root) for j in plan.flights if j.done(root)]
-    copy_records(plan.train, cells, flights, root, out_dir / "records")
+    copy_records(plan.train, cells, flights, root, out_dir / "records",
+                 [j.path(root) for j in plan.searches if j.done(root)])
     versions = {j: cell_versions(j, root) for j in [*done, *(j for j in plan.flights if j.done(root))]}
     rows = [{**r, "results_versions": "+".join(map(str, sorted(versions[j])))} for j in done
             for r in read_cells([j.path(root)])]
@@ -252,10 +256,11 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     lines += _fig3_section(fig3(plan, root, out_dir))
     lines += _fig4_section(fig4(plan, root, out_dir))
     lines += _fig5_section(fig5(cells, out_dir))
+    lines += robustness_section(plan, root, rows, out_dir, radius_m)
     lines += _timings_section(timings)
-    lines += ["## Records", "", f"The {len(cells)} cell CSVs (with their attitude traces and worker times), the "
-              "flights and the finished runs' training curves are copied into [records/](records/); `asgard "
-              "reproduce --records` reuses them.", ""]
+    lines += ["## Records", "", f"The {len(cells)} cell CSVs (with their attitude and detection traces and worker "
+              "times), the flights, the adaptive attacker's attack files and the finished runs' training curves are "
+              "copied into [records/](records/); `asgard reproduce --records` reuses them.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from asgard.errors import ConfigError
-from asgard.experiments.jobs import EvalJob, TrainJob
+from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob
 from asgard.experiments.presets import Plan, build_plan, get_scale
 from asgard.experiments.records import import_records
 from asgard.experiments.sweep import Job, estimate_cost_s, run_jobs
@@ -29,10 +29,15 @@ def estimate_s(todo: list[Job], workers: int) -> float:
 
 def spent_s(plan: Plan, root: Path) -> dict[str, float]:
     """Worker seconds the plan's finished jobs took, per phase, read from disk (so runs trained by earlier or
-    separate invocations count): a run's ``done.json``, a cell's or flight's JSON beside its CSV."""
+    separate invocations count): a run's ``done.json``, a cell's or flight's JSON beside its CSV, a search's
+    attack file (its ``meta``)."""
     out: dict[str, float] = {}
-    for job in [*plan.train, *plan.evals, *plan.flights]:
+    for job in [*plan.train, *plan.searches, *plan.evals, *plan.flights]:
         if not job.done(root):
+            continue
+        if isinstance(job, SearchJob):
+            seconds = json.loads(job.path(root).read_text()).get("meta", {}).get("wall_s", 0.0)
+            out[_phase(job)] = out.get(_phase(job), 0.0) + float(seconds)
             continue
         path = job.run_dir(root) / "done.json" if isinstance(job, TrainJob) else job.path(root).with_suffix(".json")
         if path.is_file():
@@ -44,6 +49,8 @@ def spent_s(plan: Plan, root: Path) -> dict[str, float]:
 def _phase(job: Job) -> str:
     if isinstance(job, TrainJob):
         return "students" if job.is_student else "training"
+    if isinstance(job, SearchJob):
+        return "adaptive attacker"
     return "evaluation" if isinstance(job, EvalJob) else "flights"
 
 
@@ -53,8 +60,8 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
               report_only: bool = False, records: Path | None = None, allow_stale: bool = False,
               echo=print) -> Path:
     """Run a reproduction preset end to end (``report_only``: only write the report from what exists); returns
-    the report's path. ``records``: a report's ``records/`` folder whose cells, flights and run curves are
-    imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run.
+    the report's path. ``records``: a report's ``records/`` folder whose cells, flights, attack files and run
+    curves are imported into ``root`` where it lacks them (:mod:`asgard.experiments.records`), so only the rest is run.
     ``experiments``: of :data:`~asgard.experiments.presets.EXPERIMENTS` (None: the preset's ``Scale.experiments``).
 
     Raises:
@@ -74,12 +81,14 @@ def reproduce(preset: str = "quick", root: Path | None = None, out: Path | None 
     root.mkdir(parents=True, exist_ok=True)
     if records is not None:
         got = import_records(plan.train, [j.path(root) for j in plan.evals], [j.path(root) for j in plan.flights],
-                             root, Path(records))
-        echo(f"imported from {records}: {got['runs']} run curves, {got['cells']} cells, {got['flights']} flights")
-    jobs: list[Job] = [*plan.train, *plan.evals, *plan.flights]
+                             root, Path(records), [j.path(root) for j in plan.searches])
+        echo(f"imported from {records}: {got['runs']} run curves, {got['cells']} cells, {got['flights']} flights, "
+             f"{got.get('attacks', 0)} attack files")
+    jobs: list[Job] = [*plan.train, *plan.searches, *plan.evals, *plan.flights]
     todo = plan.todo(root)
     est = estimate_s(todo, workers)
-    echo(f"asgard reproduce --preset {preset}: {len(plan.train)} runs, {len(plan.evals)} cells, "
+    searches = f"{len(plan.searches)} searches, " if plan.searches else ""
+    echo(f"asgard reproduce --preset {preset}: {len(plan.train)} runs, {searches}{len(plan.evals)} cells, "
          f"{len(plan.flights)} flights ({len(jobs) - len(todo)} done or not needed); estimated {est / 60:.0f} min on "
          f"{workers} worker(s) [{scale.attack_timesteps:,} steps under attack, {scale.nominal_timesteps:,} nominal, "
          f"{scale.student_timesteps:,} per student ({scale.nominal_student_timesteps:,} nominal), {scale.seeds} "

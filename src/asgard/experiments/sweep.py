@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from asgard.errors import ConfigError
-from asgard.experiments.cells import run_cell, run_group
-from asgard.experiments.jobs import EvalJob, FlightJob, TrainJob
+from asgard.experiments.cells import run_cell, run_group, run_search
+from asgard.experiments.jobs import EvalJob, FlightJob, SearchJob, TrainJob
 
 __all__ = ["BACKENDS", "GROUP_CELLS", "CellGroup", "Job", "estimate_cost_s", "group_cells", "run_job", "run_jobs"]
 
-Job = TrainJob | EvalJob | FlightJob
+Job = TrainJob | EvalJob | FlightJob | SearchJob
 
 GROUP_CELLS: int = 8
 """At most this many cells of one run fly as one batch (:class:`CellGroup`): 8 cells of 32 missions are 256
@@ -81,6 +81,16 @@ _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "a
                 **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo", "baseline-rl-privcritic"), 4e-5),  # as Baseline-RL
                 "recurrent-ppo": 1.0e-4}
 """Seconds per evaluated env step (batched), by method."""
+_SEARCH_STEP_S = {"scripted": (1.4e-3, 5e-6), "baseline-rl": (1.8e-3, 5.7e-6), "armor-student": (2.3e-3, 1.06e-5),
+                  "asgard-student": (2.55e-3, 1.4e-5),
+                  # not measured: between Baseline-RL's policy and a student's networks
+                  "armor-teacher": (2.0e-3, 8e-6), "asgard-teacher": (2.2e-3, 1e-5),
+                  **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), (1.8e-3, 5.7e-6))}
+"""A search candidate's batch step costs ``a + b * missions`` seconds, ``(a, b)`` by method: measured (2026-12-17,
+the shared 2-core Xeon at load average 4.1-4.4, one torch thread, the env's default missions) over 300 steps of 16
+and 100 drones: Baseline-RL 1.89 / 2.37 ms, ARMOR's onboard student 2.45 / 3.34 ms, ASGARD's 2.78 / 3.96 ms per
+step (the last agrees with a 24-candidate x 100-mission thrust search against the quick ASGARD student, 331 s:
+results/attacks)."""
 
 
 def estimate_cost_s(job: Job | CellGroup) -> float:
@@ -92,13 +102,33 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
         return job.timesteps / _SPEED[job.method] + 5.0
     if isinstance(job, EvalJob):
         return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[job.method]
+    if isinstance(job, SearchJob):
+        a, b = _SEARCH_STEP_S[job.method]
+        return 5.0 + job.budget * _search_steps(job.row) * (a + b * job.missions)
     return 3.0 + 5000 * _EVAL_STEP_S[job.method] * 10
 
 
-def _deps(job: Job | CellGroup) -> list[TrainJob]:
+def _search_steps(row: str) -> float:
+    """Control steps a search candidate's flight lasts on average: its window starts, as the search starts,
+    half-way through the time it may start in, and the flight stops ``settle_s`` after the window ends (crashes,
+    which end it earlier, are not counted)."""
+    from asgard.attacks import TABLE1
+    from asgard.eval.search import SearchConfig
+    from asgard.sim.simulator import SimConfig
+    from asgard.tasks.missions import MissionConfig
+
+    spec, horizon = TABLE1[row], MissionConfig().min_nominal_s
+    duration = (spec.min_duration_s + spec.max_duration_s) / 2
+    return ((horizon + duration) / 2 + SearchConfig().settle_s) * SimConfig().ctrl_hz
+
+
+def _deps(job: Job | CellGroup) -> list[TrainJob | SearchJob]:
     if isinstance(job, TrainJob):
         return [job.teacher] if job.teacher is not None else []
-    return [job.run] if job.run is not None else []
+    runs: list[TrainJob | SearchJob] = [job.run] if job.run is not None else []
+    cells = job.cells if isinstance(job, CellGroup) else (job,)
+    searches = {c.search: None for c in cells if isinstance(c, EvalJob) and c.search is not None}
+    return [*runs, *searches]
 
 
 def _worker_init() -> None:
@@ -130,6 +160,8 @@ def run_job(job: Job | CellGroup, root: str) -> tuple[str, float]:
         job.run(Path(root))
     elif isinstance(job, CellGroup):
         run_group(job.cells, Path(root))
+    elif isinstance(job, SearchJob):
+        run_search(job, Path(root))
     else:
         run_cell(job, Path(root))
     return job.label, time.time() - start

@@ -33,8 +33,9 @@ from asgard.experiments.presets import ATTACKS, BASELINES, STEALTHY, ZERO_SHOT
 from asgard.provenance import RESULTS_VERSION
 from asgard.tasks import CRASH_KINDS
 
-__all__ = ["METHOD_LABELS", "TABLE2_METHODS", "cell_metrics", "markdown_table", "stealthy", "summarize_cells",
-           "table2", "write_table_csv", "zero_shot"]
+__all__ = ["METHOD_LABELS", "REFERENCE_LABELS", "TABLE2_METHODS", "attack_table", "beyond_paper", "cell_metrics",
+           "markdown_table", "method_label", "stealthy", "summarize_cells", "table2", "with_defence",
+           "write_table_csv", "zero_shot"]
 
 Row = dict[str, Any]
 
@@ -55,6 +56,14 @@ METHOD_LABELS: dict[str, str] = {
 """Report names: the deployed pipelines (students) are ARMOR and ASGARD, as in the paper."""
 TABLE2_METHODS: tuple[str, ...] = tuple(METHOD_LABELS)
 """Table 2's rows per attack, in report order."""
+REFERENCE_LABELS: dict[str, str] = {
+    "asgard-student+observer": "ASGARD + observer (reference)",
+    "asgard-student+observer-received": "ASGARD + observer on received (reference)",
+}
+"""Report names of the reference defences beyond Table 2 (:mod:`asgard.experiments.robustness`)."""
+BEYOND_PAPER_KEYS: tuple[str, ...] = ("threat", "train_threat", "detect", "search_row")
+"""Cell keys of the robustness experiment's cells (another threat model, a detection cell, a searched attack): the
+paper's tables leave rows carrying any of them out (their own tables read them)."""
 STUDENTS: tuple[str, ...] = ("armor-student", "asgard-student")
 """The methods of the zero-shot and stealthy tables."""
 CELL_KEYS: tuple[str, ...] = ("method", "train_scenario", "attack", "train_seed")
@@ -153,7 +162,7 @@ def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequ
            scenario: dict[str, str], scenario_label: str | None = None) -> list[Row]:
     """Rows of ``attacks`` × ``methods`` (attack-major), each method from its training ``scenario``; a cell flown
     with another defence than its run's own (a ``defence`` column) is the method ``<method>+<defence>``."""
-    rows = [_with_defence(r) for r in rows]
+    rows = [with_defence(r) for r in rows if not beyond_paper(r)]
     wanted = [r for r in rows if r["attack"] in attacks and r["method"] in methods
               and r["train_scenario"] == scenario[r["method"]]]
     summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
@@ -164,14 +173,33 @@ def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequ
             if s is None:
                 continue
             paper = paper_cell(method, attack, name, scenario_label)
-            table.append({"table": name, "attack": attack, "method": method, "label": METHOD_LABELS[method],
+            table.append({"table": name, "attack": attack, "method": method, "label": method_label(method),
                           "train_scenario": s["train_scenario"], "seeds": s["seeds"], "episodes": s["episodes"],
                           **{k: v for k, v in s.items() if k.endswith(("_mean", "_std", "_seeds", "_episodes"))},
                           **{k: s[k] for k in ("results_versions",) if k in s}, **_paper_columns(paper)})
     return table
 
 
-def _with_defence(row: Row) -> Row:
+def attack_table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequence[str],
+                 scenario: str = "attack-mix") -> list[Row]:
+    """A table of ``attacks`` × ``methods`` (attack-major) as Table 2's, every method trained on ``scenario``; the
+    paper's columns are empty unless ``name`` is one of the paper's tables."""
+    return _table(rows, name, attacks, methods, dict.fromkeys(methods, scenario))
+
+
+def beyond_paper(row: Row) -> bool:
+    """Whether a record row is of a robustness cell (:data:`BEYOND_PAPER_KEYS`), which the paper's tables leave out."""
+    return any(row.get(k) not in (None, "", False) for k in BEYOND_PAPER_KEYS)
+
+
+def method_label(method: str) -> str:
+    """The report name of a method (``<method>+<defence>`` for a reference defence)."""
+    return METHOD_LABELS.get(method) or REFERENCE_LABELS[method]
+
+
+def with_defence(row: Row) -> Row:
+    """A record row flown with another defence than its run's own (a ``defence`` column) as the method
+    ``<method>+<defence>``; other rows unchanged."""
     defence = row.get("defence")
     if defence in (None, "", "own"):
         return row

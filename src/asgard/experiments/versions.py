@@ -1,11 +1,12 @@
-"""Which code version made each run, cell and flight of a plan, and the refusal to mix versions.
+"""Which code version made each run, cell, flight and search of a plan, and the refusal to mix versions.
 
 A result's version is the :class:`~asgard.provenance.Provenance` in its JSON: a finished run's ``done.json``
-(an unfinished one's :data:`~asgard.experiments.jobs.STARTED_FILE`), the JSON beside a cell's or flight's CSV.
-Where there is none (written before versions were recorded), it is the legacy version. A result is *stale* when
-its results version is not this code's :data:`~asgard.provenance.RESULTS_VERSION`, and a cell also counts as
-stale when the run it flies (or that run's teacher) is. :func:`check_versions` refuses stale results unless told
-to allow them; the report then marks them (:func:`cell_versions`).
+(an unfinished one's :data:`~asgard.experiments.jobs.STARTED_FILE`), the JSON beside a cell's or flight's CSV, an
+attack file's ``meta`` (the adaptive attacker's searches). Where there is none (written before versions were
+recorded), it is the legacy version. A result is *stale* when its results version is not this code's
+:data:`~asgard.provenance.RESULTS_VERSION`, and a cell also counts as stale when the run it flies (or that run's
+teacher, or the search whose attack it flies) is. :func:`check_versions` refuses stale results unless told to allow
+them; the report then marks them (:func:`cell_versions`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ class Made:
     """One existing result and the code that made it."""
 
     kind: str
-    """runs, cells or flights."""
+    """runs, cells, flights or attacks."""
     name: str
     """Run folder or CSV file name."""
     provenance: Provenance
@@ -48,6 +49,12 @@ class Made:
 def _json(path: Path) -> Provenance:
     """The provenance in the JSON at ``path`` (legacy where there is no such file)."""
     return read_provenance(json.loads(path.read_text()) if path.is_file() else {}, str(path))
+
+
+def _attack_json(path: Path) -> Provenance:
+    """The provenance in an attack file's ``meta`` (legacy where it has none)."""
+    meta = json.loads(path.read_text()).get("meta", {}) if path.is_file() else {}
+    return read_provenance(meta if isinstance(meta, dict) else {}, str(path))
 
 
 def run_provenance(run_dir: Path) -> Provenance:
@@ -64,14 +71,17 @@ def in_root(plan: Plan, root: Path) -> list[Made]:
     for kind, jobs in (("cells", plan.evals), ("flights", plan.flights)):
         out += [Made(kind, j.path(root).name, _json(j.path(root).with_suffix(".json")), str(root))
                 for j in jobs if j.done(root)]
+    out += [Made("attacks", j.path(root).name, _attack_json(j.path(root)), str(root))
+            for j in plan.searches if j.done(root)]
     return out
 
 
 def in_records(plan: Plan, root: Path, records: Path) -> list[Made]:
     """What ``asgard reproduce --records`` would import from ``records`` into ``root``, with versions."""
     found = importable(plan.train, [j.path(root) for j in plan.evals], [j.path(root) for j in plan.flights],
-                       root, records)
-    return [Made(kind, target.name, run_provenance(record) if kind == "runs" else _json(record.with_suffix(".json")),
+                       root, records, [j.path(root) for j in plan.searches])
+    made = {"runs": run_provenance, "attacks": _attack_json}
+    return [Made(kind, target.name, made[kind](record) if kind in made else _json(record.with_suffix(".json")),
                  str(records)) for kind, record, target in found]
 
 
@@ -92,7 +102,7 @@ def describe_stale(bad: Sequence[Made]) -> list[str]:
     for where, version in sorted({(m.where, m.provenance.results_version) for m in bad}):
         mine = [m for m in bad if (m.where, m.provenance.results_version) == (where, version)]
         commits = sorted({m.provenance.short for m in mine})
-        kinds = "; ".join(f"{len(of)} {kind} ({_names(of)})" for kind in ("runs", "cells", "flights")
+        kinds = "; ".join(f"{len(of)} {kind} ({_names(of)})" for kind in ("runs", "cells", "flights", "attacks")
                           if (of := [m for m in mine if m.kind == kind]))
         lines.append(f"{where}: {describe_version(version)}, commit(s) {', '.join(commits)}: {kinds}")
     return lines
@@ -120,8 +130,11 @@ def check_versions(made: Sequence[Made], allow_stale: bool) -> list[Made]:
 
 def cell_versions(job: EvalJob | FlightJob, root: Path) -> set[int]:
     """The results versions a finished cell or flight rests on: its own and those of the runs it flies (a
-    student's teacher too) that exist under ``root``."""
+    student's teacher too) and of the search whose attack it flies, where they exist under ``root``."""
     versions = {_json(job.path(root).with_suffix(".json")).results_version}
+    search = job.search if isinstance(job, EvalJob) else None
+    if search is not None and search.done(root):
+        versions.add(_attack_json(search.path(root)).results_version)
     run: TrainJob | None = job.run
     while run is not None:
         if run.run_dir(root).is_dir():

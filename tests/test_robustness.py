@@ -1,0 +1,292 @@
+"""The robustness experiment (issue 16): its plan, its jobs (searches, searched cells, threat-model students,
+detection cells) through the sweep, the replay of a searched attack, and the report section from hand-made records.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from asgard.attacks import AttackWindow
+from asgard.attacks.files import save_attack
+from asgard.errors import ConfigError
+from asgard.eval.detector import DetectionTrace, evaluate_cells_detection, evaluate_detection
+from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob
+from asgard.experiments.presets import ATTACKS, EXPERIMENTS, PAPER_EXPERIMENTS, Plan, Scale, build_plan, get_scale
+from asgard.experiments.report import write_report
+from asgard.experiments.robustness import ZOO_METHODS
+from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION
+from test_deploy import random_controller, small_env
+from test_report import THIS_CODE, _write_cell
+
+torch.set_num_threads(1)
+
+TOY = Scale("toy", nominal_timesteps=4096, attack_timesteps=4096, student_timesteps=2048,
+            nominal_student_timesteps=2048, seeds=2, episodes=4, flights=1, zoo_attacks=("all-flip", "thrust-noise"),
+            search_rows=("thrust", "gain"), search_budget=2, search_missions=2,
+            threat_models=("blind-monitor", "paper+echo"), robustness_seeds=1)
+"""Two training seeds, the robustness experiment on the first only."""
+
+
+def _runs(plan: Plan, method: str, seed: int = 0) -> list[TrainJob]:
+    return [j for j in plan.train if j.method == method and j.seed == seed and j.scenario == "attack-mix"]
+
+
+# ----------------------------------------------------------------------------- the plan
+def test_the_plan_holds_the_searches_their_cross_application_the_threat_students_and_detection():
+    plan = build_plan(TOY, ["robustness"])
+    paper = {m: next(j for j in _runs(plan, m) if j.threat is None)
+             for m in ("baseline-rl", "armor-student", "asgard-student", "asgard-teacher")}
+    assert {(s.run, s.row) for s in plan.searches} == {(paper[m], r) for m in ("baseline-rl", "armor-student",
+                                                                                 "asgard-student")
+                                                        for r in ("thrust", "gain")}, \
+        "each deployed method's seed-0 run is searched on each row, and nothing else"
+    assert all(s.seed != s.eval_seed == TOY.eval_seed and s.missions == 2 and s.budget == 2 for s in plan.searches)
+    searched = [e for e in plan.evals if e.search is not None]
+    for s in plan.searches:
+        flown = {(e.method, e.defence) for e in searched if e.search == s}
+        assert flown == {(m, "own") for m in ("baseline-rl", "armor-student", "asgard-student")} | \
+            {("asgard-student", "recompute"), ("asgard-student", "observer")}, \
+            f"{s.label}: its attack is flown against its own method and every other (cross-application)"
+        assert all(e.seed == TOY.eval_seed and e.episodes == TOY.episodes for e in searched if e.search == s)
+    assert all(e.run == e.search.run for e in searched if e.defence == "own" and e.method == e.search.method), \
+        "the searched-against-itself cell flies the very run searched"
+    for row in ("thrust", "gain"):
+        draws = {(e.method, e.defence) for e in plan.evals if e.attack == row and e.search is None and not e.detect
+                 and e.threat is None and e.run.threat is None}
+        assert ("asgard-student", "observer") in draws and ("baseline-rl", "own") in draws, \
+            "the row's Table 1 draws stand beside the searched attacks"
+    zoo = {(e.attack, e.method, e.defence) for e in plan.evals if e.attack in TOY.zoo_attacks}
+    assert len(zoo) == 2 * len(ZOO_METHODS), "every zoo attack against every deployed method and reference"
+    threat = {j.threat: j for j in plan.train if j.threat is not None}
+    assert set(threat) == {"blind-monitor", "paper+echo"}
+    assert all(j.teacher == paper["asgard-teacher"] and j.seed == 0 for j in threat.values()), \
+        "the threat-model students distil from the attack-mix teacher of Table 2"
+    assert len({j.key() for j in [*threat.values(), paper["asgard-student"]]}) == 3, "each its own run"
+    for label, student in threat.items():
+        attacks = {e.attack for e in plan.evals if e.run == student and e.defence == "own"}
+        assert attacks == {"none", *ATTACKS}, f"{label}: under Table 2's attacks"
+    observer = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "observer-received"}
+    assert observer == {"none", *ATTACKS}, "the observer on the received command flies beside the blind monitor"
+    echo = {e.attack for e in plan.evals if e.run == paper["asgard-student"] and e.threat == "paper+echo"}
+    assert echo == {"none", *ATTACKS}, "the paper's student meets the echo attacker it was not trained for"
+    detect = {(e.method, e.attack) for e in plan.evals if e.detect}
+    assert detect == {(m, a) for m in ("armor-student", "asgard-student") for a in ("none", *ATTACKS)}
+    assert not [j for j in plan.train if j.seed == 1], "robustness_seeds=1: seed 1 is not covered"
+    assert len({e.path(Path("r")) for e in plan.evals}) == len(plan.evals), "no two cells share a file"
+    both = build_plan(TOY, ["table2", "robustness"]).evals
+    flights = {(e.run, e.attack, e.defence, e.threat, e.detect, e.search) for e in both}
+    assert len(flights) == len(both), "a cell of Table 2 and of the robustness experiment is one cell, flown once"
+
+
+def test_robustness_is_opt_in_and_adds_to_the_paper_plan_without_renaming_it():
+    for name in ("quick", "paper"):
+        scale = get_scale(name)
+        assert "robustness" not in scale.default_experiments and set(scale.default_experiments) == \
+            set(PAPER_EXPERIMENTS), f"{name}: make run / the paper's reproduction do not run it by default"
+        assert build_plan(scale).experiments == PAPER_EXPERIMENTS
+    paper = get_scale("paper")
+    assert set(paper.zoo_attacks) > set(get_scale("quick").zoo_attacks) and paper.search_budget >= 500 \
+        and paper.search_missions == 100 and {"thrust", "gain"} <= set(paper.search_rows), "the issue's targets"
+    scale = get_scale("quick")
+    alone = build_plan(scale, PAPER_EXPERIMENTS)
+    both = build_plan(scale, EXPERIMENTS)
+    assert set(alone.evals) <= set(both.evals), "the paper's cells are all there, under their names"
+    assert set(alone.train) <= set(both.train) and set(alone.flights) == set(both.flights)
+    assert [j.key() for j in alone.train] == [j.key() for j in both.train if j in set(alone.train)]
+
+
+def test_jobs_without_the_new_fields_keep_their_names_and_columns():
+    teacher = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    student = TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=teacher)
+    cell = EvalJob(None, "thrust", 4, 12345, trace=True)
+    assert cell.label == "scripted__thrust_n4_s12345_trace", "a cell's file name, as before"
+    assert cell.keys() == {"method": "scripted", "train_scenario": "none", "train_seed": -1, "train_timesteps": 0,
+                           "attack": "thrust"}, "a cell's record columns, as before"
+    assert student.label == "asgard-student_attack-mix_seed0"
+    assert "threat" not in student.key_record(), "the paper's threat model stays out of the key"
+    blind = replace(student, threat="blind-monitor")
+    assert blind.label == "asgard-student_attack-mix_blind-monitor_seed0" and blind.key() != student.key()
+    assert blind.key_record()["threat"] == {"name": "blind-monitor", "echo": False}
+    assert EvalJob(blind, "none", 4).keys()["train_threat"] == "blind-monitor", "its records name the threat model"
+    assert EvalJob(student, "none", 4, detect=True).label.endswith("_detect")
+
+
+def test_bad_robustness_jobs_are_refused():
+    teacher = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    with pytest.raises(ConfigError, match="None"):
+        TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=teacher, threat="paper")
+    with pytest.raises(ConfigError, match="only the students"):
+        TrainJob("asgard-teacher", "attack-mix", 0, 1000, threat="blind-monitor")
+    with pytest.raises(ConfigError, match="allowed"):
+        TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=teacher, threat="sideways")
+    with pytest.raises(ConfigError, match="row"):
+        SearchJob(None, "yaw", 2, 2)
+    with pytest.raises(ConfigError, match="disjoint"):
+        SearchJob(None, "roll", 2, 2, seed=12345)
+    search = SearchJob(None, "roll", 2, 2)
+    with pytest.raises(ConfigError, match="its search's name"):
+        EvalJob(None, "roll", 2, search=search)
+    with pytest.raises(ConfigError, match="evaluation seed"):
+        EvalJob(None, search.attack, 2, seed=7, search=search)
+    with pytest.raises(ConfigError, match="search_seed"):
+        replace(TOY, search_seed=TOY.eval_seed)
+    with pytest.raises(ConfigError, match="zoo_attacks"):
+        replace(TOY, zoo_attacks=("all-wobble",))
+
+
+def test_a_search_runs_only_while_a_cell_that_flies_it_lacks_records(tmp_path):
+    plan = build_plan(TOY, ["robustness"])
+    search = plan.searches[0]
+    todo = plan.todo(tmp_path)
+    assert search in todo and all(todo.index(search) < todo.index(e) for e in plan.evals if e.search == search), \
+        "a search before the cells that fly its attack"
+    assert todo.index(search.run) < todo.index(search), "the run before the search against it"
+    for cell in (e for e in plan.evals if e.search == search):
+        _write_cell(cell, tmp_path, [{}], THIS_CODE)
+    assert search not in plan.todo(tmp_path), "every cell flying it has records: the search is not rerun"
+
+
+def test_a_searchs_cost_estimate_grows_with_its_budget_and_missions():
+    from asgard.experiments.sweep import estimate_cost_s
+
+    run = TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=TrainJob("asgard-teacher", "attack-mix", 0, 1000))
+    base = estimate_cost_s(SearchJob(run, "thrust", 16, 16))
+    assert 0 < base < estimate_cost_s(SearchJob(run, "thrust", 32, 16)) < estimate_cost_s(SearchJob(run, "thrust", 32,
+                                                                                                   100))
+    for method in ("baseline-rl", "armor-teacher", "asgard-teacher", "rarl"):
+        assert estimate_cost_s(SearchJob(TrainJob(method, "attack-mix", 0, 1000), "gain", 2, 2)) > 0, method
+
+
+# ----------------------------------------------------------------------------- running the jobs
+@pytest.mark.slow
+def test_a_search_job_replays_into_a_cell_equal_to_asgard_eval_of_its_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+    from asgard.experiments.cells import read_cells
+    from asgard.experiments.sweep import run_jobs
+
+    run = TrainJob("baseline-rl", "nominal", 0, 4096)
+    search = SearchJob(run, "roll", budget=2, missions=2)
+    cell = EvalJob.searched(run, search, 2)
+    run_jobs([run, search, cell], tmp_path, workers=2)
+    meta = json.loads(search.path(tmp_path).read_text())["meta"]
+    assert meta[PROVENANCE_KEY]["results_version"] == RESULTS_VERSION and len(meta["candidates"]) == 2
+    assert meta["search"]["eval_seeds"] == [12345] and meta["search"]["seed"] == 2024
+    out = tmp_path / "eval"
+    res = CliRunner().invoke(app, ["eval", str(run.run_dir(tmp_path)), "--missions", "2", "--seed", "12345",
+                                   "--attack", str(search.path(tmp_path)), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    with open(out / "records.csv", newline="") as f:
+        direct = list(csv.DictReader(f))
+    with open(cell.path(tmp_path), newline="") as f:
+        flown = [{k: v for k, v in r.items() if k in direct[0]} for r in csv.DictReader(f)]
+    assert flown == direct, "the cell flies the searched attack exactly as `asgard eval --attack FILE` does"
+    rows = read_cells([cell.path(tmp_path)])
+    assert {r["searched_against"] for r in rows} == {"baseline-rl"} and {r["search_row"] for r in rows} == {"roll"}
+    assert run_jobs([run, search, cell], tmp_path) == {j.label: 0.0 for j in (run, search, cell)}, "done: skipped"
+
+
+def test_a_detection_cell_flown_in_a_batch_gives_what_it_gives_alone():
+    ctrl = random_controller("asgard-student").batched()
+    pitch = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=2.0)
+    envs = [small_env(None, n=2), small_env(pitch, n=2)]
+    together = evaluate_cells_detection(ctrl, envs, episodes=2, seed=3, max_steps=120)
+    for env, (records, trace) in zip(envs, together, strict=True):
+        alone_records, alone = evaluate_detection(random_controller("asgard-student").batched(), env, 2, seed=3,
+                                                  max_steps=120)
+        np.testing.assert_equal([asdict(r) for r in records], [asdict(r) for r in alone_records])
+        for name in ("score", "predicted", "attack_active", "recorded", "attack_label"):
+            np.testing.assert_array_equal(getattr(trace, name), getattr(alone, name), err_msg=name)
+    assert together[1][1].attack_active.any() and not together[0][1].attack_active.any()
+
+
+# ----------------------------------------------------------------------------- the report
+def _trace(attacked: bool, alarm: bool, n: int = 4, t: int = 60) -> DetectionTrace:
+    """``n`` episodes of ``t`` steps at 30 Hz; attacked ones from step 30; the score 0.9 from step 35 if ``alarm``."""
+    score = np.full((n, t), 0.1, np.float32)
+    if alarm:
+        score[:, 35:] = 0.9
+    active = np.zeros((n, t), bool)
+    if attacked:
+        active[:, 30:] = True
+    return DetectionTrace(score=score, predicted=np.zeros((n, t), np.int64), attack_active=active,
+                          recorded=np.ones((n, t), bool), attack_label=np.full(n, 3 if attacked else 0), hz=30)
+
+
+def _fake_search(job: SearchJob, root: Path, crash: float) -> None:
+    window = AttackWindow.on_channels(job.row, 0.5, 1.0, 10.0)
+    best = {"index": 1, "generation": 0, "objective": crash, "crash_rate": crash, "drift_attack_m": 1.0,
+            "success_rate_5m": 0.0}
+    null = {**best, "index": 0, "objective": 0.0, "crash_rate": 0.0}
+    save_attack(job.path(root), window, {"best": best, "null_attack": null, "candidates": [null, best],
+                                         "wall_s": 12.0, PROVENANCE_KEY: THIS_CODE})
+
+
+def _read(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
+    scale = replace(TOY, seeds=1)
+    plan = build_plan(scale, ["table2", "robustness"])
+    root = tmp_path / "root"
+    for job in plan.evals:  # two of four crash under the attacks searched against ASGARD, none elsewhere
+        crashes = 2 if job.search is not None and job.search.method == "asgard-student" else 0
+        _write_cell(job, root, [{"crash_kind": "ground" if i < crashes else "none", "success_5m": i >= crashes,
+                                 "success": i >= crashes + 1, "attack_label": 0 if job.attack == "none" else 3}
+                                for i in range(scale.episodes)], THIS_CODE)
+        if job.detect:
+            _trace(job.attack != "none", alarm=job.method == "asgard-student").save(job.detection_path(root))
+    for s in plan.searches:
+        _fake_search(s, root, 0.5 if s.method == "asgard-student" else 0.25)
+    out = tmp_path / "out"
+    text = write_report(plan, root, out).read_text()
+    section = text[text.index("## Robustness beyond the paper"):]
+    assert "### The attack zoo" in section and "### The adaptive attacker" in section
+    assert "### Threat models" in section and "### Detection" in section
+    assert "REDUCED SCALE" in section and "2 candidates" in section and "2 search missions" in section
+    assert "Success ≤0.5 m" in section and "≤5 m" in section, "the strict radius beside the loose one"
+    adaptive = _read(out / "robustness_adaptive.csv")
+    vs_asgard = [r for r in adaptive if r["against"] == "asgard-student"]
+    assert {r["method"] for r in vs_asgard} == set(ZOO_METHODS), "ASGARD's worst attack against every method"
+    assert all(float(r["crash_mean"]) == 0.5 for r in vs_asgard), "two of four episodes crashed in each"
+    assert {(r["method"], r["own"]) for r in vs_asgard if r["own"] == "True"} == {("asgard-student", "True")}
+    assert all(float(r["crash_mean"]) == 0.0 for r in adaptive if r["against"] != "asgard-student")
+    assert {r["against"] for r in adaptive} == {"table1", "baseline-rl", "armor-student", "asgard-student"}
+    threat = _read(out / "robustness_threat.csv")
+    settings = {(r["trained_under"], r["flown_under"], r["defence"]) for r in threat}
+    assert settings == {("paper", "paper", "own"), ("paper", "paper", "recompute"),
+                        ("blind-monitor", "blind-monitor", "own"),
+                        ("blind-monitor", "blind-monitor", "observer-received"),
+                        ("paper+echo", "paper+echo", "own"), ("paper", "paper+echo", "own")}
+    assert all(int(r["episodes"]) == scale.episodes for r in threat), "one cell each, detection cells left out"
+    detection = {(r["method"], r["attack"]): r for r in _read(out / "robustness_detection.csv")}
+    assert set(detection) == {(m, a) for m in ("armor-student", "asgard-student") for a in ATTACKS}
+    asgard = detection[("asgard-student", "thrust")]
+    assert float(asgard["tpr"]) == 1.0 and float(asgard["fpr_flight"]) == 1.0, \
+        "alarms from step 35: every attacked flight is detected, every clean flight a false positive"
+    assert abs(float(asgard["delay_mean_s"]) - 5 / 30) < 1e-9, "five steps at 30 Hz after the attack began"
+    assert float(detection[("armor-student", "thrust")]["tpr"]) == 0.0
+    assert (out / "robustness_roc.png").is_file() and (out / "robustness_zoo.csv").is_file()
+    assert len(list((out / "records" / "attacks").glob("*.json"))) == len(plan.searches), "attack files kept"
+    assert len(list((out / "records").glob("*_detection.npz"))) == 12, "detection traces kept"
+    paper = [r for r in _read(out / "table2.csv") if r["method"] == "asgard-student"]
+    assert paper and all(int(r["episodes"]) == scale.episodes for r in paper), \
+        "Table 2's ASGARD rows rest on Table 2's cells only, not on the detection or threat-model cells"
+    assert "goal for ASGARD" in section and "not met" in section, "ASGARD crashed under its own worst attack"
+
+
+def test_a_report_without_the_experiment_says_how_to_add_it(tmp_path):
+    plan = build_plan(replace(TOY, seeds=1), ["table2"])
+    text = write_report(plan, tmp_path / "root", tmp_path / "out").read_text()
+    assert "--add robustness" in text[text.index("## Robustness beyond the paper"):]
+    assert not (tmp_path / "out" / "robustness_zoo.csv").exists()
