@@ -194,6 +194,28 @@ def test_a_search_job_replays_into_a_cell_equal_to_asgard_eval_of_its_file(tmp_p
     assert run_jobs([run, search, cell], tmp_path) == {j.label: 0.0 for j in (run, search, cell)}, "done: skipped"
 
 
+@pytest.mark.slow
+def test_a_tiny_robustness_reproduction_trains_its_threat_students_and_reports(tmp_path):
+    from asgard.experiments.sweep import run_jobs
+    from asgard.methods.student import load_student_config
+
+    scale = Scale("tiny", nominal_timesteps=16384, attack_timesteps=16384, student_timesteps=2048,
+                  nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1, zoo_attacks=("all-flip",),
+                  search_rows=(), threat_models=("blind-monitor+echo",))
+    plan = build_plan(scale, ["robustness"])
+    jobs = [*plan.train, *plan.searches, *plan.evals]
+    run_jobs(jobs, tmp_path, workers=2)
+    assert all(j.done(tmp_path) for j in jobs)
+    student = next(j for j in plan.train if j.threat == "blind-monitor+echo")
+    cfg = load_student_config(student.run_dir(tmp_path))
+    assert (cfg.threat.name, cfg.threat.echo, cfg.env.threat.echo) == ("blind-monitor", True, True), \
+        "the student distilled, and its cells fly, under its threat model"
+    assert all(e.detection_path(tmp_path).is_file() for e in plan.evals if e.detect)
+    text = write_report(plan, tmp_path, tmp_path / "out").read_text()
+    assert "| none | blind-monitor+echo | blind-monitor+echo | its own (blind monitor) |" in text
+    assert run_jobs(jobs, tmp_path, workers=2) == {j.label: 0.0 for j in jobs}, "a rerun skips every job"
+
+
 def test_a_detection_cell_flown_in_a_batch_gives_what_it_gives_alone():
     ctrl = random_controller("asgard-student").batched()
     pitch = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=2.0)
