@@ -312,3 +312,37 @@ def test_a_report_without_the_experiment_says_how_to_add_it(tmp_path):
     text = write_report(plan, tmp_path / "root", tmp_path / "out").read_text()
     assert "--add robustness" in text[text.index("## Robustness beyond the paper"):]
     assert not (tmp_path / "out" / "robustness_zoo.csv").exists()
+
+
+def test_cli_adds_the_experiment_to_the_presets_default_set(tmp_path):
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+
+    def report(*args: str) -> str:
+        out = tmp_path / str(len(args))
+        res = CliRunner().invoke(app, ["reproduce", "--preset", "quick", "--report-only", "--root",
+                                       str(tmp_path / "root"), "--out", str(out), *args])
+        assert res.exit_code == 0, res.output
+        return (out / "report.md").read_text()
+
+    default = report()
+    assert f"- Experiments: {', '.join(PAPER_EXPERIMENTS)}\n" in default, "make run's set: the paper's"
+    added = report("--add", "robustness")
+    assert f"- Experiments: {', '.join(EXPERIMENTS)}\n" in added
+    assert "Not in this plan" in default and "Not in this plan" not in added
+    assert "- Experiments: robustness\n" in report("--only", "robustness")
+    assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"
+
+
+def test_attack_files_travel_with_the_records_into_a_fresh_root(tmp_path):
+    from asgard.experiments.records import copy_records, import_records, imported
+
+    search = SearchJob(None, "roll", 2, 2)
+    _fake_search(search, tmp_path / "a", 0.5)
+    copies = copy_records([], [], [], tmp_path / "a", tmp_path / "records", [search.path(tmp_path / "a")])
+    assert copies == [tmp_path / "records" / "attacks" / search.path(tmp_path).name]
+    got = import_records([], [], [], tmp_path / "b", tmp_path / "records", [search.path(tmp_path / "b")])
+    assert got["attacks"] == 1 and search.done(tmp_path / "b"), "the search is done in the fresh root"
+    assert search.path(tmp_path / "b").read_text() == search.path(tmp_path / "a").read_text()
+    assert imported(tmp_path / "b")["attacks"] == [search.path(tmp_path).name]
