@@ -18,7 +18,7 @@ from asgard.attacks.files import save_attack
 from asgard.errors import ConfigError
 from asgard.eval.detector import DetectionTrace, evaluate_cells_detection, evaluate_detection
 from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob
-from asgard.experiments.presets import ATTACKS, EXPERIMENTS, PAPER_EXPERIMENTS, Plan, Scale, build_plan, get_scale
+from asgard.experiments.presets import ATTACKS, OPT_IN, Plan, Scale, build_plan, get_scale
 from asgard.experiments.report import write_report
 from asgard.experiments.robustness import ZOO_METHODS
 from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION
@@ -87,16 +87,15 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
 
 def test_robustness_is_opt_in_and_adds_to_the_paper_plan_without_renaming_it():
     for name in ("quick", "paper"):
-        scale = get_scale(name)
-        assert "robustness" not in scale.default_experiments and set(scale.default_experiments) == \
-            set(PAPER_EXPERIMENTS), f"{name}: make run / the paper's reproduction do not run it by default"
-        assert build_plan(scale).experiments == PAPER_EXPERIMENTS
+        assert "robustness" not in get_scale(name).experiments, \
+            f"{name}: make run / the paper's reproduction do not run it by default"
+    assert "robustness" not in TOY.experiments and OPT_IN == ("robustness",)
     paper = get_scale("paper")
     assert set(paper.zoo_attacks) > set(get_scale("quick").zoo_attacks) and paper.search_budget >= 500 \
         and paper.search_missions == 100 and {"thrust", "gain"} <= set(paper.search_rows), "the issue's targets"
     scale = get_scale("quick")
-    alone = build_plan(scale, PAPER_EXPERIMENTS)
-    both = build_plan(scale, EXPERIMENTS)
+    alone = build_plan(scale, scale.experiments)
+    both = build_plan(scale, (*scale.experiments, "robustness"))
     assert set(alone.evals) <= set(both.evals), "the paper's cells are all there, under their names"
     assert set(alone.train) <= set(both.train) and set(alone.flights) == set(both.flights)
     assert [j.key() for j in alone.train] == [j.key() for j in both.train if j in set(alone.train)]
@@ -160,8 +159,11 @@ def test_a_searchs_cost_estimate_grows_with_its_budget_and_missions():
     base = estimate_cost_s(SearchJob(run, "thrust", 16, 16))
     assert 0 < base < estimate_cost_s(SearchJob(run, "thrust", 32, 16)) < estimate_cost_s(SearchJob(run, "thrust", 32,
                                                                                                    100))
-    for method in ("baseline-rl", "armor-teacher", "asgard-teacher", "rarl"):
-        assert estimate_cost_s(SearchJob(TrainJob(method, "attack-mix", 0, 1000), "gain", 2, 2)) > 0, method
+    from asgard.experiments.jobs import BASE_METHODS
+
+    runs = [TrainJob(m, "attack-mix", 0, 1000) for m in BASE_METHODS]
+    for job in [*runs, TrainJob("baseline-rl", "attack-mix", 0, 1000, privileged_critic=True)]:
+        assert estimate_cost_s(SearchJob(job, "gain", 2, 2)) > 0, job.name
 
 
 # ----------------------------------------------------------------------------- running the jobs
@@ -327,9 +329,10 @@ def test_cli_adds_the_experiment_to_the_presets_default_set(tmp_path):
         return (out / "report.md").read_text()
 
     default = report()
-    assert f"- Experiments: {', '.join(PAPER_EXPERIMENTS)}\n" in default, "make run's set: the paper's"
+    quick = get_scale("quick").experiments
+    assert f"- Experiments: {', '.join(quick)}\n" in default and "robustness" not in quick, "make run's set"
     added = report("--add", "robustness")
-    assert f"- Experiments: {', '.join(EXPERIMENTS)}\n" in added
+    assert f"- Experiments: {', '.join((*quick, 'robustness'))}\n" in added
     assert "Not in this plan" in default and "Not in this plan" not in added
     assert "- Experiments: robustness\n" in report("--only", "robustness")
     assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"

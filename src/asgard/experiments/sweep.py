@@ -83,9 +83,10 @@ _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "a
 """Seconds per evaluated env step (batched), by method."""
 _SEARCH_STEP_S = {"scripted": (1.4e-3, 5e-6), "baseline-rl": (1.8e-3, 5.7e-6), "armor-student": (2.3e-3, 1.06e-5),
                   "asgard-student": (2.55e-3, 1.4e-5),
-                  # not measured: between Baseline-RL's policy and a student's networks
-                  "armor-teacher": (2.0e-3, 8e-6), "asgard-teacher": (2.2e-3, 1e-5),
-                  **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), (1.8e-3, 5.7e-6))}
+                  # not measured: between Baseline-RL's policy and a student's networks (Recurrent PPO: an LSTM
+                  # step as the students'); the adversarial methods and the privileged critic fly as Baseline-RL
+                  "armor-teacher": (2.0e-3, 8e-6), "asgard-teacher": (2.2e-3, 1e-5), "recurrent-ppo": (2.3e-3, 1e-5),
+                  **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo", "baseline-rl-privcritic"), (1.8e-3, 5.7e-6))}
 """A search candidate's batch step costs ``a + b * missions`` seconds, ``(a, b)`` by method: measured (2026-12-17,
 the shared 2-core Xeon at load average 4.1-4.4, one torch thread, the env's default missions) over 300 steps of 16
 and 100 drones: Baseline-RL 1.89 / 2.37 ms, ARMOR's onboard student 2.45 / 3.34 ms, ASGARD's 2.78 / 3.96 ms per
