@@ -313,3 +313,15 @@ def test_tiny_baselines_fill_their_rows(tmp_path):
     assert {r["method"] for r in t2} == set(BASELINES) and len(t2) == len(BASELINES) * (len(ATTACKS) + 1)
     assert {r["method"] for r in st} == set(BASELINES) and len(st) == 2 * len(BASELINES)
     assert {r["train_scenario"] for r in t2 if r["method"] == "rarl"} == {"nominal"}
+
+
+def test_a_monitor_form_is_an_asgard_teachers_and_names_its_students():
+    with pytest.raises(ConfigError, match="only an asgard-teacher"):
+        TrainJob("armor-teacher", "attack-mix", 0, 1000, monitor="residual")
+    with pytest.raises(ConfigError, match="allowed"):
+        TrainJob("asgard-teacher", "attack-mix", 0, 1000, monitor="gated")
+    plain = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    form = TrainJob("asgard-teacher", "attack-mix", 0, 1000, monitor="direct")
+    assert plain.key() != form.key() and plain.label == "asgard-teacher_attack-mix_seed0"
+    student = TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=form)
+    assert student.name == "asgard-student/direct" and student.label == "asgard-student_attack-mix_monitor-direct_seed0"

@@ -302,3 +302,41 @@ def test_a_curve_by_episode_start_sits_envs_times_length_earlier(tmp_path: Path)
     (run / "config.json").unlink()
     with pytest.raises(ConfigError, match="num_envs"):
         load_curve("x", [run], align="start")
+
+
+def test_the_monitor_ablation_has_a_row_per_form_and_only_with_its_own_runs(tmp_path: Path) -> None:
+    from asgard.methods.teacher import MONITOR_FORMS
+
+    ablation = build_plan(get_scale("quick", seeds=1, episodes=4), ["table2", "zeroshot-gain", "monitor-ablation"])
+    students = {e.run for e in ablation.evals if e.run is not None and e.run.method == "asgard-student"}
+    assert {(s.scenario, s.monitor_form) for s in students} == {
+        (sc, f) for sc in ("attack-mix", "pitch-only", "gain-only") for f in (None, "residual", "direct")}
+    residual = next(s for s in students if s.scenario == "attack-mix" and s.monitor_form == "residual")
+    assert residual.teacher.config(tmp_path).teacher.monitor == MONITOR_FORMS["residual"] != MONITOR_FORMS["gated"]
+    assert "_monitor-residual" in residual.label and residual.name == "asgard-student/residual"
+
+    def cell(method: str, scenario: str, attack: str) -> EvalJob:
+        return next(e for e in ablation.evals if e.method == method and e.attack == attack
+                    and e.run.scenario == scenario)
+
+    # gated: 4/4 under thrust; residual: 1/4 success, 2 crashes; no direct cell yet
+    _write_cell(cell("asgard-student", "attack-mix", "thrust"), tmp_path, _eps([1] * 4, [1] * 4, ["none"] * 4,
+                                                                                 [0.1] * 4, 0.05))
+    before = write_report(ablation, tmp_path, tmp_path / "out0").read_text()
+    assert "Monitor-form ablation" not in before, "no ablation table without the ablation's own runs"
+    _write_cell(cell("asgard-student/residual", "attack-mix", "thrust"), tmp_path,
+                _eps([1, 0, 0, 1], [1, 1, 0, 1], ["none", "none", "ground", "ground"], [0.3] * 4, 0.8))
+    text = write_report(ablation, tmp_path, tmp_path / "out").read_text()
+    assert "## Monitor-form ablation: trained on attack-mix" in text
+    rows = _rows_of(tmp_path / "out" / "monitor_ablation_mix.csv")
+    got = {r["form"]: r for r in rows if r["attack"] == "thrust"}
+    assert set(got) == {"gated", "residual"}
+    assert float(got["gated"]["success_mean"]) == 1.0 and float(got["residual"]["success_mean"]) == 0.5
+    assert float(got["residual"]["crash_mean"]) == 0.5 and float(got["residual"]["success_5m_mean"]) == 0.75
+    table2_methods = {r["method"] for r in table2(read_cells(sorted((tmp_path / "evals").glob("*.csv"))))}
+    assert table2_methods == {"asgard-student"}, "the ablation's students stay out of Table 2"
+
+
+def _rows_of(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

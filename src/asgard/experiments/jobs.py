@@ -165,11 +165,24 @@ class TrainJob:
     """A student's threat model (a :attr:`asgard.threat.ThreatModel.label` other than ``paper``: ``paper+echo``,
     ``blind-monitor``, ``blind-monitor+echo``; :attr:`StudentConfig.threat <asgard.methods.student.StudentConfig>`);
     None: the paper's, and the job's label and key are what they were before threat models existed."""
+    monitor: str | None = None
+    """An ASGARD teacher's monitor form other than the default (``asgard.methods.teacher.MONITOR_FORMS``:
+    ``residual``, ``direct``); its students take it. None: the preset's (gated), and label and key as before."""
 
     def __post_init__(self) -> None:
+        from asgard.methods.teacher import MONITOR_FORMS
+
         allowed = (*BASE_METHODS, *STUDENT_METHODS)
         if self.method not in allowed:
             raise ConfigError(f"TrainJob.method={self.method!r} is unknown; allowed: {list(allowed)}")
+        if self.monitor is not None:
+            forms = [f for f in MONITOR_FORMS if f != "gated"]
+            if self.method != "asgard-teacher":
+                raise ConfigError(f"TrainJob.monitor={self.monitor!r}: only an asgard-teacher job takes a monitor "
+                                  f"form (its students inherit it), not {self.method}")
+            if self.monitor not in forms:
+                raise ConfigError(f"TrainJob.monitor={self.monitor!r} is unknown; allowed: {forms} (None: the "
+                                  "default, gated)")
         if self.threat is not None:
             if self.method not in STUDENT_METHODS:
                 raise ConfigError(f"TrainJob.threat={self.threat!r}: only the students {list(STUDENT_METHODS)} take "
@@ -187,7 +200,14 @@ class TrainJob:
     def name(self) -> str:
         """The method as records and tables name it: ``method``, or ``baseline-rl-privcritic`` for Baseline-RL
         with the privileged critic (the paper's second setting, a row of its own)."""
-        return f"{self.method}-privcritic" if self.privileged_critic else self.method
+        form = self.monitor_form
+        return (f"{self.method}-privcritic" if self.privileged_critic else self.method) + (
+            "" if form is None else f"/{form}")
+
+    @property
+    def monitor_form(self) -> str | None:
+        """The monitor form of this run or, for a student, of its teacher (None: the default)."""
+        return self.monitor if self.teacher is None else self.teacher.monitor
 
     @property
     def is_student(self) -> bool:
@@ -198,6 +218,7 @@ class TrainJob:
     def label(self) -> str:
         """``<method>_<scenario>_seed<S>`` (human part of the run name)."""
         tag = ("_privcritic" if self.privileged_critic else "") + ("" if self.threat is None else f"_{self.threat}")
+        tag += "" if self.monitor_form is None else f"_monitor-{self.monitor_form}"
         return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
 
     def config(self, root: Path, run_name: str | None = None) -> Any:
@@ -210,8 +231,13 @@ class TrainJob:
             cfg = student_preset(self.method, self.teacher.run_dir(root), seed=self.seed, timesteps=self.timesteps,
                                  out_dir=out, run_name=run_name, progress=False)
             return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
-        return preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
-                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
+        cfg = preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
+                     privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
+        if self.monitor is None:
+            return cfg
+        from asgard.methods.teacher import MONITOR_FORMS
+
+        return replace(cfg, teacher=replace(cfg.teacher, monitor=MONITOR_FORMS[self.monitor]))
 
     def key(self) -> str:
         """Hash of everything that changes this run's results (a student's teacher by its own key)."""

@@ -31,12 +31,14 @@ BASELINES: dict[str, str] = {"baseline-rl-privcritic": "attack-mix", "recurrent-
 """The robust-RL baselines beyond the paper's two (docs/baselines.md) → their training scenario (the preset's:
 the adversarial methods train against their learned adversary instead of the scripted attacks)."""
 EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
-                                "fig5", "baselines", "robustness")
+                                "fig5", "baselines", "robustness", "monitor-ablation")
 """Every table and figure of the paper's evaluation; ``baselines``: the :data:`BASELINES` in Table 2 and the
 stealthy table, with their training curves; ``robustness`` (beyond the paper: the attack zoo, the adaptive attacker
-and its cross-application, the threat models, detection; :func:`_robustness`)."""
-OPT_IN: tuple[str, ...] = ("robustness",)
-"""Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds it."""
+and its cross-application, the threat models, detection; :func:`_robustness`); ``monitor-ablation``: the ASGARD
+student with each monitor form (``asgard.methods.teacher.MONITOR_FORMS``) under Table 2's attacks and, trained on
+one channel, under the unseen ones (:func:`_monitor_ablation`)."""
+OPT_IN: tuple[str, ...] = ("robustness", "monitor-ablation")
+"""Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds one."""
 ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-student")
 """The deployed methods of the robustness experiment (trained on attack-mix); each is also searched against."""
 REFERENCE_DEFENCES: tuple[str, ...] = ("recompute", "observer")
@@ -283,6 +285,23 @@ def baseline_job(name: str, scale: Scale, seed: int) -> TrainJob:
     return TrainJob(name, scenario, seed, scale.attack_timesteps)
 
 
+def _monitor_ablation(plan: Plan, scale: Scale, seed: int) -> None:
+    """Per monitor form: the ASGARD teacher and student trained on attack-mix (cells: none and Table 2's attacks)
+    and on pitch-only and gain-only (cells: their unseen attacks); the default form's are the paper experiments'
+    own runs and cells."""
+    from asgard.methods.teacher import MONITOR_FORMS
+
+    n, s0 = scale.episodes, scale.eval_seed
+    for form in MONITOR_FORMS:
+        monitor = None if form == "gated" else form
+        for scenario, attacks in (("attack-mix", ("none", *ATTACKS)), *ZERO_SHOT.values()):
+            ts, sts = scale.budgets(scenario)
+            teacher = TrainJob("asgard-teacher", scenario, seed, ts, monitor=monitor)
+            student = TrainJob("asgard-student", scenario, seed, sts, teacher=teacher)
+            for attack in attacks:
+                plan.add_eval(EvalJob(student, attack, n, s0, trace=scenario == "attack-mix" and attack == "thrust"))
+
+
 def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -> None:
     """The robustness experiment of one training seed (beyond the paper; docs/robustness.md), every cell on Table
     2's missions (``scale.eval_seed``) through Table 2's evaluator:
@@ -376,6 +395,8 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
                 plan.add_curve(job)
         if "robustness" in experiments and seed < (scale.robustness_seeds or scale.seeds):
             _robustness(plan, scale, seed, mix)
+        if "monitor-ablation" in experiments:
+            _monitor_ablation(plan, scale, seed)
         if "fig4" in experiments and seed == 0:
             for m in ("baseline-rl", "armor-student", "asgard-student"):
                 for k in range(scale.flights):

@@ -22,7 +22,7 @@ from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import ZERO_SHOT, Plan, Scale
 from asgard.experiments.records import copy_records, imported
 from asgard.experiments.robustness import robustness_section
-from asgard.experiments.tables import markdown_table, stealthy, table2, write_table_csv, zero_shot
+from asgard.experiments.tables import markdown_table, monitor_ablation, stealthy, table2, write_table_csv, zero_shot
 from asgard.experiments.versions import Made, cell_versions, describe_stale, in_root, stale
 from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION, current, describe_version
 from asgard.tasks import TaskConfig
@@ -145,6 +145,16 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
          "Students trained on attack-mix under the ramp and step roll profiles; the paper gives one row per method "
          "for both profiles, shown beside each."),
     ]
+    ablation = monitor_ablation(rows)
+    for scenario, stem in (("attack-mix", "mix"), ("pitch-only", "pitch"), ("gain-only", "gain")):
+        part = [r for r in ablation if r["train_scenario"] == scenario and r["form"] != "gated"]
+        if part:  # only when the ablation's own runs exist; the gated rows are the paper experiments'
+            specs.append((f"Monitor-form ablation: trained on {scenario}",
+                          [r for r in ablation if r["train_scenario"] == scenario], f"monitor_ablation_{stem}.csv",
+                          "The deployed ASGARD student with each monitor form (`asgard.methods.teacher.MONITOR_FORMS`: "
+                          "ASGARD's own is the gated one; residual is the paper's; direct outputs the action), "
+                          "the same budgets, missions and attacks"
+                          + (" (the training scenario's unseen ones)." if scenario != "attack-mix" else ".")))
     lines: list[str] = []
     for title, table, name, caption in specs:
         if not table:

@@ -102,11 +102,11 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
     if isinstance(job, TrainJob):
         return job.timesteps / _SPEED[job.method] + 5.0
     if isinstance(job, EvalJob):
-        return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[job.method]
+        return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[job.method.split('/')[0]]
     if isinstance(job, SearchJob):
-        a, b = _SEARCH_STEP_S[job.method]
+        a, b = _SEARCH_STEP_S[job.method.split('/')[0]]
         return 5.0 + job.budget * _search_steps(job.row) * (a + b * job.missions)
-    return 3.0 + 5000 * _EVAL_STEP_S[job.method] * 10
+    return 3.0 + 5000 * _EVAL_STEP_S[job.method.split('/')[0]] * 10
 
 
 def _search_steps(row: str) -> float:

@@ -33,9 +33,24 @@ from asgard.experiments.presets import ATTACKS, BASELINES, STEALTHY, ZERO_SHOT
 from asgard.provenance import RESULTS_VERSION
 from asgard.tasks import CRASH_KINDS
 
-__all__ = ["METHOD_LABELS", "REFERENCE_LABELS", "TABLE2_METHODS", "attack_table", "beyond_paper", "cell_metrics",
-           "markdown_table", "method_label", "stealthy", "summarize_cells", "table2", "with_defence",
-           "write_table_csv", "zero_shot"]
+__all__ = [
+    "METHOD_LABELS",
+    "MONITOR_ABLATION",
+    "REFERENCE_LABELS",
+    "TABLE2_METHODS",
+    "attack_table",
+    "beyond_paper",
+    "cell_metrics",
+    "markdown_table",
+    "method_label",
+    "monitor_ablation",
+    "stealthy",
+    "summarize_cells",
+    "table2",
+    "with_defence",
+    "write_table_csv",
+    "zero_shot",
+]
 
 Row = dict[str, Any]
 
@@ -59,6 +74,8 @@ TABLE2_METHODS: tuple[str, ...] = tuple(METHOD_LABELS)
 REFERENCE_LABELS: dict[str, str] = {
     "asgard-student+observer": "ASGARD + observer (reference)",
     "asgard-student+observer-received": "ASGARD + observer on received (reference)",
+    "asgard-student/residual": "ASGARD, residual monitor",
+    "asgard-student/direct": "ASGARD, direct monitor",
 }
 """Report names of the reference defences beyond Table 2 (:mod:`asgard.experiments.robustness`)."""
 BEYOND_PAPER_KEYS: tuple[str, ...] = ("threat", "train_threat", "detect", "search_row")
@@ -204,6 +221,25 @@ def with_defence(row: Row) -> Row:
     if defence in (None, "", "own"):
         return row
     return {**row, "method": f"{row['method']}+{defence}"}
+
+
+MONITOR_ABLATION: tuple[tuple[str, str], ...] = (("gated", "asgard-student"), ("residual", "asgard-student/residual"),
+                                                 ("direct", "asgard-student/direct"))
+"""The monitor-form ablation's rows: form (``asgard.methods.teacher.MONITOR_FORMS``) → the deployed student's
+method name (the default form's is ASGARD itself)."""
+
+
+def monitor_ablation(rows: Sequence[Row]) -> list[Row]:
+    """The monitor-form ablation (issue 18): the deployed ASGARD student of each form trained on attack-mix under
+    none and Table 2's attacks, and trained on pitch-only and gain-only under their unseen attacks; each row has a
+    ``form`` column, scenario-major then attack, form."""
+    methods = [m for _, m in MONITOR_ABLATION]
+    form = {m: f for f, m in MONITOR_ABLATION}
+    out = []
+    for scenario, attacks in (("attack-mix", ("none", *ATTACKS)), *ZERO_SHOT_ATTACKS.items()):
+        table = _table(rows, f"monitor-ablation ({scenario})", attacks, methods, dict.fromkeys(methods, scenario))
+        out += [{**r, "form": form[r["method"]]} for r in table]
+    return out
 
 
 def table2(rows: Sequence[Row]) -> list[Row]:

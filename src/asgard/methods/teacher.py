@@ -107,6 +107,16 @@ class TeacherConfig:
         check_choice("TeacherConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
 
 
+MONITOR_FORMS: dict[str, MonitorConfig] = {
+    "gated": TeacherConfig().monitor,
+    "residual": MonitorConfig(gated=False, detach_inputs=False),
+    "direct": MonitorConfig(residual=False, detach_inputs=False),
+}
+"""The monitor forms of the ablation (issue 18; :mod:`asgard.nets.monitor`): ``gated``, the default; ``residual``,
+the paper's (received + an MLP's correction, zero-initialised), the default until results version 3; ``direct``, an
+MLP that outputs the executed action. The student monitor takes its teacher's form."""
+
+
 class SyntheticAttacks:
     """Draws constant attacks of a scenario's presets as raw privileged info x_t and action biases (torch)."""
 
