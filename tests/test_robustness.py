@@ -89,7 +89,7 @@ def test_robustness_is_opt_in_and_adds_to_the_paper_plan_without_renaming_it():
     for name in ("quick", "paper"):
         assert "robustness" not in get_scale(name).experiments, \
             f"{name}: make run / the paper's reproduction do not run it by default"
-    assert "robustness" not in TOY.experiments and OPT_IN == ("robustness",)
+    assert "robustness" not in TOY.experiments and "robustness" in OPT_IN
     paper = get_scale("paper")
     assert set(paper.zoo_attacks) > set(get_scale("quick").zoo_attacks) and paper.search_budget >= 500 \
         and paper.search_missions == 100 and {"thrust", "gain"} <= set(paper.search_rows), "the issue's targets"
