@@ -295,8 +295,10 @@ def test_a_curve_by_episode_start_sits_envs_times_length_earlier(tmp_path: Path)
             w.writerow([i, 1000 * (i + 1), 100.0 * min(i / 10, 1.0), 500])
     end = load_curve("x", [run], window=1, points=99)
     start = load_curve("x", [run], window=1, points=99, align="start")
-    assert end.timesteps[0] == 2000 and start.timesteps[0] == 2000 - 8 * 500
+    mid = load_curve("x", [run], window=1, points=99, align="mid")
+    assert end.timesteps[0] == 2000 and start.timesteps[0] == 2000 - 8 * 500 and mid.timesteps[0] == 2000 - 2000
     np.testing.assert_allclose(timesteps_to_fraction(end) - timesteps_to_fraction(start), 4000, atol=1e-6)
+    np.testing.assert_allclose(timesteps_to_fraction(end) - timesteps_to_fraction(mid), 2000, atol=1e-6)
     with pytest.raises(ConfigError, match="align"):
         load_curve("x", [run], align="middle")
     (run / "config.json").unlink()

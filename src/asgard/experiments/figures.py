@@ -62,8 +62,8 @@ def _pyplot() -> Any:
 
 
 def _curve(label: str, run_dirs: Sequence[Path], align: str = "end") -> Curve | None:
-    """The curve over the runs that have finished episodes (and, for ``align="start"``, their lengths and env
-    count), or None if none has."""
+    """The curve over the runs that have finished episodes (and, for an ``align`` other than ``end``, their
+    lengths and env count), or None if none has."""
     usable = []
     for d in run_dirs:
         try:
@@ -98,13 +98,13 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
         plot_curves([c for _, c in curves], out_dir / f"{stem}.png", title)
         for m, c in curves:
             level, spread = plateau(c)
-            by_start = _curve(c.label, [Path(r) for r in c.runs], align="start")
+            by_mid = _curve(c.label, [Path(r) for r in c.runs], align="mid")
             rows.append({"figure": panel, "method": m, "label": c.label,
                          "scenario": BASELINES[m] if scenario is None else scenario,
                          "seeds": c.per_seed.shape[0], "plateau_mean": level, "plateau_std": spread,
                          "timesteps_to_90pct": timesteps_to_fraction(c, 0.9),
-                         "timesteps_to_90pct_by_start": (float("nan") if by_start is None else
-                                                         timesteps_to_fraction(by_start, 0.9)),
+                         "timesteps_to_90pct_by_mid": (float("nan") if by_mid is None else
+                                                       timesteps_to_fraction(by_mid, 0.9)),
                          "timesteps_end": float(c.timesteps[-1]),
                          "png": f"{stem}.png", "csv": f"{stem}.csv"})
     return rows

@@ -172,17 +172,18 @@ def _fig3_section(curves: Sequence[Row]) -> list[str]:
         lines += [f"![{png}]({png})", ""]
     lines += ["Plateau: mean episodic return over the last 10 % of each seed's curve (mean ± std over seeds); steps "
               "to 90 %: first timestep where the mean curve reaches 90 % of its plateau, with each logged return "
-              "at the iteration its episodes ended (as plotted) and, beside it, at the step they began "
-              "(timesteps − envs × episode length): 64 envs flying missions of 4 800-9 000 control steps log a "
-              "return 3-6e5 steps after the policy that earned it started flying (asgard.report.curves.ALIGNMENTS).",
+              "at the iteration its episodes ended (as plotted) and, beside it, halfway through them (timesteps − "
+              "envs × episode length / 2): an episode is flown by the policies of its whole span, and 64 envs "
+              "flying missions of 4 800-9 000 control steps span 3-6e5 steps, so a return logged at its end "
+              "was earned by policies up to that much older (asgard.report.curves.ALIGNMENTS).",
               "",
-              "| Panel | Curve | Seeds | Plateau (ours) | Steps to 90 % (ours) | By episode start | Curve ends at, "
+              "| Panel | Curve | Seeds | Plateau (ours) | Steps to 90 % (ours) | Mid-episode | Curve ends at, "
               "steps | Paper |", "|---|---|---|---|---|---|---|---|"]
     for r in curves:
         paper = FIG3.get(r["figure"], {}).get(r["method"])
         lines.append(f"| {r['figure']} | {r['label']} | {r['seeds']} "
                      f"| {r['plateau_mean']:.0f} ± {r['plateau_std']:.0f} "
-                     f"| {_sci(r['timesteps_to_90pct'])} | {_sci(r.get('timesteps_to_90pct_by_start'))} "
+                     f"| {_sci(r['timesteps_to_90pct'])} | {_sci(r.get('timesteps_to_90pct_by_mid'))} "
                      f"| {_sci(r['timesteps_end'])} | {paper.text if paper else '—'} |")
     return [*lines, ""]
 

@@ -3,8 +3,8 @@
 Each run's ``metrics.csv`` has one row per PPO iteration; iterations where no episode ended have no return.
 A seed's curve is the mean return of the episodes that ended, smoothed over a window of iterations, then put
 on a common timestep grid by linear interpolation so seeds can be averaged. A logged return sits at the
-iteration its episodes ended in (``align="end"``, as logged), or at the step they began (``align="start"``,
-:data:`ALIGNMENTS`): with many envs and long episodes the first lags the policy that flew them by
+iteration its episodes ended in (``align="end"``, as logged), at the step they began (``align="start"``) or halfway
+(``"mid"``; :data:`ALIGNMENTS`): with many envs and long episodes the first lags the policies that flew them by up to
 ``num_envs * episode_length`` steps.
 """
 
@@ -48,11 +48,12 @@ class Curve:
         return self.per_seed.std(axis=0)
 
 
-ALIGNMENTS: tuple[str, ...] = ("end", "start")
-"""Where a logged episode sits on the timestep axis: ``end``, the iteration it finished in (as logged); ``start``,
-the env step its episode began at, ``timesteps - num_envs * episode_length`` (the episodes finished in that
-iteration, their mean length). With many envs and long episodes the two differ by a lot: 64 envs flying
-4 800-step missions log at ``end`` a policy 3e5 steps older than the axis says."""
+ALIGNMENTS: dict[str, float] = {"end": 0.0, "mid": 0.5, "start": 1.0}
+"""Where a logged episode sits on the timestep axis, as the fraction of its span moved back: ``end``, the iteration
+it finished in (as logged); ``start``, the env step it began at, ``timesteps - num_envs * episode_length`` (the
+episodes finished in that iteration, their mean length); ``mid``, halfway. An episode is flown by the policies of
+its whole span, so ``end`` overstates how late a return was earned and ``start`` understates it; with many envs and
+long episodes the span is long: 64 envs flying 4 800-step missions span 3e5 steps."""
 
 
 def _read_run(run_dir: Path, column: str, align: str = "end") -> tuple[np.ndarray, np.ndarray]:
@@ -67,16 +68,16 @@ def _read_run(run_dir: Path, column: str, align: str = "end") -> tuple[np.ndarra
         raise ConfigError(f"{path} has no column {column!r}")
     t = np.array([float(r["timesteps"]) for r in rows])
     y = np.array([float(r[column]) if r[column] not in ("", "nan") else np.nan for r in rows])
-    if align == "start":
+    if align != "end":
         if LENGTH_COLUMN not in rows[0]:
-            raise ConfigError(f"{path} has no column {LENGTH_COLUMN!r} (needed for align='start')")
+            raise ConfigError(f"{path} has no column {LENGTH_COLUMN!r} (needed for align={align!r})")
         config = Path(run_dir) / "config.json"
         num_envs = json.loads(config.read_text())["run"]["num_envs"] if config.is_file() else None
         if num_envs is None:
-            raise ConfigError(f"{run_dir} has no config.json with run.num_envs (needed for align='start')")
+            raise ConfigError(f"{run_dir} has no config.json with run.num_envs (needed for align={align!r})")
         length = np.array([float(r[LENGTH_COLUMN]) if r[LENGTH_COLUMN] not in ("", "nan") else np.nan
                            for r in rows])
-        t = t - num_envs * length
+        t = t - ALIGNMENTS[align] * num_envs * length
     return t, y
 
 
@@ -94,7 +95,7 @@ def _smooth(t: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.n
 def load_curve(label: str, run_dirs: Sequence[Path], points: int = 200, window: int = 10,
                column: str = "train/episode_return", align: str = "end") -> Curve:
     """Curve of ``column`` over the runs (seeds), on ``points`` timesteps shared by all of them; ``align`` places
-    each logged value at its iteration's end or at its episodes' start (:data:`ALIGNMENTS`)."""
+    each logged value at its iteration's end, its episodes' middle or their start (:data:`ALIGNMENTS`)."""
     if not run_dirs:
         raise ConfigError(f"curve {label!r}: no run directories given")
     series = [_sorted(*_smooth(*_read_run(d, column, align), window)) for d in run_dirs]
