@@ -185,7 +185,7 @@ def test_legacy_records_are_refused_without_the_flag(tmp_path):
 
     from asgard.cli import app
 
-    records = REPO / "results" / "reproduce" / "paper" / "records"  # legacy: made before versions were recorded
+    records = REPO / "results" / "archive" / "paper_legacy_v0" / "records"  # made before versions were recorded
     if not records.is_dir():
         pytest.skip(f"no committed records under {records}")
     args = ["reproduce", "--preset", "paper", "--only", "table2", "--report-only", "--root", str(tmp_path / "root"),
