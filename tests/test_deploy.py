@@ -4,8 +4,10 @@ ONNX parity with PyTorch, and the train/export/fly command line."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -56,6 +58,28 @@ def student_runs(tmp_path_factory) -> dict[str, Path]:
     return runs
 
 
+def fly_onnx_beside_torch(ctrl: Any, ort: OnnxOnboard, env: WaypointEnv, steps: int,
+                          state: Callable[[], dict[str, np.ndarray]], rng: np.random.Generator
+                          ) -> tuple[int, np.ndarray]:
+    """Fly one episode of ``env`` (one drone, no attack of its own) closed loop with the PyTorch controller ``ctrl``
+    for at most ``steps`` steps, onnxruntime fed the same inputs and the same bursts of attack bias (from ``rng``);
+    assert at every
+    step that the executed actions agree to 1e-5 and that each recurrent state ``state()`` names (ours, by graph
+    input name) equals the graph's. Returns the last step's index and the last observation."""
+    obs, _ = env.reset(seed=0)
+    for t in range(steps):
+        s, g, final = obs[0, :12], obs[0, 12:15], bool(obs[0, -1])
+        b = rng.normal(size=4) * (t % 100 > 50)  # bursts of attack
+        a_torch, a_ort = ctrl.step(s, g, final=final, bias=b), ort.step(s, g, final=final, bias=b)
+        assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
+        for name, ours in state().items():
+            assert np.allclose(ort.state[name], ours, rtol=1e-5, atol=1e-5), f"step {t}: recurrent state {name}"
+        obs, _, term, trunc, _ = env.step(a_torch[None], None, None)  # no attack in the env: the bias is ours
+        if term[0] or trunc[0]:
+            break
+    return t, obs
+
+
 def inputs(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rng.normal(size=12) * 2, rng.normal(size=3) * 5, rng.normal(size=4) * rng.integers(0, 2)
 
@@ -79,19 +103,9 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method, gated):
     assert [i.name for i in ort.session.get_inputs()] == list(ONNX_INPUTS), "the graph's state: h, c, actions"
     # a whole episode flown closed-loop by the PyTorch controller (well past 80 steps), onnxruntime fed the same
     env = WaypointEnv(replace(small_env(None, n=1), attack=AttackSamplerConfig(p_attack=0.0, presets=())))
-    obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for t in range(400):
-        s, g, final = obs[0, :12], obs[0, 12:15], bool(obs[0, -1])
-        b = rng.normal(size=4) * (t % 100 > 50)  # bursts of attack
-        a_torch, a_ort = ctrl.step(s, g, final=final, bias=b), ort.step(s, g, final=final, bias=b)
-        assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
-        for name in ("h", "c", "prev_received"):
-            ours = getattr(ctrl.memory, name).numpy()
-            assert np.allclose(ort.state[name], ours, rtol=1e-5, atol=1e-5), f"step {t}: recurrent state {name}"
-        obs, _, term, trunc, _ = env.step(a_torch[None], None, None)  # no attack in the env: the bias is ours
-        if term[0] or trunc[0]:
-            break
+    t, _ = fly_onnx_beside_torch(ctrl, ort, env, 400, lambda: {n: getattr(ctrl.memory, n).numpy()
+                                                               for n in ("h", "c", "prev_received")}, rng)
     assert t >= 200, f"the episode must run well past 80 steps ({t + 1})"
     if method == "asgard-student":
         assert not np.allclose(ctrl.last.executed_action, ctrl.last.received_action), "the monitor acts"

@@ -36,6 +36,7 @@ from asgard.runner import OnPolicyRunner, RunConfig, latest_checkpoint, read_che
 from asgard.tasks import MissionConfig
 from asgard.utils.config import with_changes
 from asgard.utils.seeding import seed_everything
+from test_deploy import fly_onnx_beside_torch
 from toy_envs import PointMassEnv
 
 torch.set_num_threads(1)
@@ -256,19 +257,10 @@ def test_onnx_step_equals_pytorch_over_a_whole_episode(tmp_path: Path):
                                                           "prev_action"], "its state: h, c and the previous action"
     env = WaypointEnv(EnvConfig(num_envs=1, mission=MissionConfig(fixed=("square",)),
                                 attack=AttackSamplerConfig(p_attack=0.0, presets=())))
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for t in range(600):
-        s, g, final = obs[0, :12], obs[0, 12:15], bool(obs[0, -1])
-        b = rng.normal(size=4) * (t % 100 > 50)  # bursts of attack
-        a_torch, a_ort = ctrl.step(s, g, final=final, bias=b), ort.step(s, g, final=final, bias=b)
-        assert np.abs(a_torch - a_ort).max() <= 1e-5, f"step {t}: onnxruntime {a_ort} vs torch {a_torch}"
-        for name, ours in zip(("h", "c"), ctrl.hidden, strict=True):
-            assert np.allclose(ort.state[name], ours.numpy(), atol=1e-5), f"step {t}: LSTM state {name}"
-        assert np.allclose(ort.state["prev_action"][0], ctrl.prev_action, atol=1e-5), f"step {t}: previous action"
-        obs, _, term, trunc, _ = env.step(a_torch[None], None, None)  # no attack in the env: the bias is ours
-        if term[0] or trunc[0]:
-            break
+    def ours() -> dict[str, np.ndarray]:
+        return {"h": ctrl.hidden[0].numpy(), "c": ctrl.hidden[1].numpy(), "prev_action": ctrl.prev_action[None]}
+
+    t, obs = fly_onnx_beside_torch(ctrl, ort, env, 600, ours, np.random.default_rng(0))
     assert t >= 200, f"the episode must run well past one BPTT chunk ({t + 1} steps)"
     ctrl.reset()
     ort.reset()

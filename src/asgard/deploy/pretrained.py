@@ -137,8 +137,9 @@ def save_model(run_dir: Path | str, name: str, out_root: Path | str, made_by: st
     if meta["iteration"] < meta["num_iterations"]:
         raise ConfigError(f"{run_dir}: the run has not finished (checkpoint at iteration {meta['iteration']} of "
                           f"{meta['num_iterations']}); a model is a finished run")
-    onboard = is_student_run(run_dir) or is_recurrent_run(run_dir)
-    cfg = load_student_config(run_dir) if is_student_run(run_dir) else load_train_config(run_dir)
+    student = is_student_run(run_dir)
+    onboard = student or is_recurrent_run(run_dir)
+    cfg = load_student_config(run_dir) if student else load_train_config(run_dir)
     prov = run_dir / "provenance.json"
     folder = Path(out_root) / name
     tmp = folder.with_name(f".{name}.tmp")

@@ -78,20 +78,26 @@ _SPEED = {"baseline-rl": 20_000.0, "armor-teacher": 15_000.0, "asgard-teacher": 
           "recurrent-ppo": 9_500.0}  # 0.45-0.53 of Baseline-RL's (docs/benchmarks.md)
 _EVAL_STEP_S = {"scripted": 2e-5, "baseline-rl": 4e-5, "armor-teacher": 5e-5, "asgard-teacher": 6e-5,
                 "armor-student": 1.5e-4, "asgard-student": 1.8e-4,
-                **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo", "baseline-rl-privcritic"), 4e-5),  # as Baseline-RL
+                **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), 4e-5),  # as Baseline-RL
                 "recurrent-ppo": 1.0e-4}
-"""Seconds per evaluated env step (batched), by method."""
+"""Seconds per evaluated env step (batched), by the run's method (:func:`_flown`)."""
 _SEARCH_STEP_S = {"scripted": (1.4e-3, 5e-6), "baseline-rl": (1.8e-3, 5.7e-6), "armor-student": (2.3e-3, 1.06e-5),
                   "asgard-student": (2.55e-3, 1.4e-5),
                   # not measured: between Baseline-RL's policy and a student's networks (Recurrent PPO: an LSTM
                   # step as the students'); the adversarial methods and the privileged critic fly as Baseline-RL
                   "armor-teacher": (2.0e-3, 8e-6), "asgard-teacher": (2.2e-3, 1e-5), "recurrent-ppo": (2.3e-3, 1e-5),
-                  **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo", "baseline-rl-privcritic"), (1.8e-3, 5.7e-6))}
+                  **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), (1.8e-3, 5.7e-6))}
 """A search candidate's batch step costs ``a + b * missions`` seconds, ``(a, b)`` by method: measured (2026-12-17,
 the shared 2-core Xeon at load average 4.1-4.4, one torch thread, the env's default missions) over 300 steps of 16
 and 100 drones: Baseline-RL 1.89 / 2.37 ms, ARMOR's onboard student 2.45 / 3.34 ms, ASGARD's 2.78 / 3.96 ms per
 step (the last agrees with a 24-candidate x 100-mission thrust search against the quick ASGARD student, 331 s:
 results/attacks)."""
+
+
+def _flown(job: EvalJob | SearchJob | FlightJob) -> str:
+    """The method whose networks a cell, search or flight runs: its run's ``TrainJob.method`` (a variant, such as
+    the privileged critic or a monitor form, costs what its method does), or ``scripted``."""
+    return "scripted" if job.run is None else job.run.method
 
 
 def estimate_cost_s(job: Job | CellGroup) -> float:
@@ -102,11 +108,11 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
     if isinstance(job, TrainJob):
         return job.timesteps / _SPEED[job.method] + 5.0
     if isinstance(job, EvalJob):
-        return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[job.method.split('/')[0]]
+        return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[_flown(job)]
     if isinstance(job, SearchJob):
-        a, b = _SEARCH_STEP_S[job.method.split('/')[0]]
+        a, b = _SEARCH_STEP_S[_flown(job)]
         return 5.0 + job.budget * _search_steps(job.row) * (a + b * job.missions)
-    return 3.0 + 5000 * _EVAL_STEP_S[job.method.split('/')[0]] * 10
+    return 3.0 + 5000 * _EVAL_STEP_S[_flown(job)] * 10
 
 
 def _search_steps(row: str) -> float:
