@@ -134,7 +134,7 @@ def test_pr_mdp_receives_the_adversarys_action_with_probability_alpha(tmp_path: 
 def test_rarl_bias_stays_within_table1_bounds_and_its_reward_is_the_negated_reward(tmp_path: Path):
     assert TABLE1_BOUNDS == (4.0, 1.0, 5.0, 15.0), "Table 1's pitch, roll, thrust and gain ranges"
     assert TABLE1_ALL_BOUNDS == (1.0,) * 4, "Table 1's range of the attack on all four channels"
-    assert preset("rarl").adversary.bound == TABLE1_ALL_BOUNDS, "the rarl preset bounds its adversary by Table 1"
+    assert preset("rarl").adversary.bound == (0.5,) * 4, "the rarl preset bounds its adversary by half of Table 1's"
     # the single-channel ranges (unequal per channel), and a wide adversary whose raw samples leave [-1, 1]
     cfg = tiny("rarl", tmp_path, bound=TABLE1_BOUNDS, model=ActorCriticConfig(init_log_std=1.0))
     env, alg, _ = build(cfg)

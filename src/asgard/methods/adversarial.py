@@ -6,8 +6,14 @@ the adversary, trained by the same PPO code on the negated reward (zero-sum), th
 and the actuators (:class:`~asgard.attacks.learned.LearnedAttackInjector`):
 
 * ``rarl`` (Pinto et al., ICML 2017): ``received = a + b``, the adversary's bias b on all four channels at every
-  step, bounded by Table 1's range for an attack on all four channels at once (+-1 each, ``TABLE1_ALL_BOUNDS``);
-  one iteration each in turn (the authors' code: ``n_pro_itr = n_adv_itr = 1``). Table 1's single-channel
+  step, bounded by half of Table 1's range for an attack on all four channels at once (+-0.5 each,
+  ``RARL_BOUNDS``: RARL's ``adv_fraction`` 0.5); one iteration each in turn (the authors' code:
+  ``n_pro_itr = n_adv_itr = 1``). Why not the whole +-1 (``TABLE1_ALL_BOUNDS``, the preset until 2026-12-16): a
+  bias of -a on a channel whose own action a lies in [-1, 1] nulls it, so at +-1 the adversary can stop the drone
+  at every step (speed 0.25 |a3 + b| m/s; direction unit(a0..2 + b0..2)) whatever the protagonist does, and the
+  game's value is a stall: trained so at the paper's budget (1e7 steps, seed 0) RARL never reached a final
+  waypoint (0 % success within 0.5 m clean and under every attack; every clean mission a time-out). At +-0.5 the protagonist keeps
+  half its authority on every channel (|a + b| >= 0.5 at |a| = 1). Table 1's single-channel
   ranges (``TABLE1_BOUNDS``: pitch 4, roll 1, thrust 5, gain 15) are one ``--set adversary.bound=[4,1,5,15]``
   away; measured, at those bounds the untrained adversary's exploration noise alone (std 0.22 times the bound)
   ended every episode of the untrained protagonist after 3 s on average (1024 episodes of 64 envs in 1500 steps,
@@ -37,8 +43,8 @@ from asgard.attacks.learned import AdversaryKind, LearnedAttackInjector
 from asgard.errors import ConfigError
 from asgard.nets import ActorCritic, ActorCriticConfig
 
-__all__ = ["ADVERSARIAL_METHODS", "ADVERSARY_KINDS", "TABLE1_ALL_BOUNDS", "TABLE1_BOUNDS", "AdversaryConfig",
-           "zero_sum_algorithm"]
+__all__ = ["ADVERSARIAL_METHODS", "ADVERSARY_KINDS", "RARL_BOUNDS", "RARL_BOUND_FRACTION", "TABLE1_ALL_BOUNDS",
+           "TABLE1_BOUNDS", "AdversaryConfig", "zero_sum_algorithm"]
 
 ADVERSARY_KINDS: dict[str, AdversaryKind] = {
     "rarl": AdversaryKind.ADDITIVE,
@@ -55,8 +61,14 @@ TABLE1_BOUNDS: tuple[float, ...] = tuple(get_preset(ch).bias_range[0][1] for ch 
 (4, 1, 5, 15)."""
 
 TABLE1_ALL_BOUNDS: tuple[float, ...] = tuple(hi for _, hi in get_preset("all").bias_range)
-"""Largest bias per channel of Table 1's attack on all four channels at once ("all"), action units (1, 1, 1, 1):
-the bound of RARL's adversary, which acts on all four at every step."""
+"""Largest bias per channel of Table 1's attack on all four channels at once ("all"), action units (1, 1, 1, 1)."""
+
+RARL_BOUND_FRACTION: float = 0.5
+"""RARL's ``adv_fraction``: the rarl preset's adversary bound as a fraction of :data:`TABLE1_ALL_BOUNDS` (below 1,
+so that no bias can null a channel the protagonist drives at full range; see the module docstring)."""
+
+RARL_BOUNDS: tuple[float, ...] = tuple(RARL_BOUND_FRACTION * b for b in TABLE1_ALL_BOUNDS)
+"""The rarl preset's adversary bound per channel, action units (0.5, 0.5, 0.5, 0.5)."""
 
 
 @dataclass(frozen=True)
@@ -66,8 +78,8 @@ class AdversaryConfig:
     bound: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     """The adversary's action per channel [pitch, roll, thrust, gain] lies in [-bound, bound], action units: its
     policy's clean action (in [-1, 1]) times this. 1 is the policy's own action range, Tessler et al.'s a_adv
-    (nr-ppo, pr-ppo), and Table 1's bound on an all-channel attack (``TABLE1_ALL_BOUNDS``, the rarl preset's). 0
-    leaves a channel alone (additive kind)."""
+    (nr-ppo, pr-ppo), and Table 1's bound on an all-channel attack (``TABLE1_ALL_BOUNDS``); the rarl preset sets
+    half of it (``RARL_BOUNDS``). 0 leaves a channel alone (additive kind)."""
     alpha: float = 0.1
     """nr-ppo: the adversary's weight in the executed mixture; pr-ppo: the probability, per step and env, that the
     adversary's action is received instead of the policy's; in [0, 1], unitless (Tessler et al.: 0.1 for both;

@@ -17,7 +17,7 @@ from asgard.algos.zero_sum import ZeroSumPPO
 from asgard.attacks.learned import LearnedAttackInjector
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
-from asgard.methods.adversarial import ADVERSARIAL_METHODS, TABLE1_ALL_BOUNDS, AdversaryConfig, zero_sum_algorithm
+from asgard.methods.adversarial import ADVERSARIAL_METHODS, RARL_BOUNDS, AdversaryConfig, zero_sum_algorithm
 from asgard.methods.scenarios import SCENARIOS, scenario_attacks
 from asgard.methods.teacher import TEACHER_METHODS, TeacherConfig, teacher_parts
 from asgard.nets import ActorCritic, ActorCriticConfig
@@ -45,7 +45,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "baseline-rl-privcritic": {"scenario": "attack-mix", "privileged_critic": True},
     "asgard-teacher": {"method": "asgard-teacher", "scenario": "attack-mix"},
     "armor-teacher": {"method": "armor-teacher", "scenario": "attack-mix"},
-    "rarl": {"method": "rarl", "adversary.bound": list(TABLE1_ALL_BOUNDS)},
+    "rarl": {"method": "rarl", "adversary.bound": list(RARL_BOUNDS)},
     "nr-ppo": {"method": "nr-ppo", "adversary.protagonist_iterations": 10},
     "pr-ppo": {"method": "pr-ppo", "adversary.protagonist_iterations": 10},
     "asgard-student": {},
