@@ -118,8 +118,9 @@ class _Seen:
 
 def test_cells_flown_as_one_batch_give_exactly_the_records_of_each_cell_flown_alone():
     """evaluate_cells: a student (recurrent, with monitor) and the scripted controller under no attack, roll and
-    gain, 4 missions each, side by side in one batch of 12; every record equal to the cell's own (the episode
-    index restarts per cell) and each cell's step hook sees only its rows."""
+    gain, 4 missions each, side by side in one batch of 12, each cell capped at its own step count; every record
+    equal to the cell's own (the episode index restarts per cell; the episodes a cap cuts are time-outs with what
+    they flew until their own cap, not the batch's) and each cell's step hook sees only its rows."""
     from dataclasses import asdict
 
     from asgard.attacks import AttackSamplerConfig
@@ -131,11 +132,13 @@ def test_cells_flown_as_one_batch_give_exactly_the_records_of_each_cell_flown_al
                          else AttackSamplerConfig(p_attack=1.0, presets=(a,))) for a in attacks]
     for controller in (random_controller("asgard-student", seed=3).batched(), ScriptedController()):
         hooks = [_Seen(4) for _ in attacks]
-        together = evaluate_cells(controller, configs, episodes=4, seed=7, max_steps=600, on_step=hooks)
+        caps = (600, 450, 300)
+        together = evaluate_cells(controller, configs, episodes=4, seed=7, max_steps=caps, on_step=hooks)
         for g, cfg in enumerate(configs):
             alone_hook = _Seen(4)
-            alone = evaluate(controller, cfg, episodes=4, seed=7, max_steps=600, on_step=alone_hook)
+            alone = evaluate(controller, cfg, episodes=4, seed=7, max_steps=caps[g], on_step=alone_hook)
             assert [repr(asdict(r)) for r in together[g]] == [repr(asdict(r)) for r in alone], (  # repr: NaN-safe
                 f"{type(controller).__name__} under {attacks[g]}: records differ when flown beside other cells")
             assert hooks[g].log == alone_hook.log, f"{attacks[g]}: the hook saw other steps than the cell's own"
         assert all(r.attack_label for r in together[2]) and not any(r.attack_label for r in together[0])
+        assert {round(r.length_s * 30) for r in together[2] if r.timeout} <= {300}, "cut at the cell's own cap"

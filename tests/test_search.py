@@ -8,6 +8,7 @@ generations), and a saved attack must replay to identical records through the ev
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,8 +21,8 @@ from asgard.controllers.scripted import ScriptedController
 from asgard.defences.protocol import DefenceContext
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError
-from asgard.eval import evaluate
-from asgard.eval.search import AttackSearch, SearchConfig, evaluate_window, records_json, search_attack
+from asgard.eval import evaluate, summarize
+from asgard.eval.search import AttackSearch, SearchConfig, evaluate_window, records_json, search_attack, search_env
 from asgard.tasks.missions import MissionConfig
 
 ENV = EnvConfig(mission=MissionConfig(num_waypoints=2, min_nominal_s=12.0, altitude_m=(0.5, 1.0)))
@@ -72,6 +73,22 @@ def test_the_search_finds_the_known_weakness_and_improves_its_objective(found):
     assert w.channels == ("thrust",) and w.bound == (0.0, 0.0, 5.0, 0.0), "inside the row's bound"
     assert ROW.min_duration_s <= w.duration_s <= ROW.max_duration_s, "inside the row's window"
     assert w.start_s + w.duration_s <= ENV.mission.min_nominal_s + 1e-9, "ending inside every mission"
+
+
+def test_a_generation_flown_as_one_batch_scores_each_candidate_as_flown_alone(found):
+    """The search flies a generation's candidates side by side (evaluate_windows); each one's objective, crash rate
+    and drift are those of its window flown alone and cut at its own settle time (the windows end at different
+    times, so the caps differ)."""
+    generation = [c for c in found.candidates if c.generation == 1]
+    assert len({c.window.end_s for c in generation}) > 1, "the test needs windows that end at different times"
+    for cand in generation:
+        alone = evaluate(_Toy(), replace(search_env(ENV), attack_window=cand.window),
+                         episodes=CONFIG.missions, seed=CONFIG.seed,
+                         max_steps=math.ceil((cand.window.end_s + CONFIG.settle_s) * ENV.sim.ctrl_hz - 1e-9))
+        s = summarize(alone)
+        drift = s["drift_attack_m"] if np.isfinite(s["drift_attack_m"]) else 0.0
+        assert (cand.crash_rate, cand.drift_attack_m) == (s["crash_rate"], drift), f"candidate {cand.index}"
+        assert cand.objective == s["crash_rate"] + CONFIG.drift_weight * drift
 
 
 def test_a_saved_attack_replays_to_identical_records(found, tmp_path: Path):

@@ -119,7 +119,7 @@ def evaluate_cells(
     env_configs: Sequence[EnvConfig],
     episodes: int,
     seed: int = 0,
-    max_steps: int | None = None,
+    max_steps: int | Sequence[int | None] | None = None,
     on_step: Sequence[StepHook | None] | None = None,
 ) -> list[list[EpisodeRecord]]:
     """Fly several cells of one controller as one batch: cell g is ``evaluate(controller, env_configs[g],
@@ -137,11 +137,12 @@ def evaluate_cells(
         env_configs: one env config per cell (their ``num_envs`` is replaced by ``episodes``).
         episodes: missions per cell.
         seed: env seed of every cell (missions and attack windows are drawn from it, per cell).
-        max_steps: optional cap on the steps simulated, as in :func:`evaluate`.
+        max_steps: optional cap on the steps simulated, as in :func:`evaluate`: one for every cell, or one per cell
+            (None entries: uncapped), each cell's episodes cut at its own cap as if flown alone.
         on_step: optional per-cell step hooks (None entries allowed), each called with its cell's rows only.
 
     Raises:
-        ConfigError: no cells, hooks of another count, or configs that differ in more than ``attack`` and
+        ConfigError: no cells, hooks or caps of another count, or configs that differ in more than ``attack`` and
             ``attack_window``.
     """
     configs = [replace(c, num_envs=episodes) for c in env_configs]
@@ -150,6 +151,9 @@ def evaluate_cells(
     hooks = list(on_step) if on_step is not None else [None] * len(configs)
     if len(hooks) != len(configs):
         raise ConfigError(f"evaluate_cells: {len(hooks)} on_step hooks for {len(configs)} cells; give one per cell")
+    caps = list(max_steps) if isinstance(max_steps, Sequence) else [max_steps] * len(configs)
+    if len(caps) != len(configs):
+        raise ConfigError(f"evaluate_cells: {len(caps)} max_steps for {len(configs)} cells; give one per cell")
     base = configs[0]
     for c in configs[1:]:
         if replace(c, attack=base.attack, attack_window=base.attack_window) != base:
@@ -157,7 +161,7 @@ def evaluate_cells(
                               "`attack_window` (what an episode's start draws); fly cells with other differences "
                               "separately")
     if len(configs) == 1:
-        return [evaluate(controller, configs[0], episodes, seed, max_steps, hooks[0])]
+        return [evaluate(controller, configs[0], episodes, seed, caps[0], hooks[0])]
     drawn = []
     for c in configs:
         alone = WaypointEnv(c)
@@ -169,13 +173,20 @@ def evaluate_cells(
     obs, info = env.reset_given(seed, MissionBatch.concat([m for m, _ in drawn]),
                                 BatchWindows.concat([w for _, w in drawn]))
     cells = [slice(g * episodes, (g + 1) * episodes) for g in range(len(configs))]
+    uncapped = int(env.task.time_limit.max())
+    cell_limits = [uncapped if c is None else int(c) for c in caps]
+    finished = [False] * len(configs)
 
     def each_cell(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
-        for rows, hook in zip(cells, hooks, strict=True):
-            if hook is not None:
+        # a cell's hook is called on exactly the steps it is called on alone: until its cap, and not after the
+        # step on which its last episode ended (alone, the loop stops there)
+        for g, (rows, hook) in enumerate(zip(cells, hooks, strict=True)):
+            if hook is not None and not finished[g] and step < cell_limits[g]:
                 hook(step, obs[rows], _info_rows(info, rows, n), recording[rows])
+                finished[g] = not recording[rows].any()
 
-    records = _fly(controller, env, obs, info, seed, max_steps, each_cell if any(hooks) else None)
+    limits = np.repeat(cell_limits, episodes)
+    records = _fly(controller, env, obs, info, seed, limits, each_cell if any(hooks) else None)
     return [[replace(r, episode=r.episode - rows.start) for r in records[rows]] for rows in cells]
 
 
@@ -193,8 +204,9 @@ def _info_rows(info: dict[str, Any], rows: slice, n: int) -> dict[str, Any]:
 
 
 def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[str, Any], seed: int,
-         max_steps: int | None, on_step: StepHook | None) -> list[EpisodeRecord]:
-    """The evaluation loop over a freshly reset ``env``: one record per env (its first episode)."""
+         max_steps: int | np.ndarray | None, on_step: StepHook | None) -> list[EpisodeRecord]:
+    """The evaluation loop over a freshly reset ``env``: one record per env (its first episode). ``max_steps``:
+    None, one cap, or a cap per env (N,); an episode still flying at its env's cap is cut there as a time-out."""
     episodes = env.num_envs
     controller.reset(np.ones(episodes, dtype=bool))
     missions = env.missions
@@ -210,8 +222,9 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
     min_final = np.full(episodes, np.inf)
     rec: dict[str, Any] = {}
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
-    limit = max_steps if max_steps is not None else int(env.task.time_limit.max())
-    for step in range(limit):
+    limits = np.broadcast_to(np.asarray(int(env.task.time_limit.max()) if max_steps is None else max_steps),
+                             (episodes,))
+    for step in range(int(limits.max())):
         out = controller.act(obs, info["privileged"])
         obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
         clean, executed, received = info["clean_action"], info["executed_action"], info["received_action"]
@@ -240,15 +253,17 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
                 rec[k][done] = ep[k][done]
             live &= ~done
             controller.reset(done)
+        capped = live & (limits <= step + 1)
+        if capped.any():  # at their cap: count them as time-outs, with what they flew (live episodes never
+            # restarted, so the env's running episode is theirs); their rows fly on, unrecorded
+            cut = {"truncated": True, "return": env.episode_return[capped], "length": env.task.step_count[capped],
+                   "waypoints_reached": env.task.target_idx[capped]}
+            for k, v in cut.items():
+                rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(v).dtype))
+                rec[k][capped] = v
+            live &= ~capped
         if not live.any():
             break
-    if live.any():  # capped by max_steps: count what is left as time-outs, with what they flew (live episodes
-        # never restarted, so the env's running episode is theirs)
-        cut = {"truncated": True, "return": env.episode_return[live], "length": env.task.step_count[live],
-               "waypoints_reached": env.task.target_idx[live]}
-        for k, v in cut.items():
-            rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(v).dtype))
-            rec[k][live] = v
     hz = env.config.sim.ctrl_hz
     out = []
     for i in range(episodes):

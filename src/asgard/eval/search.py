@@ -19,7 +19,8 @@ evaluation seeds, so the attack is found on missions disjoint from those it is r
 (a crash counts 1, a metre of mean drift ``drift_weight``). The search is the cross-entropy method over the
 parameters scaled to [0, 1]: a Gaussian per parameter, ``population`` candidates per generation, refitted to the
 best ``elite_frac`` of them; the first candidate is the null attack (no bias, gain 1), the controller's own
-objective on the search missions. To keep the search cheap, a candidate's flights stop ``settle_s`` after its
+objective on the search missions. A generation's candidates fly side by side as one batch
+(:func:`evaluate_windows`), each exactly as it would fly alone. To keep the search cheap, a candidate's flights stop ``settle_s`` after its
 window ends (an episode still flying is a time-out); the saved attack is replayed in full by ``asgard eval
 --attack FILE``.
 """
@@ -29,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -39,12 +40,12 @@ from asgard.attacks import CHANNEL_INDEX, NUM_CHANNELS, AttackSamplerConfig, Att
 from asgard.attacks.spec import MAX_SEGMENTS, SCALE_LIMIT
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError, check_positive
-from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, summarize
+from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, evaluate_cells, summarize
 from asgard.tasks.missions import MissionGenerator
 from asgard.utils.config import to_plain
 
-__all__ = ["AttackSearch", "Candidate", "SearchConfig", "SearchResult", "evaluate_window", "records_json",
-           "search_attack", "search_env"]
+__all__ = ["AttackSearch", "Candidate", "SearchConfig", "SearchResult", "evaluate_window", "evaluate_windows",
+           "records_json", "search_attack", "search_env"]
 
 
 @dataclass(frozen=True)
@@ -273,9 +274,21 @@ def evaluate_window(controller: Controller, env: EnvConfig, window: AttackWindow
                     settle_s: float | None = None) -> list[EpisodeRecord]:
     """Every episode of ``env`` under exactly ``window``, through :func:`evaluate`; with ``settle_s``, the flights
     stop that long after the window ends (None: the full episodes, as ``asgard eval --attack FILE``)."""
-    attacked = replace(search_env(env), attack_window=window)
-    cap = None if settle_s is None else math.ceil((window.end_s + settle_s) * env.sim.ctrl_hz - 1e-9)
-    return evaluate(controller, attacked, episodes=episodes, seed=seed, max_steps=cap)
+    return evaluate_windows(controller, env, [window], episodes, seed, settle_s)[0]
+
+
+def evaluate_windows(controller: Controller, env: EnvConfig, windows: Sequence[AttackWindow], episodes: int,
+                     seed: int, settle_s: float | None = None) -> list[list[EpisodeRecord]]:
+    """:func:`evaluate_window` of each of ``windows``, flown side by side as one batch
+    (:func:`~asgard.eval.evaluate.evaluate_cells`: each window's records exactly those it gets alone, its flights
+    cut at its own ``settle_s``). A search generation costs one batch of ``len(windows) * episodes`` drones instead
+    of ``len(windows)`` batches of ``episodes``."""
+    base = search_env(env)
+    configs = [replace(base, attack_window=w) for w in windows]
+    caps = [None if settle_s is None else math.ceil((w.end_s + settle_s) * env.sim.ctrl_hz - 1e-9) for w in windows]
+    if len(configs) == 1:
+        return [evaluate(controller, configs[0], episodes=episodes, seed=seed, max_steps=caps[0])]
+    return evaluate_cells(controller, configs, episodes=episodes, seed=seed, max_steps=caps)
 
 
 def search_env(env: EnvConfig) -> EnvConfig:
@@ -315,9 +328,9 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
         if generation == 0:
             xs[0] = space.null()
         scores = []
-        for x in xs:
-            window = space.window(x)
-            records = evaluate_window(controller, env, window, config.missions, config.seed, config.settle_s)
+        windows = [space.window(x) for x in xs]
+        flown = evaluate_windows(controller, env, windows, config.missions, config.seed, config.settle_s)
+        for window, records in zip(windows, flown, strict=True):
             objective, crash, drift, success = _score(records, config.drift_weight)
             cand = Candidate(len(candidates), generation, window, objective, crash, drift, success)
             if not candidates or objective > max(c.objective for c in candidates):

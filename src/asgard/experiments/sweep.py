@@ -87,7 +87,8 @@ _SEARCH_STEP_S = {"scripted": (1.4e-3, 5e-6), "baseline-rl": (1.8e-3, 5.7e-6), "
                   # step as the students'); the adversarial methods and the privileged critic fly as Baseline-RL
                   "armor-teacher": (2.0e-3, 8e-6), "asgard-teacher": (2.2e-3, 1e-5), "recurrent-ppo": (2.3e-3, 1e-5),
                   **dict.fromkeys(("rarl", "nr-ppo", "pr-ppo"), (1.8e-3, 5.7e-6))}
-"""A search candidate's batch step costs ``a + b * missions`` seconds, ``(a, b)`` by method: measured (2026-12-17,
+"""A batch step of a search generation costs ``a + b * missions * candidates`` seconds, ``(a, b)`` by method (one
+candidate's step: ``a + b * missions``): measured (2026-12-17,
 the shared 2-core Xeon at load average 4.1-4.4, one torch thread, the env's default missions) over 300 steps of 16
 and 100 drones: Baseline-RL 1.89 / 2.37 ms, ARMOR's onboard student 2.45 / 3.34 ms, ASGARD's 2.78 / 3.96 ms per
 step (the last agrees with a 24-candidate x 100-mission thrust search against the quick ASGARD student, 331 s:
@@ -109,16 +110,19 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
         return job.timesteps / _SPEED[job.method] + 5.0
     if isinstance(job, EvalJob):
         return 5.0 + job.episodes * 5000 * _EVAL_STEP_S[_flown(job)]
-    if isinstance(job, SearchJob):
+    if isinstance(job, SearchJob):  # a generation's candidates fly as one batch, as long as its longest flight
         a, b = _SEARCH_STEP_S[_flown(job)]
-        return 5.0 + job.budget * _search_steps(job.row) * (a + b * job.missions)
+        full, last = divmod(job.budget, job.population)
+        sizes = [job.population] * full + ([last] if last else [])
+        return 5.0 + sum(_search_steps(job.row, longest=True) * (a + b * job.missions * n) for n in sizes)
     return 3.0 + 5000 * _EVAL_STEP_S[_flown(job)] * 10
 
 
-def _search_steps(row: str) -> float:
+def _search_steps(row: str, longest: bool = False) -> float:
     """Control steps a search candidate's flight lasts on average: its window starts, as the search starts,
     half-way through the time it may start in, and the flight stops ``settle_s`` after the window ends (crashes,
-    which end it earlier, are not counted)."""
+    which end it earlier, are not counted); ``longest``: the longest a flight may last (its window ending at the
+    horizon), which a generation's batch lasts when its candidates spread over the horizon."""
     from asgard.attacks import TABLE1
     from asgard.eval.search import SearchConfig
     from asgard.sim.simulator import SimConfig
@@ -126,7 +130,8 @@ def _search_steps(row: str) -> float:
 
     spec, horizon = TABLE1[row], MissionConfig().min_nominal_s
     duration = (spec.min_duration_s + spec.max_duration_s) / 2
-    return ((horizon + duration) / 2 + SearchConfig().settle_s) * SimConfig().ctrl_hz
+    end = horizon if longest else (horizon + duration) / 2
+    return (end + SearchConfig().settle_s) * SimConfig().ctrl_hz
 
 
 def _deps(job: Job | CellGroup) -> list[TrainJob | SearchJob]:
