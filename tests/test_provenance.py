@@ -19,8 +19,8 @@ REPO = Path(__file__).resolve().parents[1]
 # windowed students' records went to results/archive/windowed_student. They moved again with the student's 8 epochs x
 # 8 minibatches and 64 envs, and the quick teachers' with the quick preset's converged Table 2 budget (4.1e6 steps);
 # the ASGARD teachers' and students' with the gated monitor (TeacherConfig.monitor, 2026-12-16): a different model;
-# the quick students' and zero-shot teachers' with the quick preset's smaller budgets for make run's time (5.12e5
-# student steps, zero-shot 4e5 / 1e5, 2026-12-16)
+# the quick zero-shot runs' with the quick preset's smaller zero-shot budgets for make run's time (4e5 / 1e5,
+# 2026-12-16)
 PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "baseline-rl", "attack-mix", 0): "2d546ca34094afcc32e08197bb8f0e27566ab15286180eb9e6c49b7a507862bc",
     ("paper", "baseline-rl", "nominal", 0): "c14721135e76301007796cdb1c4a23352effebcaa397a3c388d7059fe84519c0",
@@ -31,7 +31,7 @@ PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "armor-student", "gain-only", 1): "298be4667f685417eb0cca08381189d805f20e3062ea34fdce74868fad0c57e3",
     ("quick", "asgard-teacher", "attack-mix", 0): "d347bc71207af84c9b1b99587d5249b804658c9ab982e911a71f9b38c1bbbf61",
     ("quick", "asgard-student", "pitch-only", 0): "be2447c2939c4519b55c561989ecdafd316bc91c45d2ed284e36a497d9b63d3f",
-    ("quick", "asgard-student", "attack-mix", 0): "e58f8a78905e5c4a5a25f9bd47f64588eeaff862d9af1bf1ac1015a56f89b456",
+    ("quick", "asgard-student", "attack-mix", 0): "0e7e043775ed2b088d12b1975411c62968f97ac11b6f63b772a7c10a65cbcfbb",
 }
 
 
