@@ -156,8 +156,9 @@ SCALES: dict[str, Scale] = {
     # converge (2026-12-16, seed 0, 32 missions per attack: the ASGARD teacher at 4.1e6 steps flew 100 % within
     # 5 m with no crash under every Table 1 attack, at 3e6 28 % crashes under thrust); students 1e6: at 5.12e5 one
     # teacher's student flew 100 % at 0.5 m under every attack (a checkpoint of its 1e6 run), but the same preset
-    # retrained on another CPU (a different teacher, same key) gave a 5.12e5 student 66-78 % at 0.5 m and a 1e6 one
-    # 88-97 % (all 100 % within 5 m, no crash; 2026-12-16, 32 missions); the zero-shot and nominal (Fig. 3a) runs
+    # retrained by today's code (same key; its teacher differs at float rounding since commit 6a6a213, see
+    # docs/paper-mapping.md) gave a 5.12e5 student 66-78 % at 0.5 m and a 1e6 one 88-97 % (all 100 % within 5 m,
+    # no crash; 2026-12-16, 32 missions); the zero-shot and nominal (Fig. 3a) runs
     # smaller, to fit make run's time (the report says which are not converged)
     "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=4_096_000, student_timesteps=1_000_000,
                    nominal_student_timesteps=200_000, zeroshot_timesteps=400_000, zeroshot_student_timesteps=100_000,
