@@ -20,9 +20,9 @@ evaluation seeds, so the attack is found on missions disjoint from those it is r
 parameters scaled to [0, 1]: a Gaussian per parameter, ``population`` candidates per generation, refitted to the
 best ``elite_frac`` of them; the first candidate is the null attack (no bias, gain 1), the controller's own
 objective on the search missions. A generation's candidates fly side by side as one batch
-(:func:`evaluate_windows`), each exactly as it would fly alone. To keep the search cheap, a candidate's flights stop ``settle_s`` after its
-window ends (an episode still flying is a time-out); the saved attack is replayed in full by ``asgard eval
---attack FILE``.
+(:func:`evaluate_windows`), each exactly as it would fly alone. To keep the search cheap, a candidate's flights
+stop ``settle_s`` after its window ends (an episode still flying is a time-out); the saved attack is replayed in
+full by ``asgard eval --attack FILE``.
 """
 
 from __future__ import annotations

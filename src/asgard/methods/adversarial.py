@@ -12,8 +12,9 @@ and the actuators (:class:`~asgard.attacks.learned.LearnedAttackInjector`):
   bias of -a on a channel whose own action a lies in [-1, 1] nulls it, so at +-1 the adversary can stop the drone
   at every step (speed 0.25 |a3 + b| m/s; direction unit(a0..2 + b0..2)) whatever the protagonist does, and the
   game's value is a stall: trained so at the paper's budget (1e7 steps, seed 0) RARL never reached a final
-  waypoint (0 % success within 0.5 m clean and under every attack; every clean mission a time-out). At +-0.5 the protagonist keeps
-  half its authority on every channel (|a + b| >= 0.5 at |a| = 1). Table 1's single-channel
+  waypoint (0 % success within 0.5 m clean and under every attack; every clean mission a time-out). At +-0.5 the
+  protagonist keeps half its authority on every channel (|a + b| >= 0.5 at |a| = 1), and learns the mission (98 %
+  clean at 1e7 steps). Table 1's single-channel
   ranges (``TABLE1_BOUNDS``: pitch 4, roll 1, thrust 5, gain 15) are one ``--set adversary.bound=[4,1,5,15]``
   away; measured, at those bounds the untrained adversary's exploration noise alone (std 0.22 times the bound)
   ended every episode of the untrained protagonist after 3 s on average (1024 episodes of 64 envs in 1500 steps,
