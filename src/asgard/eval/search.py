@@ -40,7 +40,7 @@ from asgard.attacks import CHANNEL_INDEX, NUM_CHANNELS, AttackSamplerConfig, Att
 from asgard.attacks.spec import MAX_SEGMENTS, SCALE_LIMIT
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError, check_positive
-from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate, evaluate_cells, summarize
+from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate_cells, summarize
 from asgard.tasks.missions import MissionGenerator
 from asgard.utils.config import to_plain
 
@@ -286,8 +286,6 @@ def evaluate_windows(controller: Controller, env: EnvConfig, windows: Sequence[A
     base = search_env(env)
     configs = [replace(base, attack_window=w) for w in windows]
     caps = [None if settle_s is None else math.ceil((w.end_s + settle_s) * env.sim.ctrl_hz - 1e-9) for w in windows]
-    if len(configs) == 1:
-        return [evaluate(controller, configs[0], episodes=episodes, seed=seed, max_steps=caps[0])]
     return evaluate_cells(controller, configs, episodes=episodes, seed=seed, max_steps=caps)
 
 

@@ -114,24 +114,19 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
         a, b = _SEARCH_STEP_S[_flown(job)]
         full, last = divmod(job.budget, job.population)
         sizes = [job.population] * full + ([last] if last else [])
-        return 5.0 + sum(_search_steps(job.row, longest=True) * (a + b * job.missions * n) for n in sizes)
+        return 5.0 + sum(_generation_steps() * (a + b * job.missions * n) for n in sizes)
     return 3.0 + 5000 * _EVAL_STEP_S[_flown(job)] * 10
 
 
-def _search_steps(row: str, longest: bool = False) -> float:
-    """Control steps a search candidate's flight lasts on average: its window starts, as the search starts,
-    half-way through the time it may start in, and the flight stops ``settle_s`` after the window ends (crashes,
-    which end it earlier, are not counted); ``longest``: the longest a flight may last (its window ending at the
-    horizon), which a generation's batch lasts when its candidates spread over the horizon."""
-    from asgard.attacks import TABLE1
+def _generation_steps() -> float:
+    """Control steps a search generation's batch lasts: as long as its longest flight, which stops ``settle_s``
+    after its window ends, and a window of any row may end as late as the horizon (the missions' shortest nominal
+    time; the candidates of a generation spread over it; crashes, which end flights earlier, are not counted)."""
     from asgard.eval.search import SearchConfig
     from asgard.sim.simulator import SimConfig
     from asgard.tasks.missions import MissionConfig
 
-    spec, horizon = TABLE1[row], MissionConfig().min_nominal_s
-    duration = (spec.min_duration_s + spec.max_duration_s) / 2
-    end = horizon if longest else (horizon + duration) / 2
-    return (end + SearchConfig().settle_s) * SimConfig().ctrl_hz
+    return (MissionConfig().min_nominal_s + SearchConfig().settle_s) * SimConfig().ctrl_hz
 
 
 def _deps(job: Job | CellGroup) -> list[TrainJob | SearchJob]:
