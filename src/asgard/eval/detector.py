@@ -306,20 +306,7 @@ def evaluate_cells_detection(
         raise ConfigError(f"evaluate_cells_detection: {len(hooks)} on_step hooks for {cells} cells; give one per cell")
     recorder = DetectionRecorder(controller, head, block=episodes)
     recorder.begin(cells * episodes)
-    parts: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def cell_hook(g: int) -> StepHook:
-        def hook(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
-            parts.append((np.asarray(info["attack_active"], dtype=bool), np.asarray(recording, dtype=bool)))
-            if g == cells - 1:  # every cell's rows of this step are in: the recorder takes the whole batch
-                active, rec = (np.concatenate(col) for col in zip(*parts, strict=True))
-                parts.clear()
-                recorder(step, obs, {"attack_active": active}, rec)
-            if hooks[g] is not None:
-                hooks[g](step, obs, info, recording)
-        return hook
-
-    flown = evaluate_cells(recorder, env_configs, episodes, seed, max_steps, [cell_hook(g) for g in range(cells)])
+    flown = evaluate_cells(recorder, env_configs, episodes, seed, max_steps, hooks, on_batch_step=recorder)
     whole = recorder.trace([r for records in flown for r in records], env_configs[0].sim.ctrl_hz)
     out = []
     for g, records in enumerate(flown):

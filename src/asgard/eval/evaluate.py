@@ -121,6 +121,7 @@ def evaluate_cells(
     seed: int = 0,
     max_steps: int | Sequence[int | None] | None = None,
     on_step: Sequence[StepHook | None] | None = None,
+    on_batch_step: StepHook | None = None,
 ) -> list[list[EpisodeRecord]]:
     """Fly several cells of one controller as one batch: cell g is ``evaluate(controller, env_configs[g],
     episodes, seed, max_steps, on_step[g])``, and its records are exactly those (tested bitwise).
@@ -139,7 +140,11 @@ def evaluate_cells(
         seed: env seed of every cell (missions and attack windows are drawn from it, per cell).
         max_steps: optional cap on the steps simulated, as in :func:`evaluate`: one for every cell, or one per cell
             (None entries: uncapped), each cell's episodes cut at its own cap as if flown alone.
-        on_step: optional per-cell step hooks (None entries allowed), each called with its cell's rows only.
+        on_step: optional per-cell step hooks (None entries allowed), each called with its cell's rows only, on
+            the steps it is called on when its cell flies alone (not after its cell's last episode ended).
+        on_batch_step: optional hook called at every step of the whole batch with all its rows (cell g's are
+            rows ``g * episodes`` on), before the per-cell hooks, until the batch's last episode ended; for a
+            consumer that must see every row at every step (:func:`asgard.eval.detector.evaluate_cells_detection`).
 
     Raises:
         ConfigError: no cells, hooks or caps of another count, or configs that differ in more than ``attack`` and
@@ -161,7 +166,8 @@ def evaluate_cells(
                               "`attack_window` (what an episode's start draws); fly cells with other differences "
                               "separately")
     if len(configs) == 1:
-        return [evaluate(controller, configs[0], episodes, seed, caps[0], hooks[0])]
+        alone = hooks[0] if on_batch_step is None else _both(on_batch_step, hooks[0])
+        return [evaluate(controller, configs[0], episodes, seed, caps[0], alone)]
     drawn = []
     for c in configs:
         alone = WaypointEnv(c)
@@ -178,6 +184,8 @@ def evaluate_cells(
     finished = [False] * len(configs)
 
     def each_cell(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
+        if on_batch_step is not None:
+            on_batch_step(step, obs, info, recording)
         # a cell's hook is called on exactly the steps it is called on alone: until its cap, and not after the
         # step on which its last episode ended (alone, the loop stops there)
         for g, (rows, hook) in enumerate(zip(cells, hooks, strict=True)):
@@ -186,8 +194,18 @@ def evaluate_cells(
                 finished[g] = not recording[rows].any()
 
     limits = np.repeat(cell_limits, episodes)
-    records = _fly(controller, env, obs, info, seed, limits, each_cell if any(hooks) else None)
+    wanted = any(hooks) or on_batch_step is not None
+    records = _fly(controller, env, obs, info, seed, limits, each_cell if wanted else None)
     return [[replace(r, episode=r.episode - rows.start) for r in records[rows]] for rows in cells]
+
+
+def _both(first: StepHook, second: StepHook | None) -> StepHook:
+    """A hook that calls ``first``, then ``second`` (if any), with the same arguments."""
+    def hook(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
+        first(step, obs, info, recording)
+        if second is not None:
+            second(step, obs, info, recording)
+    return hook
 
 
 def _info_rows(info: dict[str, Any], rows: slice, n: int) -> dict[str, Any]:
