@@ -332,3 +332,35 @@ def test_observation_flags_the_final_waypoint():
     assert obs[0, 19] == 0.0, "the first of two waypoints is not the final one"
     obs, *_ = env.step(np.zeros((1, 4)))  # within 1 m of the first waypoint: the target advances
     assert env.task.target_idx[0] == 1 and obs[0, 19] == 1.0, "flag set once the target is the last waypoint"
+
+
+def test_hidden_xy_makes_the_observation_invariant_to_a_horizontal_shift_of_the_mission():
+    from asgard.tasks import Mission, TaskConfig
+
+    wps = ((3.0, 0.0, 1.5), (3.0, 4.0, 2.0), (-1.0, 4.0, 1.0))
+    here = Mission("here", (0.0, 0.0, 1.0), wps)
+    far = Mission("far", (30.0, -20.0, 1.0), tuple((x + 30.0, y - 20.0, z) for x, y, z in wps))
+    rng = np.random.default_rng(1)
+    actions = np.repeat(rng.uniform(-1, 1, (90, 1, 4)), 2, axis=1)  # the same commands for both drones
+    flown = {}
+    for shown in (True, False):
+        env = WaypointEnv(EnvConfig(num_envs=2, missions=(here, far), task=TaskConfig(observe_xy=shown)))
+        obs, _ = env.reset(seed=0)
+        seen = [obs]
+        for a in actions:
+            obs, *_ = env.step(a)
+            seen.append(obs)
+        flown[shown] = np.stack(seen)  # (T, 2, 20)
+    hidden, world = flown[False], flown[True]
+    assert np.all(hidden[:, :, 0:2] == 0.0), "x, y hidden: both 0 at every step"
+    np.testing.assert_array_equal(hidden[:, :, 2:], world[:, :, 2:], err_msg="only x and y differ")
+    assert np.abs(world[:, 1, 0:2] - world[:, 0, 0:2] - [30.0, -20.0]).max() < 1e-3, "shown: the shift is in x, y"
+    # the same actions from shifted starts fly the same relative flight (to float32 rounding of the positions)
+    np.testing.assert_allclose(hidden[:, 1], hidden[:, 0], atol=2e-4)
+
+
+def test_observe_xy_must_be_a_bool():
+    from asgard.tasks import TaskConfig
+
+    with pytest.raises(ConfigError, match="observe_xy"):
+        TaskConfig(observe_xy=0)

@@ -325,3 +325,30 @@ def test_a_monitor_form_is_an_asgard_teachers_and_names_its_students():
     assert plain.key() != form.key() and plain.label == "asgard-teacher_attack-mix_seed0"
     student = TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=form)
     assert student.name == "asgard-student/direct" and student.label == "asgard-student_attack-mix_monitor-direct_seed0"
+
+
+def test_hidden_xy_is_a_teachers_env_and_names_its_students():
+    with pytest.raises(ConfigError, match="teacher job"):
+        TrainJob("asgard-student", "attack-mix", 0, 1000, observe_xy=False,
+                 teacher=TrainJob("asgard-teacher", "attack-mix", 0, 1000))
+    plain = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    hidden = TrainJob("asgard-teacher", "attack-mix", 0, 1000, observe_xy=False)
+    assert plain.config(Path(".")).env.task.observe_xy and not hidden.config(Path(".")).env.task.observe_xy
+    assert plain.key() != hidden.key() and hidden.label == "asgard-teacher_attack-mix_relxy_seed0"
+    assert hidden.name == "asgard-teacher/relxy" and plain.name == "asgard-teacher"
+    student = TrainJob("armor-student", "attack-mix", 0, 1000,
+                       teacher=TrainJob("armor-teacher", "attack-mix", 0, 1000, observe_xy=False))
+    assert student.name == "armor-student/relxy" and student.label == "armor-student_attack-mix_relxy_seed0"
+
+
+def test_the_xy_ablation_trains_hidden_xy_teachers_and_flies_table2s_attacks():
+    from asgard.experiments.presets import ATTACKS
+
+    scale = Scale("tiny", nominal_timesteps=2048, attack_timesteps=2048, student_timesteps=2048,
+                  nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1)
+    plan = build_plan(scale, ["xy-ablation"])
+    assert {(j.method, j.observes_xy) for j in plan.train} == {
+        (m, False) for m in ("asgard-teacher", "asgard-student", "armor-teacher", "armor-student")}
+    cells = {(e.run.name, e.attack) for e in plan.evals}
+    assert cells == {(f"{m}/relxy", a) for m in ("asgard-teacher", "asgard-student", "armor-teacher",
+                                                  "armor-student") for a in ("none", *ATTACKS)}

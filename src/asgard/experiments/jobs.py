@@ -97,6 +97,7 @@ ADDED_LATER: dict[str, Any] = {
     # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
     "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
     "env.sim.reference_force_timing": False,
+    "env.task.observe_xy": True,
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a
@@ -168,6 +169,9 @@ class TrainJob:
     monitor: str | None = None
     """An ASGARD teacher's monitor form other than the default (``asgard.methods.teacher.MONITOR_FORMS``:
     ``residual``, ``direct``); its students take it. None: the preset's (gated), and label and key as before."""
+    observe_xy: bool = True
+    """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it); False adds
+    ``_relxy`` to the label and ``/relxy`` to the method name. True: label and key as before the field."""
 
     def __post_init__(self) -> None:
         from asgard.methods.teacher import MONITOR_FORMS
@@ -183,6 +187,10 @@ class TrainJob:
             if self.monitor not in forms:
                 raise ConfigError(f"TrainJob.monitor={self.monitor!r} is unknown; allowed: {forms} (None: the "
                                   "default, gated)")
+        if not isinstance(self.observe_xy, bool):
+            raise ConfigError(f"TrainJob.observe_xy={self.observe_xy!r} must be True or False")
+        if not self.observe_xy and self.method in STUDENT_METHODS:
+            raise ConfigError("TrainJob.observe_xy: a student flies its teacher's env; set it on the teacher job")
         if self.threat is not None:
             if self.method not in STUDENT_METHODS:
                 raise ConfigError(f"TrainJob.threat={self.threat!r}: only the students {list(STUDENT_METHODS)} take "
@@ -202,12 +210,17 @@ class TrainJob:
         with the privileged critic (the paper's second setting, a row of its own)."""
         form = self.monitor_form
         return (f"{self.method}-privcritic" if self.privileged_critic else self.method) + (
-            "" if form is None else f"/{form}")
+            "" if form is None else f"/{form}") + ("" if self.observes_xy else "/relxy")
 
     @property
     def monitor_form(self) -> str | None:
         """The monitor form of this run or, for a student, of its teacher (None: the default)."""
         return self.monitor if self.teacher is None else self.teacher.monitor
+
+    @property
+    def observes_xy(self) -> bool:
+        """``TaskConfig.observe_xy`` of this run's env (a student's: its teacher's)."""
+        return self.observe_xy if self.teacher is None else self.teacher.observe_xy
 
     @property
     def is_student(self) -> bool:
@@ -219,6 +232,7 @@ class TrainJob:
         """``<method>_<scenario>_seed<S>`` (human part of the run name)."""
         tag = ("_privcritic" if self.privileged_critic else "") + ("" if self.threat is None else f"_{self.threat}")
         tag += "" if self.monitor_form is None else f"_monitor-{self.monitor_form}"
+        tag += "" if self.observes_xy else "_relxy"
         return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
 
     def config(self, root: Path, run_name: str | None = None) -> Any:
@@ -233,6 +247,8 @@ class TrainJob:
             return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
         cfg = preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
+        if not self.observe_xy:
+            cfg = replace(cfg, env=replace(cfg.env, task=replace(cfg.env.task, observe_xy=False)))
         if self.monitor is None:
             return cfg
         from asgard.methods.teacher import MONITOR_FORMS

@@ -31,13 +31,15 @@ BASELINES: dict[str, str] = {"baseline-rl-privcritic": "attack-mix", "recurrent-
 """The robust-RL baselines beyond the paper's two (docs/baselines.md) → their training scenario (the preset's:
 the adversarial methods train against their learned adversary instead of the scripted attacks)."""
 EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
-                                "fig5", "baselines", "robustness", "monitor-ablation")
+                                "fig5", "baselines", "robustness", "monitor-ablation", "xy-ablation")
 """Every table and figure of the paper's evaluation; ``baselines``: the :data:`BASELINES` in Table 2 and the
 stealthy table, with their training curves; ``robustness`` (beyond the paper: the attack zoo, the adaptive attacker
 and its cross-application, the threat models, detection; :func:`_robustness`); ``monitor-ablation``: the ASGARD
 student with each monitor form (``asgard.methods.teacher.MONITOR_FORMS``) under Table 2's attacks and, trained on
-one channel, under the unseen ones (:func:`_monitor_ablation`)."""
-OPT_IN: tuple[str, ...] = ("robustness", "monitor-ablation")
+one channel, under the unseen ones (:func:`_monitor_ablation`); ``xy-ablation``: the ASGARD and ARMOR teachers and
+students trained with the absolute x, y hidden from the observation (``TaskConfig.observe_xy``), under none and
+Table 2's attacks (:func:`_xy_ablation`)."""
+OPT_IN: tuple[str, ...] = ("robustness", "monitor-ablation", "xy-ablation")
 """Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds one."""
 ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-student")
 """The deployed methods of the robustness experiment (trained on attack-mix); each is also searched against."""
@@ -306,6 +308,19 @@ def _monitor_ablation(plan: Plan, scale: Scale, seed: int) -> None:
                 plan.add_eval(EvalJob(student, attack, n, s0, trace=scenario == "attack-mix" and attack == "thrust"))
 
 
+def _xy_ablation(plan: Plan, scale: Scale, seed: int) -> None:
+    """The ASGARD and ARMOR teachers (and their students) trained on attack-mix with ``observe_xy=False``, each
+    under none and Table 2's attacks on Table 2's missions; the default's rows are Table 2's own cells."""
+    n, s0 = scale.episodes, scale.eval_seed
+    ts, sts = scale.budgets("attack-mix")
+    for method in ("asgard", "armor"):
+        teacher = TrainJob(f"{method}-teacher", "attack-mix", seed, ts, observe_xy=False)
+        student = TrainJob(f"{method}-student", "attack-mix", seed, sts, teacher=teacher)
+        for attack in ("none", *ATTACKS):
+            for run in (teacher, student):
+                plan.add_eval(EvalJob(run, attack, n, s0))
+
+
 def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -> None:
     """The robustness experiment of one training seed (beyond the paper; docs/robustness.md), every cell on Table
     2's missions (``scale.eval_seed``) through Table 2's evaluator:
@@ -401,6 +416,8 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             _robustness(plan, scale, seed, mix)
         if "monitor-ablation" in experiments:
             _monitor_ablation(plan, scale, seed)
+        if "xy-ablation" in experiments:
+            _xy_ablation(plan, scale, seed)
         if "fig4" in experiments and seed == 0:
             for m in ("baseline-rl", "armor-student", "asgard-student"):
                 for k in range(scale.flights):

@@ -1,6 +1,7 @@
 """The waypoint-following task over a batched simulator state: observation, named reward terms, episode ends.
 
-Observation (20 values, float32, world frame, SI units, unscaled; the learners normalise it):
+Observation (20 values, float32, world frame, SI units, unscaled; the learners normalise it; with
+``TaskConfig.observe_xy=False`` x and y are 0):
 ``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz, gx - x, gy - y, gz - z, a_prev(4), final]`` = the paper's
 12-d physical state o_t, the current target g_t relative to the drone, the policy's previous action (the reward
 penalises action changes, so the previous action belongs to the Markov state; under the ``echo`` threat model
@@ -106,8 +107,17 @@ class TaskConfig:
     """Extra time added to the time limit, s."""
     reward: RewardWeights = field(default_factory=RewardWeights)
     """Reward weights."""
+    observe_xy: bool = True
+    """Whether the observation shows the drone's absolute horizontal position x, y, m (the paper's o_t holds the
+    position; it does not say in which frame). False: those two values are 0, so a controller sees the target
+    only relative to itself (g - p, in the observation already) and its altitude z. The task is invariant to a
+    horizontal shift of the mission (dynamics, reward, success and crash tests, the volume with the mission), so
+    nothing is lost, and nothing far from the start (where long missions end) is left for a network to fit
+    (docs/paper-mapping.md, "Observation frame"). Default True: what every committed run was trained with."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.observe_xy, bool):
+            raise ConfigError(f"TaskConfig.observe_xy={self.observe_xy!r} must be True or False")
         check_positive("TaskConfig.success_radius_m", self.success_radius_m)
         check_positive("TaskConfig.waypoint_radius_m", self.waypoint_radius_m)
         check_positive("TaskConfig.time_limit_margin_s", self.time_limit_margin_s, allow_zero=True)
@@ -185,7 +195,10 @@ class WaypointTask:
     def observe(self, state: SimState) -> np.ndarray:
         """(N, 20) float32 policy observation (see module docstring)."""
         assert self.missions is not None
-        return OBS.pack(state=state.kinematics(), target_rel=self.target() - state.pos, prev_action=self.prev_observed,
+        kinematics = state.kinematics()
+        if not self.config.observe_xy:
+            kinematics[:, 0:2] = 0.0  # asgard.layout.STATE: x, y first
+        return OBS.pack(state=kinematics, target_rel=self.target() - state.pos, prev_action=self.prev_observed,
                         final=self.target_idx >= self.missions.count - 1)
 
     def evaluate(self, state: SimState, clean: np.ndarray, fault: np.ndarray,
