@@ -342,3 +342,21 @@ def test_the_monitor_ablation_has_a_row_per_form_and_only_with_its_own_runs(tmp_
 def _rows_of(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def test_the_xy_ablation_table_pairs_each_method_with_its_hidden_xy_run():
+    from asgard.experiments.tables import xy_ablation
+
+    def row(method: str, episode: int, success: bool) -> dict:
+        return {"method": method, "train_scenario": "attack-mix", "train_seed": 0, "train_timesteps": 10,
+                "attack": "none", "episode": episode, "success": success, "success_5m": True, "crash": False,
+                "crash_kind": "none", "timeout": not success, "drift_attack_m": float("nan"),
+                "restore_ratio": float("nan"), "attack_bias_sum": 0.0, "passthrough_err": 0.0,
+                "episode_return": 1.0}
+
+    rows = [row("asgard-student", 0, True), row("asgard-student", 1, False),
+            row("asgard-student/relxy", 0, True), row("asgard-student/relxy", 1, True),
+            row("baseline-rl", 0, True)]
+    table = xy_ablation(rows)
+    assert [(r["method"], r["observe_xy"], r["success_mean"]) for r in table] == [
+        ("asgard-student", True, 0.5), ("asgard-student/relxy", False, 1.0)]

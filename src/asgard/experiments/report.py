@@ -22,7 +22,15 @@ from asgard.experiments.paper_numbers import FIG3, FIG5
 from asgard.experiments.presets import ZERO_SHOT, Plan, Scale
 from asgard.experiments.records import copy_records, imported
 from asgard.experiments.robustness import robustness_section
-from asgard.experiments.tables import markdown_table, monitor_ablation, stealthy, table2, write_table_csv, zero_shot
+from asgard.experiments.tables import (
+    markdown_table,
+    monitor_ablation,
+    stealthy,
+    table2,
+    write_table_csv,
+    xy_ablation,
+    zero_shot,
+)
 from asgard.experiments.versions import Made, cell_versions, describe_stale, in_root, stale
 from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION, current, describe_version
 from asgard.tasks import TaskConfig
@@ -155,6 +163,13 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
                           "ASGARD's own is the gated one; residual is the paper's; direct outputs the action), "
                           "the same budgets, missions and attacks"
                           + (" (the training scenario's unseen ones)." if scenario != "attack-mix" else ".")))
+    observation = xy_ablation(rows)
+    if any(not r["observe_xy"] for r in observation):  # only when the ablation's own runs exist
+        specs.append(("Observation ablation: absolute x, y shown or hidden", observation, "xy_ablation.csv",
+                      "The teachers and deployed students of ASGARD and ARMOR trained on attack-mix with the drone's "
+                      "absolute horizontal position in the observation (Table 2's runs) and with it hidden "
+                      "(`TaskConfig.observe_xy=False`: the target relative to the drone and the altitude remain), "
+                      "the same budgets, missions and attacks."))
     lines: list[str] = []
     for title, table, name, caption in specs:
         if not table:
