@@ -72,6 +72,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    code = to_plain(current())  # the code that flies, read before the flights (the tree may move meanwhile)
     out: dict[str, Any] = {"episodes": args.episodes, "seed": args.seed, "attack": args.attack, "controllers": {}}
     for run in args.runs:
         controller, env, label = load_controller(run)
@@ -84,7 +85,7 @@ def main() -> None:
               f"{hidden['success_0p5m_pct']:.0f} %", flush=True)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({**out, "code": to_plain(current())}, indent=2) + "\n")
+        args.out.write_text(json.dumps({**out, "code": code}, indent=2) + "\n")
     print(json.dumps({k: v for k, v in out.items()}))
 
 
