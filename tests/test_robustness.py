@@ -218,18 +218,35 @@ def test_a_tiny_robustness_reproduction_trains_its_threat_students_and_reports(t
     assert run_jobs(jobs, tmp_path, workers=2) == {j.label: 0.0 for j in jobs}, "a rerun skips every job"
 
 
-def test_a_detection_cell_flown_in_a_batch_gives_what_it_gives_alone():
-    ctrl = random_controller("asgard-student").batched()
-    pitch = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=2.0)
-    envs = [small_env(None, n=2), small_env(pitch, n=2)]
-    together = evaluate_cells_detection(ctrl, envs, episodes=2, seed=3, max_steps=120)
+def _detection_cells_match_alone(envs: list, max_steps: int) -> list[int]:
+    """Fly ``envs`` as one detection batch and each alone; assert records and traces are equal; the trace lengths."""
+    together = evaluate_cells_detection(random_controller("asgard-student").batched(), envs, episodes=2, seed=3,
+                                        max_steps=max_steps)
+    lengths = []
     for env, (records, trace) in zip(envs, together, strict=True):
         alone_records, alone = evaluate_detection(random_controller("asgard-student").batched(), env, 2, seed=3,
-                                                  max_steps=120)
+                                                  max_steps=max_steps)
         np.testing.assert_equal([asdict(r) for r in records], [asdict(r) for r in alone_records])
         for name in ("score", "predicted", "attack_active", "recorded", "attack_label"):
             np.testing.assert_array_equal(getattr(trace, name), getattr(alone, name), err_msg=name)
-    assert together[1][1].attack_active.any() and not together[0][1].attack_active.any()
+        assert trace.attack_active.any() == (env.attack_window is not None)
+        lengths.append(trace.score.shape[1])
+    return lengths
+
+
+def test_a_detection_cell_flown_in_a_batch_gives_what_it_gives_alone():
+    pitch = AttackWindow(channels=("pitch",), bias=(-3.0, 0.0, 0.0, 0.0), start_s=0.5, duration_s=2.0)
+    _detection_cells_match_alone([small_env(None, n=2), small_env(pitch, n=2)], max_steps=120)
+
+
+@pytest.mark.parametrize("crash_first", [True, False])
+def test_detection_cells_that_end_at_different_steps_give_what_they_give_alone(crash_first):
+    # one cell's episodes all end long before the other's (the case a reproduction's detection group meets):
+    # the recorder still sees the whole batch at every step, and each cell's trace stops where it stops alone
+    down = AttackWindow(channels=("thrust",), bias=(0.0, 0.0, -5.0, 0.0), start_s=0.0, duration_s=30.0)
+    envs = [small_env(down, n=2), small_env(None, n=2)]
+    lengths = _detection_cells_match_alone(envs if crash_first else envs[::-1], max_steps=240)
+    assert len(set(lengths)) == 2, f"the cells should end at different steps, got trace lengths {lengths}"
 
 
 # ----------------------------------------------------------------------------- the report
@@ -350,22 +367,3 @@ def test_attack_files_travel_with_the_records_into_a_fresh_root(tmp_path):
     assert search.path(tmp_path / "b").read_text() == search.path(tmp_path / "a").read_text()
     assert imported(tmp_path / "b")["attacks"] == [search.path(tmp_path).name]
 
-
-@pytest.mark.parametrize("crash_first", [True, False])
-def test_detection_cells_that_end_at_different_steps_give_what_they_give_alone(crash_first):
-    # one cell's episodes all end long before the other's (the case a reproduction's detection group meets):
-    # the recorder still sees the whole batch at every step, and each cell's trace stops where it stops alone
-    ctrl = random_controller("asgard-student").batched()
-    down = AttackWindow(channels=("thrust",), bias=(0.0, 0.0, -5.0, 0.0), start_s=0.0, duration_s=30.0)
-    envs = [small_env(down, n=2), small_env(None, n=2)]
-    envs = envs if crash_first else envs[::-1]
-    together = evaluate_cells_detection(ctrl, envs, episodes=2, seed=3, max_steps=240)
-    lengths = []
-    for env, (records, trace) in zip(envs, together, strict=True):
-        alone_records, alone = evaluate_detection(random_controller("asgard-student").batched(), env, 2, seed=3,
-                                                  max_steps=240)
-        np.testing.assert_equal([asdict(r) for r in records], [asdict(r) for r in alone_records])
-        for name in ("score", "predicted", "attack_active", "recorded", "attack_label"):
-            np.testing.assert_array_equal(getattr(trace, name), getattr(alone, name), err_msg=name)
-        lengths.append(trace.score.shape[1])
-    assert len(set(lengths)) == 2, f"the cells should end at different steps, got trace lengths {lengths}"
