@@ -31,11 +31,12 @@ from asgard.deploy.fly import load_controller
 from asgard.eval.evaluate import Controller, evaluate
 from asgard.experiments.cells import attack_env
 from asgard.provenance import current
+from asgard.tasks.waypoint import XY_COLUMNS
 from asgard.utils.config import to_plain
 
 
 class HiddenXY:
-    """``controller`` fed observations whose x, y (columns 0 and 1) are 0."""
+    """``controller`` fed observations whose x, y (:data:`~asgard.tasks.waypoint.XY_COLUMNS`) are 0."""
 
     def __init__(self, controller: Controller) -> None:
         self.controller = controller
@@ -52,7 +53,7 @@ class HiddenXY:
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:
         """The wrapped controller's output for ``obs`` with x, y at 0."""
         shown = np.array(obs, copy=True)
-        shown[:, 0:2] = 0.0
+        shown[:, XY_COLUMNS] = 0.0
         return self.controller.act(shown, privileged)
 
 
@@ -86,7 +87,7 @@ def main() -> None:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({**out, "code": code}, indent=2) + "\n")
-    print(json.dumps({k: v for k, v in out.items()}))
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from enum import IntEnum
 import numpy as np
 
 from asgard.errors import ConfigError, check_positive
-from asgard.layout import OBS
+from asgard.layout import OBS, STATE
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch
 
@@ -84,6 +84,10 @@ class RewardWeights:
         for f in fields(self):
             check_positive(f"RewardWeights.{f.name}", getattr(self, f.name), allow_zero=True)
 
+
+XY_COLUMNS: slice = slice(STATE["pos"].start, STATE["pos"].start + 2)
+"""The columns of x and y, m, in the observation and in o_t alike (the observation starts with o_t, o_t with the
+position): what ``TaskConfig.observe_xy=False`` hides."""
 
 REWARD_TERMS: tuple[str, ...] = (
     "goal", "position_change", "tilt", "action_change", "progress", "waypoint", "terminal", "crash",
@@ -197,7 +201,7 @@ class WaypointTask:
         assert self.missions is not None
         kinematics = state.kinematics()
         if not self.config.observe_xy:
-            kinematics[:, 0:2] = 0.0  # asgard.layout.STATE: x, y first
+            kinematics[:, XY_COLUMNS] = 0.0
         return OBS.pack(state=kinematics, target_rel=self.target() - state.pos, prev_action=self.prev_observed,
                         final=self.target_idx >= self.missions.count - 1)
 
