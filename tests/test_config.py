@@ -208,3 +208,15 @@ def test_config_defaults_are_a_real_method_and_presets_are_their_changes():
         preset("asgard-student")
     with pytest.raises(ConfigError, match="allowed"):
         student_preset("asgard-teacher", "runs/t")
+
+
+def test_a_field_missing_from_a_saved_config_takes_the_value_it_had_before_the_field():
+    """TaskConfig.observe_xy defaults to False but was True before it existed: an old run's saved config (without
+    the field) must rebuild to what that run was trained with, and a config saved now to what it says."""
+    from asgard.tasks import TaskConfig
+
+    assert TaskConfig().observe_xy is False
+    old = to_plain(EnvConfig())
+    del old["task"]["observe_xy"]
+    assert from_plain(EnvConfig, old).task.observe_xy is True
+    assert from_plain(EnvConfig, json.loads(json.dumps(to_plain(EnvConfig())))).task.observe_xy is False

@@ -12,9 +12,10 @@ import pytest
 
 from asgard.errors import ConfigError
 from asgard.experiments.cells import read_cells
-from asgard.experiments.jobs import EvalJob, TrainJob
+from asgard.experiments.jobs import EvalJob, TrainJob, config_hash
 from asgard.experiments.presets import ATTACKS, Scale, build_plan, get_scale
 from asgard.experiments.sweep import run_jobs
+from asgard.utils.config import to_plain
 
 
 def test_run_key_follows_the_config():
@@ -327,28 +328,41 @@ def test_a_monitor_form_is_an_asgard_teachers_and_names_its_students():
     assert student.name == "asgard-student/direct" and student.label == "asgard-student_attack-mix_monitor-direct_seed0"
 
 
-def test_hidden_xy_is_a_teachers_env_and_names_its_students():
+def test_shown_xy_is_a_teachers_env_and_names_its_students():
     with pytest.raises(ConfigError, match="teacher job"):
-        TrainJob("asgard-student", "attack-mix", 0, 1000, observe_xy=False,
+        TrainJob("asgard-student", "attack-mix", 0, 1000, observe_xy=True,
                  teacher=TrainJob("asgard-teacher", "attack-mix", 0, 1000))
     plain = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
-    hidden = TrainJob("asgard-teacher", "attack-mix", 0, 1000, observe_xy=False)
-    assert plain.config(Path(".")).env.task.observe_xy and not hidden.config(Path(".")).env.task.observe_xy
-    assert plain.key() != hidden.key() and hidden.label == "asgard-teacher_attack-mix_relxy_seed0"
-    assert hidden.name == "asgard-teacher/relxy" and plain.name == "asgard-teacher"
+    shown = TrainJob("asgard-teacher", "attack-mix", 0, 1000, observe_xy=True)
+    assert not plain.config(Path(".")).env.task.observe_xy and shown.config(Path(".")).env.task.observe_xy
+    assert plain.key() != shown.key() and shown.label == "asgard-teacher_attack-mix_absxy_seed0"
+    assert shown.name == "asgard-teacher/absxy" and plain.name == "asgard-teacher"
     student = TrainJob("armor-student", "attack-mix", 0, 1000,
-                       teacher=TrainJob("armor-teacher", "attack-mix", 0, 1000, observe_xy=False))
-    assert student.name == "armor-student/relxy" and student.label == "armor-student_attack-mix_relxy_seed0"
+                       teacher=TrainJob("armor-teacher", "attack-mix", 0, 1000, observe_xy=True))
+    assert student.name == "armor-student/absxy" and student.label == "armor-student_attack-mix_absxy_seed0"
 
 
-def test_the_xy_ablation_trains_hidden_xy_teachers_and_flies_table2s_attacks():
+def test_shown_xy_runs_keep_the_key_they_had_before_the_default_changed():
+    """Runs made when x, y were shown by default have keys without the field: the observe_xy=True job must find
+    them, and the default (hidden) job must hash the field, so the two never share a key."""
+    from asgard.experiments.jobs import key_of
+
+    shown = TrainJob("asgard-teacher", "attack-mix", 0, 1000, observe_xy=True)
+    record = to_plain(shown.config(Path("."), run_name="x").resolved())
+    del record["env"]["task"]["observe_xy"]  # a config written before the field existed
+    assert config_hash(key_of(record, "asgard-teacher", "attack-mix")) == shown.key()
+    hidden = TrainJob("asgard-teacher", "attack-mix", 0, 1000).key_record()
+    assert hidden["env"]["task"]["observe_xy"] is False
+
+
+def test_the_xy_ablation_trains_shown_xy_teachers_and_flies_table2s_attacks():
     from asgard.experiments.presets import ATTACKS
 
     scale = Scale("tiny", nominal_timesteps=2048, attack_timesteps=2048, student_timesteps=2048,
                   nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1)
     plan = build_plan(scale, ["xy-ablation"])
     assert {(j.method, j.observes_xy) for j in plan.train} == {
-        (m, False) for m in ("asgard-teacher", "asgard-student", "armor-teacher", "armor-student")}
+        (m, True) for m in ("asgard-teacher", "asgard-student", "armor-teacher", "armor-student")}
     cells = {(e.run.name, e.attack) for e in plan.evals}
-    assert cells == {(f"{m}/relxy", a) for m in ("asgard-teacher", "asgard-student", "armor-teacher",
+    assert cells == {(f"{m}/absxy", a) for m in ("asgard-teacher", "asgard-student", "armor-teacher",
                                                   "armor-student") for a in ("none", *ATTACKS)}

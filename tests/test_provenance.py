@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 # 8 minibatches and 64 envs, and the quick teachers' with the quick preset's converged Table 2 budget (4.1e6 steps);
 # the ASGARD teachers' and students' with the gated monitor (TeacherConfig.monitor, 2026-12-16): a different model;
 # the quick zero-shot runs' with the quick preset's smaller zero-shot budgets for make run's time (4e5 / 1e5,
-# 2026-12-16)
+# 2026-12-16). All of these were made with the absolute x, y shown, the default until TaskConfig.observe_xy became
+# False (2026-12-17): they are pinned as the observe_xy=True jobs, which must keep finding those runs.
 PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "baseline-rl", "attack-mix", 0): "2d546ca34094afcc32e08197bb8f0e27566ab15286180eb9e6c49b7a507862bc",
     ("paper", "baseline-rl", "nominal", 0): "c14721135e76301007796cdb1c4a23352effebcaa397a3c388d7059fe84519c0",
@@ -35,15 +37,39 @@ PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
 }
 
 
-def _job(preset: str, method: str, scenario: str, seed: int) -> TrainJob:
+# the default (x, y hidden) jobs: the paper-scale attack-mix seed-0 ASGARD and ARMOR keys are those of the
+# xy-ablation runs trained on 2026-12-16 as TrainJob(observe_xy=False) beside the shown default (their run
+# directories' 8-character names: asgard-teacher 94e1ed08, asgard-student f3872f56, armor-teacher 0d9c1f34,
+# armor-student 03b31ab2)
+PINNED_DEFAULT_PREFIXES: dict[tuple[str, str, str, int], str] = {
+    ("paper", "asgard-teacher", "attack-mix", 0): "94e1ed08",
+    ("paper", "asgard-student", "attack-mix", 0): "f3872f56",
+    ("paper", "armor-teacher", "attack-mix", 0): "0d9c1f34",
+    ("paper", "armor-student", "attack-mix", 0): "03b31ab2",
+}
+
+
+def _job(preset: str, method: str, scenario: str, seed: int, shown: bool = False) -> TrainJob:
+    """The preset's job, or with ``shown`` the same job with the absolute x, y shown (a student: its teacher's)."""
     plan = build_plan(get_scale(preset))
-    return next(j for j in plan.train if (j.method, j.scenario, j.seed) == (method, scenario, seed))
+    job = next(j for j in plan.train if (j.method, j.scenario, j.seed) == (method, scenario, seed))
+    if not shown:
+        return job
+    return replace(job, observe_xy=True) if job.teacher is None else \
+        replace(job, teacher=replace(job.teacher, observe_xy=True))
 
 
 @pytest.mark.parametrize("what", list(PINNED_KEYS), ids=lambda w: "-".join(map(str, w)))
 def test_run_keys_of_the_presets_stay_put(what):
-    assert _job(*what).key() == PINNED_KEYS[what], \
+    assert _job(*what, shown=True).key() == PINNED_KEYS[what], \
         "a run key moved: every run and record of that job would be orphaned (declare the field in jobs' tables)"
+
+
+@pytest.mark.parametrize("what", list(PINNED_DEFAULT_PREFIXES), ids=lambda w: "-".join(map(str, w)))
+def test_the_default_jobs_find_the_hidden_xy_runs_made_before_the_default_changed(what):
+    job = _job(*what)
+    assert job.key()[:8] == PINNED_DEFAULT_PREFIXES[what] and not job.observes_xy
+    assert job.key() != _job(*what, shown=True).key()
 
 
 @pytest.mark.parametrize("preset", ["paper", "quick"])

@@ -344,7 +344,7 @@ def _rows_of(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_the_xy_ablation_table_pairs_each_method_with_its_hidden_xy_run():
+def test_the_xy_ablation_table_pairs_each_method_with_its_shown_xy_run():
     from asgard.experiments.tables import xy_ablation
 
     def row(method: str, episode: int, success: bool) -> dict:
@@ -355,8 +355,8 @@ def test_the_xy_ablation_table_pairs_each_method_with_its_hidden_xy_run():
                 "episode_return": 1.0}
 
     rows = [row("asgard-student", 0, True), row("asgard-student", 1, False),
-            row("asgard-student/relxy", 0, True), row("asgard-student/relxy", 1, True),
+            row("asgard-student/absxy", 0, True), row("asgard-student/absxy", 1, True),
             row("baseline-rl", 0, True)]
     table = xy_ablation(rows)
     assert [(r["method"], r["observe_xy"], r["success_mean"]) for r in table] == [
-        ("asgard-student", True, 0.5), ("asgard-student/relxy", False, 1.0)]
+        ("asgard-student", False, 0.5), ("asgard-student/absxy", True, 1.0)]

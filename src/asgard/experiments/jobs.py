@@ -169,9 +169,11 @@ class TrainJob:
     monitor: str | None = None
     """An ASGARD teacher's monitor form other than the default (``asgard.methods.teacher.MONITOR_FORMS``:
     ``residual``, ``direct``); its students take it. None: the preset's (gated), and label and key as before."""
-    observe_xy: bool = True
-    """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it); False adds
-    ``_relxy`` to the label and ``/relxy`` to the method name. True: label and key as before the field."""
+    observe_xy: bool = False
+    """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it). False: the
+    default (x, y hidden). True: the absolute x, y shown, as before the default changed; it adds ``_absxy`` to the
+    label and ``/absxy`` to the method name, and the key is the one such runs had before the field existed
+    (:data:`ADDED_LATER`), so those runs are found under their key."""
 
     def __post_init__(self) -> None:
         from asgard.methods.teacher import MONITOR_FORMS
@@ -189,7 +191,7 @@ class TrainJob:
                                   "default, gated)")
         if not isinstance(self.observe_xy, bool):
             raise ConfigError(f"TrainJob.observe_xy={self.observe_xy!r} must be True or False")
-        if not self.observe_xy and self.method in STUDENT_METHODS:
+        if self.observe_xy and self.method in STUDENT_METHODS:
             raise ConfigError("TrainJob.observe_xy: a student flies its teacher's env; set it on the teacher job")
         if self.threat is not None:
             if self.method not in STUDENT_METHODS:
@@ -210,7 +212,7 @@ class TrainJob:
         with the privileged critic (the paper's second setting, a row of its own)."""
         form = self.monitor_form
         return (f"{self.method}-privcritic" if self.privileged_critic else self.method) + (
-            "" if form is None else f"/{form}") + ("" if self.observes_xy else "/relxy")
+            "" if form is None else f"/{form}") + ("/absxy" if self.observes_xy else "")
 
     @property
     def monitor_form(self) -> str | None:
@@ -232,7 +234,7 @@ class TrainJob:
         """``<method>_<scenario>_seed<S>`` (human part of the run name)."""
         tag = ("_privcritic" if self.privileged_critic else "") + ("" if self.threat is None else f"_{self.threat}")
         tag += "" if self.monitor_form is None else f"_monitor-{self.monitor_form}"
-        tag += "" if self.observes_xy else "_relxy"
+        tag += "_absxy" if self.observes_xy else ""
         return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
 
     def config(self, root: Path, run_name: str | None = None) -> Any:
@@ -247,8 +249,8 @@ class TrainJob:
             return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
         cfg = preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
-        if not self.observe_xy:
-            cfg = replace(cfg, env=replace(cfg.env, task=replace(cfg.env.task, observe_xy=False)))
+        if self.observe_xy:
+            cfg = replace(cfg, env=replace(cfg.env, task=replace(cfg.env.task, observe_xy=True)))
         if self.monitor is None:
             return cfg
         from asgard.methods.teacher import MONITOR_FORMS

@@ -1,7 +1,7 @@
 """The waypoint-following task over a batched simulator state: observation, named reward terms, episode ends.
 
 Observation (20 values, float32, world frame, SI units, unscaled; the learners normalise it; with
-``TaskConfig.observe_xy=False`` x and y are 0):
+``TaskConfig.observe_xy=False``, the default, x and y are 0):
 ``[x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz, gx - x, gy - y, gz - z, a_prev(4), final]`` = the paper's
 12-d physical state o_t, the current target g_t relative to the drone, the policy's previous action (the reward
 penalises action changes, so the previous action belongs to the Markov state; under the ``echo`` threat model
@@ -28,6 +28,7 @@ from asgard.errors import ConfigError, check_positive
 from asgard.layout import OBS, STATE
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch
+from asgard.utils.config import ABSENT
 
 OBS_DIM = OBS.dim
 """Size of the policy observation (20; layout :data:`asgard.layout.OBS`)."""
@@ -111,13 +112,14 @@ class TaskConfig:
     """Extra time added to the time limit, s."""
     reward: RewardWeights = field(default_factory=RewardWeights)
     """Reward weights."""
-    observe_xy: bool = True
+    observe_xy: bool = field(default=False, metadata={ABSENT: True})
     """Whether the observation shows the drone's absolute horizontal position x, y, m (the paper's o_t holds the
-    position; it does not say in which frame). False: those two values are 0, so a controller sees the target
-    only relative to itself (g - p, in the observation already) and its altitude z. The task is invariant to a
-    horizontal shift of the mission (dynamics, reward, success and crash tests, the volume with the mission), so
-    nothing is lost, and nothing far from the start (where long missions end) is left for a network to fit
-    (docs/paper-mapping.md, "Observation frame"). Default True: what every committed run was trained with."""
+    position; it does not say in which frame). False (the default): those two values are 0, so a controller sees
+    the target only relative to itself (g - p, in the observation already) and its altitude z. The task is
+    invariant to a horizontal shift of the mission (dynamics, reward, success and crash tests, the volume with the
+    mission), so nothing is lost, and nothing far from the start (where long missions end) is left for a network
+    to fit (docs/paper-mapping.md, "Observation frame"). True: the absolute x, y shown, as every run made before
+    the default changed (a saved config without the field rebuilds to True)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.observe_xy, bool):

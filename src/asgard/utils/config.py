@@ -2,8 +2,11 @@
 
 ``to_plain`` turns nested (frozen) dataclasses, tuples, enums and paths into JSON values; ``from_plain`` rebuilds
 the dataclass from them using the type hints, so a run's saved config is enough to rebuild the run. Unknown keys
-are a :class:`ConfigError` naming the allowed fields. ``with_changes`` changes fields by dotted path (``"ppo.lr"``)
-through the same two functions: the method presets and ``asgard train --set`` are such changes.
+are a :class:`ConfigError` naming the allowed fields. A field missing from the data takes its default, or, where
+the field declares one (``field(metadata={ABSENT: value})``), the value that configs saved before the field existed
+meant: a default changed later does not change what an old run's saved config rebuilds to. ``with_changes``
+changes fields by dotted path (``"ppo.lr"``) through the same two functions: the method presets and
+``asgard train --set`` are such changes.
 """
 
 from __future__ import annotations
@@ -19,6 +22,10 @@ from typing import Any, TypeVar
 from asgard.errors import ConfigError, check_known_keys
 
 T = TypeVar("T")
+
+ABSENT = "asgard.absent"
+"""Field metadata key: the value a saved config that lacks the field stands for (the behaviour before the field was
+added), when it differs from the field's default."""
 
 
 def to_plain(value: Any) -> Any:
@@ -96,6 +103,8 @@ def _build(hint: Any, data: Any, where: str) -> Any:
         check_known_keys(hint, data)
         hints = typing.get_type_hints(hint)
         kwargs = {k: _build(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+        kwargs |= {f.name: f.metadata[ABSENT] for f in dataclasses.fields(hint)
+                   if f.init and f.name not in data and ABSENT in f.metadata}
         return hint(**kwargs)
     if origin is tuple:
         args = typing.get_args(hint)
