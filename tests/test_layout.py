@@ -14,12 +14,14 @@ from asgard.layout import CURRENT, HISTORY_ENTRY, OBS, PRIVILEGED, STATE
 from asgard.methods.teacher import SyntheticAttacks
 from asgard.nets.monitor import ANGLE_DIMS
 from asgard.nets.student import CURRENT_DIM, STEP_DIM, StudentEncoderConfig, StudentMemory
-from asgard.tasks import MissionConfig
+from asgard.tasks import MissionConfig, TaskConfig
 from asgard.tasks.waypoint import OBS_FIELDS
 
 
 def test_the_observation_the_task_writes_is_what_the_layout_reads():
-    env = WaypointEnv(EnvConfig(num_envs=2, mission=MissionConfig(fixed=("straight-then-right", "square"))))
+    # x, y shown (TaskConfig.observe_xy=True), so o_t is the whole kinematic state; the default hides them (test_env)
+    env = WaypointEnv(EnvConfig(num_envs=2, mission=MissionConfig(fixed=("straight-then-right", "square")),
+                                task=TaskConfig(observe_xy=True)))
     obs, _ = env.reset(seed=0)
     action = np.array([[0.3, -0.2, 0.1, 0.9], [-1.0, 0.5, 0.0, 0.2]])
     obs, *_ = env.step(action)
