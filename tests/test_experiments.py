@@ -366,3 +366,33 @@ def test_the_xy_ablation_trains_shown_xy_teachers_and_flies_table2s_attacks():
     cells = {(e.run.name, e.attack) for e in plan.evals}
     assert cells == {(f"{m}/absxy", a) for m in ("asgard-teacher", "asgard-student", "armor-teacher",
                                                   "armor-student") for a in ("none", *ATTACKS)}
+
+
+def test_the_observe_xy_migration_renames_old_runs_to_the_jobs_that_now_own_their_keys(tmp_path):
+    """A root made before observe_xy defaulted to False: its x, y-shown runs must land where the observe_xy=True
+    jobs look for them, its hidden-x, y runs where the default jobs look, cell methods renamed alike."""
+    script = Path(__file__).parents[1] / "scripts" / "migrate_observe_xy.py"
+    spec = importlib.util.spec_from_file_location("migrate", script)
+    migrate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(migrate)
+    shown = TrainJob("baseline-rl", "attack-mix", 0, 1000, observe_xy=True)
+    hidden = TrainJob("asgard-student", "attack-mix", 0, 1000,
+                      teacher=TrainJob("asgard-teacher", "attack-mix", 0, 1000))
+    old_shown = f"baseline-rl_attack-mix_seed0_{shown.key()[:8]}"  # how the runs were named before
+    old_hidden = f"asgard-student_attack-mix_relxy_seed0_{hidden.key()[:8]}"
+    for run, method in ((old_shown, "baseline-rl"), (old_hidden, "asgard-student/relxy")):
+        (tmp_path / "runs" / run).mkdir(parents=True)
+        (tmp_path / "evals").mkdir(exist_ok=True)
+        (tmp_path / "evals" / f"{run}__none_n2_s1.csv").write_text(f"method,episode\n{method},0\n{method},1\n")
+        (tmp_path / "evals" / f"{run}__none_n2_s1.json").write_text(json.dumps({"method": method, "episodes": 2}))
+    (tmp_path / "evals" / "scripted__none_n2_s1.csv").write_text("method,episode\nscripted,0\n")
+    assert migrate.migrate(tmp_path, dry=False) == 6
+    assert {p.name for p in (tmp_path / "runs").iterdir()} == {shown.run_dir(tmp_path).name,
+                                                               hidden.run_dir(tmp_path).name}
+    rows = read_cells(sorted((tmp_path / "evals").glob("*.csv")))
+    assert sorted({r["method"] for r in rows}) == ["asgard-student", "baseline-rl/absxy", "scripted"]
+    assert shown.name == "baseline-rl/absxy" and hidden.name == "asgard-student"
+    meta = json.loads((tmp_path / "evals" / f"{shown.run_dir(tmp_path).name}__none_n2_s1.json").read_text())
+    assert meta == {"method": "baseline-rl/absxy", "episodes": 2}
+    with pytest.raises(SystemExit, match="already migrated"):
+        migrate.migrate(tmp_path, dry=False)
