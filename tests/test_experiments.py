@@ -361,11 +361,15 @@ def test_the_xy_ablation_trains_shown_xy_teachers_and_flies_table2s_attacks():
     scale = Scale("tiny", nominal_timesteps=2048, attack_timesteps=2048, student_timesteps=2048,
                   nominal_student_timesteps=2048, seeds=1, episodes=2, flights=1)
     plan = build_plan(scale, ["xy-ablation"])
-    assert {(j.method, j.observes_xy) for j in plan.train} == {
-        (m, True) for m in ("asgard-teacher", "asgard-student", "armor-teacher", "armor-student")}
+    methods = ("baseline-rl", "asgard-teacher", "asgard-student", "armor-teacher", "armor-student")
+    assert {(j.method, j.observes_xy) for j in plan.train} == {(m, True) for m in methods}
     cells = {(e.run.name, e.attack) for e in plan.evals}
-    assert cells == {(f"{m}/absxy", a) for m in ("asgard-teacher", "asgard-student", "armor-teacher",
-                                                  "armor-student") for a in ("none", *ATTACKS)}
+    assert cells == {(f"{m}/absxy", a) for m in methods for a in ("none", *ATTACKS)}
+    table2 = build_plan(scale, ["table2"])  # the same cells as Table 2's (thrust traced), so its old records fill them
+    same = {(e.run.method, e.attack, e.trace, e.episodes, e.seed) for e in table2.evals
+            if e.run is not None and e.defence == "own"}
+    assert {(e.run.method, e.attack, e.trace, e.episodes, e.seed) for e in plan.evals} == same
+    assert ("asgard-student", "thrust", True, 2, scale.eval_seed) in same
 
 
 def test_the_observe_xy_migration_renames_old_runs_to_the_jobs_that_now_own_their_keys(tmp_path):

@@ -359,4 +359,4 @@ def test_the_xy_ablation_table_pairs_each_method_with_its_shown_xy_run():
             row("baseline-rl", 0, True)]
     table = xy_ablation(rows)
     assert [(r["method"], r["observe_xy"], r["success_mean"]) for r in table] == [
-        ("asgard-student", False, 0.5), ("asgard-student/absxy", True, 1.0)]
+        ("asgard-student", False, 0.5), ("asgard-student/absxy", True, 1.0), ("baseline-rl", False, 1.0)]

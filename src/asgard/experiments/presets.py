@@ -36,9 +36,9 @@ EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "st
 stealthy table, with their training curves; ``robustness`` (beyond the paper: the attack zoo, the adaptive attacker
 and its cross-application, the threat models, detection; :func:`_robustness`); ``monitor-ablation``: the ASGARD
 student with each monitor form (``asgard.methods.teacher.MONITOR_FORMS``) under Table 2's attacks and, trained on
-one channel, under the unseen ones (:func:`_monitor_ablation`); ``xy-ablation``: the ASGARD and ARMOR teachers and
-students trained with the absolute x, y shown in the observation (``TaskConfig.observe_xy=True``), under none and
-Table 2's attacks (:func:`_xy_ablation`)."""
+one channel, under the unseen ones (:func:`_monitor_ablation`); ``xy-ablation``: Baseline-RL and the ASGARD and
+ARMOR teachers and students trained with the absolute x, y shown in the observation
+(``TaskConfig.observe_xy=True``), under none and Table 2's attacks (:func:`_xy_ablation`)."""
 OPT_IN: tuple[str, ...] = ("robustness", "monitor-ablation", "xy-ablation")
 """Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds one."""
 ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-student")
@@ -309,17 +309,19 @@ def _monitor_ablation(plan: Plan, scale: Scale, seed: int) -> None:
 
 
 def _xy_ablation(plan: Plan, scale: Scale, seed: int) -> None:
-    """The ASGARD and ARMOR teachers (and their students) trained on attack-mix with ``observe_xy=True`` (the
-    absolute x, y shown, the default before it changed), each under none and Table 2's attacks on Table 2's
-    missions; the default's rows are Table 2's own cells."""
+    """Baseline-RL and the ASGARD and ARMOR teachers (and their students) trained on attack-mix with
+    ``observe_xy=True`` (the absolute x, y shown, the default before it changed), each under none and Table 2's
+    attacks on Table 2's missions, the same cells as Table 2's (thrust traced), so the runs and records made while
+    x, y were shown by default fill them; the default's rows are Table 2's own cells."""
     n, s0 = scale.episodes, scale.eval_seed
     ts, sts = scale.budgets("attack-mix")
+    runs = [TrainJob("baseline-rl", "attack-mix", seed, ts, observe_xy=True)]
     for method in ("asgard", "armor"):
         teacher = TrainJob(f"{method}-teacher", "attack-mix", seed, ts, observe_xy=True)
-        student = TrainJob(f"{method}-student", "attack-mix", seed, sts, teacher=teacher)
-        for attack in ("none", *ATTACKS):
-            for run in (teacher, student):
-                plan.add_eval(EvalJob(run, attack, n, s0))
+        runs += [teacher, TrainJob(f"{method}-student", "attack-mix", seed, sts, teacher=teacher)]
+    for attack in ("none", *ATTACKS):
+        for run in runs:
+            plan.add_eval(EvalJob(run, attack, n, s0, trace=attack == "thrust"))
 
 
 def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -> None:

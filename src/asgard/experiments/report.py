@@ -166,7 +166,8 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
     observation = xy_ablation(rows)
     if any(r["observe_xy"] for r in observation):  # only when the ablation's own runs exist
         specs.append(("Observation ablation: absolute x, y shown or hidden", observation, "xy_ablation.csv",
-                      "The teachers and deployed students of ASGARD and ARMOR trained on attack-mix with the drone's "
+                      "Baseline-RL and the teachers and deployed students of ASGARD and ARMOR trained on attack-mix "
+                      "with the drone's "
                       "absolute horizontal position hidden from the observation (Table 2's runs: "
                       "`TaskConfig.observe_xy=False`, the default; the target relative to the drone and the altitude "
                       "remain) and with it shown (`observe_xy=True`, the default of results made before "

@@ -81,6 +81,7 @@ REFERENCE_LABELS: dict[str, str] = {
     "asgard-teacher/absxy": "ASGARD teacher, x, y shown",
     "armor-student/absxy": "ARMOR, x, y shown",
     "armor-teacher/absxy": "ARMOR teacher, x, y shown",
+    "baseline-rl/absxy": "Baseline-RL, x, y shown",
 }
 """Report names of the reference defences beyond Table 2 (:mod:`asgard.experiments.robustness`)."""
 BEYOND_PAPER_KEYS: tuple[str, ...] = ("threat", "train_threat", "detect", "search_row")
@@ -248,15 +249,15 @@ def monitor_ablation(rows: Sequence[Row]) -> list[Row]:
 
 
 XY_ABLATION: tuple[str, ...] = tuple(f"{m}{v}" for m in ("asgard-student", "asgard-teacher", "armor-student",
-                                                          "armor-teacher") for v in ("", "/absxy"))
+                                                          "armor-teacher", "baseline-rl") for v in ("", "/absxy"))
 """The observation ablation's rows: each teacher-student method as Table 2 has it (x, y hidden, the default), then
 with the absolute x, y shown (``TaskConfig.observe_xy=True``)."""
 
 
 def xy_ablation(rows: Sequence[Row]) -> list[Row]:
-    """The observation ablation (issue 18): the teachers and students of ASGARD and ARMOR trained on attack-mix with
-    the absolute x, y hidden (Table 2's runs, the default) and shown, under none and Table 2's attacks; an
-    ``observe_xy`` column."""
+    """The observation ablation (issue 18): Baseline-RL and the teachers and students of ASGARD and ARMOR trained
+    on attack-mix with the absolute x, y hidden (Table 2's runs, the default) and shown, under none and Table 2's
+    attacks; an ``observe_xy`` column."""
     table = _table(rows, "xy-ablation", ("none", *ATTACKS), XY_ABLATION, dict.fromkeys(XY_ABLATION, "attack-mix"))
     return [{**r, "observe_xy": r["method"].endswith("/absxy")} for r in table]
 
