@@ -23,8 +23,9 @@ from typing import Any, ClassVar
 from asgard.errors import ConfigError
 from asgard.provenance import PROVENANCE_KEY, Provenance, current, read_provenance
 from asgard.runner.config import VOLATILE_RUN_FIELDS
+from asgard.tasks.waypoint import TaskConfig
 from asgard.threat import ThreatModel
-from asgard.utils.config import to_plain
+from asgard.utils.config import absent_value, to_plain
 
 __all__ = ["ADDED_LATER", "DETECTION_SUFFIX", "UNUSED", "EvalJob", "FlightJob", "SearchJob", "TrainJob", "Unused",
            "config_hash", "key_of"]
@@ -97,7 +98,7 @@ ADDED_LATER: dict[str, Any] = {
     # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
     "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
     "env.sim.reference_force_timing": False,
-    "env.task.observe_xy": True,
+    "env.task.observe_xy": absent_value(TaskConfig, "observe_xy"),  # True: what runs before the field saw
 }
 """Config fields (dotted paths) added after runs were made, with the value that gives the behaviour from before
 the field: at that value a run key leaves the field out, so the earlier runs keep their names. A field added to a

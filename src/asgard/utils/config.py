@@ -28,6 +28,18 @@ ABSENT = "asgard.absent"
 added), when it differs from the field's default."""
 
 
+def absent_value(cls: type, name: str) -> Any:
+    """The :data:`ABSENT` value the dataclass ``cls`` declares for its field ``name``.
+
+    Raises:
+        ConfigError: ``cls`` has no such field, or the field declares none.
+    """
+    field = {f.name: f for f in dataclasses.fields(cls)}.get(name)
+    if field is None or ABSENT not in field.metadata:
+        raise ConfigError(f"{cls.__name__}.{name}: not a field that declares an ABSENT value")
+    return field.metadata[ABSENT]
+
+
 def to_plain(value: Any) -> Any:
     """JSON-ready form of ``value`` (dataclasses become dicts of their init fields)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
