@@ -25,9 +25,12 @@ import re
 import sys
 from pathlib import Path
 
+from asgard.experiments.jobs import BASE_METHODS, STUDENT_METHODS
+
 MARKER = ".observe_xy_migrated"
-RUN = re.compile(r"(?P<head>(?:baseline-rl|asgard-teacher|asgard-student|armor-teacher|armor-student|nr-ppo|pr-ppo|"
-                 r"rarl|recurrent-ppo)_[a-z-]+(?:_[A-Za-z0-9+-]+)*?)(?P<relxy>_relxy)?(?P<tail>_seed\d+_[0-9a-f]{8})")
+RUN = re.compile(rf"(?P<head>(?:{'|'.join(map(re.escape, (*BASE_METHODS, *STUDENT_METHODS)))})_[a-z-]+"
+                 r"(?:_[A-Za-z0-9+-]+)*?)(?P<relxy>_relxy)?(?P<tail>_seed\d+_[0-9a-f]{8})")
+"""A run name (``TrainJob.label`` + ``_<hash8>``) of any trained method, the ``_relxy`` tag apart."""
 
 
 def new_name(name: str) -> str:
