@@ -167,8 +167,7 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
     if any(r["observe_xy"] for r in observation):  # only when the ablation's own runs exist
         specs.append(("Observation ablation: absolute x, y shown or hidden", observation, "xy_ablation.csv",
                       "Baseline-RL and the teachers and deployed students of ASGARD and ARMOR trained on attack-mix "
-                      "with the drone's "
-                      "absolute horizontal position hidden from the observation (Table 2's runs: "
+                      "with the drone's absolute horizontal position hidden from the observation (Table 2's runs: "
                       "`TaskConfig.observe_xy=False`, the default; the target relative to the drone and the altitude "
                       "remain) and with it shown (`observe_xy=True`, the default of results made before "
                       "2026-12-17), the same budgets, missions and attacks."))
