@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from asgard.deploy.fly import load_controller
 from asgard.deploy.pretrained import read_card, save_model
 from asgard.experiments.cells import read_cells
 from asgard.experiments.presets import ATTACKS, build_plan, get_scale
@@ -48,6 +49,7 @@ def main() -> None:
              "`python scripts/save_paper_models.py --root <paper reproduction root>` from the runs of "
              f"`{MADE_BY.split(' (')[0]}`.", "",
              "| Model | Method | Training | Parameters | Size | Table 2 at seed 0 |", "|---|---|---|---|---|---|"]
+    shown: set[bool] = set()
     for method, name in MODELS.items():
         job = runs[method]
         folder = save_model(job.run_dir(args.root), name, args.out, made_by=MADE_BY, notes=_notes(rows, method))
@@ -55,6 +57,10 @@ def main() -> None:
         lines.append(f"| `{name}` | {METHOD_LABELS[method]} | {c.scenario}, {c.timesteps:,} steps, seed {c.seed} "
                      f"| {c.num_parameters:,} | {c.bytes / 1e6:.2f} MB | {c.notes or '—'} |")
         print(f"{name}: {folder} ({c.bytes / 1e6:.2f} MB)")
+        shown.add(load_controller(folder)[1].task.observe_xy)
+    lines += ["", "Observation: the absolute x, y " + " / ".join("shown" if s else "hidden" for s in sorted(shown))
+              + " (`TaskConfig.observe_xy`, read from each model's saved env). The models saved before the default "
+              "became hidden (2026-12-17) were trained with x, y shown; they are in the git history."]
     (args.out / "README.md").write_text("\n".join(lines) + "\n")
 
 

@@ -110,6 +110,6 @@ def test_the_committed_models_load_by_name_and_stay_small():
         assert size < 5_000_000 and card.bytes == pytest.approx(size, abs=64), folder.name
         controller, env, _ = load_controller(folder)
         assert env.sim == EnvConfig().sim, "paper-scale runs fly the default simulator"
-        assert env.task.observe_xy, "made with x, y shown, before the default changed: their saved env says so"
+        assert not env.task.observe_xy, "made at the default (x, y hidden): their saved env says so"
         if card.kind == "onboard":
             assert card.num_parameters < 100_000
