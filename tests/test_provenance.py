@@ -22,7 +22,9 @@ REPO = Path(__file__).resolve().parents[1]
 # the ASGARD teachers' and students' with the gated monitor (TeacherConfig.monitor, 2026-12-16): a different model;
 # the quick zero-shot runs' with the quick preset's smaller zero-shot budgets for make run's time (4e5 / 1e5,
 # 2026-12-16). All of these were made with the absolute x, y shown, the default until TaskConfig.observe_xy became
-# False (2026-12-17): they are pinned as the observe_xy=True jobs, which must keep finding those runs.
+# False (2026-12-17): they are pinned as the observe_xy=True jobs, which must keep finding those runs. The quick
+# attack-mix keys are those of the 4.1e6-step Table 2 budget they were trained with (TRAINED_WITH); the quick
+# preset's budget became 2.46e6 afterwards, which moves its keys on purpose.
 PINNED_KEYS: dict[tuple[str, str, str, int], str] = {
     ("paper", "baseline-rl", "attack-mix", 0): "2d546ca34094afcc32e08197bb8f0e27566ab15286180eb9e6c49b7a507862bc",
     ("paper", "baseline-rl", "nominal", 0): "c14721135e76301007796cdb1c4a23352effebcaa397a3c388d7059fe84519c0",
@@ -49,9 +51,14 @@ PINNED_DEFAULT_PREFIXES: dict[tuple[str, str, str, int], str] = {
 }
 
 
+TRAINED_WITH: dict[str, dict[str, int]] = {"quick": {"attack_timesteps": 4_096_000}}
+"""The budgets the pinned runs of a preset were trained with, where the preset's own changed since."""
+
+
 def _job(preset: str, method: str, scenario: str, seed: int, shown: bool = False) -> TrainJob:
-    """The preset's job, or with ``shown`` the same job with the absolute x, y shown (a student: its teacher's)."""
-    plan = build_plan(get_scale(preset))
+    """The preset's job, or with ``shown`` the same job with the absolute x, y shown (a student: its teacher's), at
+    the budgets the pinned runs were trained with."""
+    plan = build_plan(replace(get_scale(preset), **(TRAINED_WITH.get(preset, {}) if shown else {})))
     job = next(j for j in plan.train if (j.method, j.scenario, j.seed) == (method, scenario, seed))
     if not shown:
         return job

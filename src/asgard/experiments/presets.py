@@ -155,14 +155,17 @@ class Scale:
 
 SCALES: dict[str, Scale] = {
     # quick: Table 2 (and the stealthy table and Fig. 4-5, which fly the same runs) at budgets measured to
-    # converge (2026-12-16, seed 0, 32 missions per attack: the ASGARD teacher at 4.1e6 steps flew 100 % within
-    # 5 m with no crash under every Table 1 attack, at 3e6 28 % crashes under thrust); students 1e6: at 5.12e5 one
+    # converge. Teachers and Baseline-RL 2.46e6 steps (150 PPO iterations): with the absolute x, y hidden (the
+    # default since 2026-12-17) the ASGARD teacher's checkpoint at 2.46e6 steps of the 4.1e6 quick run flew 100 %
+    # at 0.5 m with no crash on clean missions and under every Table 1 attack (seed 0, 32 missions per attack; the
+    # learning rate is constant, so a 2.46e6 run is that checkpoint); with x, y shown it needed 4.1e6 (2026-12-16:
+    # at 3e6 28 % crashes under thrust). Students 1e6: at 5.12e5 one
     # teacher's student flew 100 % at 0.5 m under every attack (a checkpoint of its 1e6 run), but the same preset
     # retrained by today's code (same key; its teacher differs at float rounding since commit 6a6a213, see
     # docs/paper-mapping.md) gave a 5.12e5 student 66-78 % at 0.5 m and a 1e6 one 88-97 % (all 100 % within 5 m,
     # no crash; 2026-12-16, 32 missions); the zero-shot and nominal (Fig. 3a) runs
     # smaller, to fit make run's time (the report says which are not converged)
-    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=4_096_000, student_timesteps=1_000_000,
+    "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=2_457_600, student_timesteps=1_000_000,
                    nominal_student_timesteps=200_000, zeroshot_timesteps=400_000, zeroshot_student_timesteps=100_000,
                    seeds=1, episodes=32, flights=2,
                    # make run's time: the robust-RL baselines (five more trainings) only with --only baselines;
