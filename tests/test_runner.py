@@ -281,6 +281,36 @@ def test_git_info_outside_a_repository_does_not_fail(tmp_path: Path) -> None:
     assert info["available"] is False and diff == "", f"outside a repository git info is unavailable: {info}"
 
 
+def test_git_info_is_dirty_for_code_changes_but_not_for_outputs(tmp_path: Path) -> None:
+    import subprocess
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    git("config", "user.email", "t@t")
+    git("config", "user.name", "t")
+    (tmp_path / "src").mkdir()
+    (tmp_path / "results").mkdir()
+    (tmp_path / "src" / "a.py").write_text("x = 1\n")
+    (tmp_path / "results" / "r.md").write_text("old\n")
+    git("add", "-A")
+    git("commit", "-qm", "c")
+    src = tmp_path / "src"  # asgard asks from inside its package folder
+    assert git_info(src)[0]["dirty"] is False
+    (tmp_path / "results" / "r.md").write_text("rebuilt\n")
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "new.json").write_text("{}")
+    info, diff = git_info(src)
+    assert info["dirty"] is False and diff == "", "a rebuilt report or a saved model is not a code change"
+    (tmp_path / "results_notes.py").write_text("y = 2\n")  # an untracked file outside the output folders
+    assert git_info(src)[0]["dirty"] is True
+    (tmp_path / "results_notes.py").unlink()
+    (tmp_path / "src" / "a.py").write_text("x = 2\n")
+    info, diff = git_info(src)
+    assert info["dirty"] is True and "x = 2" in diff
+
+
 def test_runner_rejects_mismatched_sizes_and_bad_run_config(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="num_envs"):
         build(tmp_path, env=PointMassEnv(num_envs=8))

@@ -21,17 +21,23 @@ def _git(args: list[str], cwd: Path) -> str:
     return out.stdout
 
 
+OUTPUT_DIRS = ("results", "models")
+"""Top-level folders of the repository that hold what the code makes (reports, records, saved models), not code:
+their changes do not make the code dirty (a report rebuilt in a clean checkout rewrites its own files)."""
+_CODE_PATHS = [":/", *(f":(top,exclude){d}" for d in OUTPUT_DIRS)]
+
+
 def git_info(source_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     """Commit, branch and dirty flag of the repository holding ``source_dir`` (default: asgard's sources),
-    and the output of ``git diff HEAD``. Never raises: outside a repository (or without git) it returns
-    ``{"available": False, "reason": ...}`` and an empty diff."""
+    and the output of ``git diff HEAD``, both over the whole repository but :data:`OUTPUT_DIRS`. Never raises:
+    outside a repository (or without git) it returns ``{"available": False, "reason": ...}`` and an empty diff."""
     if source_dir is None:
         source_dir = Path(__file__).resolve().parent
     try:
         commit = _git(["rev-parse", "HEAD"], source_dir).strip()
         branch = _git(["rev-parse", "--abbrev-ref", "HEAD"], source_dir).strip()
-        status = _git(["status", "--porcelain"], source_dir)
-        diff = _git(["diff", "HEAD"], source_dir)
+        status = _git(["status", "--porcelain", "--", *_CODE_PATHS], source_dir)
+        diff = _git(["diff", "HEAD", "--", *_CODE_PATHS], source_dir)
     except (OSError, subprocess.SubprocessError) as e:
         return {"available": False, "reason": f"{type(e).__name__}: {e}".strip()}, ""
     return {"available": True, "commit": commit, "branch": branch, "dirty": bool(status.strip())}, diff
