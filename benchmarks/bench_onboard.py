@@ -9,9 +9,11 @@ warm-up; the figure is the median over ``--steps`` calls:
 * ``onboard_step_us_onnxruntime``: the exported graph (``asgard.deploy.export_onnx``, batch fixed at 1, the
   onboard setting) with ``InferenceSession.run``, one intra-op thread, sequential execution;
   ``onboard_step_us_onnxruntime_dynamic_batch`` the same with a symbolic batch dimension;
-* ``onnxruntime_floor_us``: the same call on a graph with the same inputs and outputs that only adds 1 to the
-  state and reads every input (what a ``run`` costs before any network: feeds, outputs, about ten small nodes), for
-  scale.
+* ``onboard_step_us_onnxruntime_iobinding``: ``OnnxOnboard.step`` on the fixed-batch graph, the deployed call
+  (input checks, the graph run through an IO binding on buffers allocated once, the new state copied back);
+* ``onnxruntime_floor_us`` / ``onnxruntime_floor_us_iobinding``: ``run`` / a bound run of a graph with the same
+  inputs and outputs that only adds 1 to the state and reads every input (what a call costs before any network:
+  feeds, outputs, about ten small nodes), for scale.
 
 Also: parameters, bytes of every saved tensor (weights + input statistics) and of the ONNX file. Without
 ``--run`` the pipeline has the default architecture and random weights (timing does not depend on them).
@@ -72,8 +74,9 @@ class _Floor(torch.nn.Module):
         return executed, prev_action + 1, h + 1, c + 1, prev_action + 1, prev_received + 1
 
 
-def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> float:
-    """Median ``InferenceSession.run`` time of :class:`_Floor` on ``feeds``, us."""
+def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> tuple[float, float]:
+    """Median ``InferenceSession.run`` time of :class:`_Floor` on ``feeds`` and of a run through an IO binding on
+    preallocated buffers, us."""
     import warnings
 
     import onnxruntime as ort
@@ -88,7 +91,13 @@ def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> float:
     opts.intra_op_num_threads, opts.inter_op_num_threads = 1, 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    return median_us(lambda: session.run(None, feeds), steps)
+    binding = session.io_binding()
+    buffers = [*feeds.values(), *(np.zeros_like(x) for x in session.run(None, feeds))]
+    for bind, name, buf in zip([binding.bind_input] * len(feeds) + [binding.bind_output] * len(ONNX_OUTPUTS),
+                               [*feeds, *ONNX_OUTPUTS], buffers, strict=True):
+        bind(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
+    return (median_us(lambda: session.run(None, feeds), steps),
+            median_us(lambda: session.run_with_iobinding(binding), steps))
 
 
 def main() -> None:
@@ -127,19 +136,24 @@ def main() -> None:
         us_ort = {}
         for dynamic in (False, True):
             onnx_path = export_onnx(ctrl, Path(tmp) / f"onboard_{dynamic}.onnx", dynamic_batch=dynamic)
-            session = OnnxOnboard(onnx_path, threads=1).session
+            runner = OnnxOnboard(onnx_path, threads=1)
+            session = runner.session
             us_ort[dynamic] = median_us(lambda session=session: session.run(None, feeds), args.steps)
             if not dynamic:
                 onnx_bytes = onnx_path.stat().st_size
                 got = session.run(None, feeds)[0]
-        us_floor = floor_us(feeds, Path(tmp) / "floor.onnx", args.steps)
+                us_bound = median_us(lambda runner=runner: runner.step(feeds["state"][0], feeds["target_rel"][0]),
+                                     args.steps)
+        us_floor, us_floor_bound = floor_us(feeds, Path(tmp) / "floor.onnx", args.steps)
     want = pipe(*tensors)[0].detach().numpy()
     figures = {
         "onboard_step_us_torch": round(us_torch, 1),
         "onboard_step_us_torch_controller": round(us_ctrl, 1),
         "onboard_step_us_onnxruntime": round(us_ort[False], 1),
         "onboard_step_us_onnxruntime_dynamic_batch": round(us_ort[True], 1),
+        "onboard_step_us_onnxruntime_iobinding": round(us_bound, 1),
         "onnxruntime_floor_us": round(us_floor, 1),
+        "onnxruntime_floor_us_iobinding": round(us_floor_bound, 1),
         "onboard_params": ctrl.num_parameters,
         "onboard_weight_bytes": ctrl.weight_bytes,
         "onboard_onnx_bytes": onnx_bytes,
@@ -151,7 +165,7 @@ def main() -> None:
     print(f"{'figure':<34} {'value':>12}")
     for k, v in figures.items():
         print(f"{k:<34} {v:>12}")
-    print(f"targets: onnxruntime < 20 us ({'met' if us_ort[False] < 20 else 'NOT met'}), "
+    print(f"targets: onnxruntime < 20 us (the deployed, bound step: {'met' if us_bound < 20 else 'NOT met'}), "
           f"params < 100 000 ({'met' if ctrl.num_parameters < 100_000 else 'NOT met'})")
     print(json.dumps(figures))
 

@@ -119,6 +119,20 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method, gated):
     out = ort.run(feeds)
     want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS))
     assert np.allclose(out["executed_action"], want[0].detach().numpy(), atol=1e-5), "batch of 3 agrees"
+    # the bound step refuses bad input with the field's name, and a refused step leaves the recurrent state alone
+    before = {k: v.copy() for k, v in ort.state.items()}
+    for bad, match in ((np.zeros(11), "state has shape"), (np.full(12, np.nan), "state holds NaN"),
+                       (np.full(12, 1e39), "state=.* overflows float32")):
+        with pytest.raises(ConfigError, match=match):
+            ort.step(bad, np.zeros(3))
+    with pytest.raises(ConfigError, match="bias has shape"):
+        ort.step(np.zeros(12), np.zeros(3), bias=np.zeros(3))
+    assert all(np.array_equal(ort.state[k], v) for k, v in before.items()), "a refused step keeps the state"
+    assert any(np.abs(v).sum() > 0 for v in before.values()), "the state is live here, so the check has teeth"
+    # reset: the next step acts as a fresh runner's first
+    ort.reset()
+    s, g, b = inputs(rng)
+    assert np.array_equal(ort.step(s, g, bias=b), OnnxOnboard(path).step(s, g, bias=b)), "reset = a fresh runner"
 
 
 def test_onboard_save_load_round_trip_gives_identical_actions(tmp_path, student_runs):

@@ -102,8 +102,17 @@ def export_onnx(source: Any, path: Path | str, *, opset: int = 17, dynamic_batch
     return path
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 class OnnxOnboard:
     """An exported onboard step run by onnxruntime, with :class:`OnboardController`'s ``reset``/``step`` API.
+
+    :meth:`step` runs the graph through an onnxruntime IO binding on buffers allocated once (batch 1): every input
+    and output is a preallocated float32 array whose memory onnxruntime reads and writes directly, and the new
+    recurrent state is copied into the state inputs after each call. That skips the per-call conversion and
+    allocation of ``InferenceSession.run`` (measured 1.6x faster per step, docs/benchmarks.md); :meth:`run` keeps
+    the plain call for any batch.
 
     Args:
         path: the ``.onnx`` file.
@@ -125,27 +134,53 @@ class OnnxOnboard:
         shape = inputs["h"].shape
         self.hidden_shape = (int(shape[1]), int(shape[2]))
         """(LSTM layers, hidden units) of the recurrent state."""
+        self._in = {name: np.zeros((1, *(int(d) for d in i.shape[1:])), np.float32) for name, i in inputs.items()}
+        self._out = {name: np.zeros_like(value) for name, value in zip(self.outputs, self.session.run(
+            self.outputs, self._in), strict=True)}
+        self._binding = self.session.io_binding()
+        for bind, buffers in ((self._binding.bind_input, self._in), (self._binding.bind_output, self._out)):
+            for name, buf in buffers.items():
+                bind(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
         self.reset()
+
+    @property
+    def state(self) -> dict[str, np.ndarray]:
+        """The recurrent state the next :meth:`step` reads, by graph input name (views of the bound buffers)."""
+        return {name: self._in[name] for name, _ in self.state_names}
 
     def reset(self) -> None:
         """Zero recurrent state (a new episode)."""
-        self.state = {name: np.zeros((1, *self.hidden_shape) if name in ("h", "c") else (1, 4), np.float32)
-                      for name, _ in self.state_names}
+        for name, _ in self.state_names:
+            self._in[name].fill(0.0)
 
     def run(self, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """One raw graph call: every input by name -> every output by name."""
+        """One raw graph call: every input by name -> every output by name (any batch; no state kept)."""
         return dict(zip(self.outputs, self.session.run(self.outputs, feeds), strict=True))
+
+    def _put(self, name: str, field: str, value: np.ndarray) -> None:
+        """Write ``value`` into input buffer ``name``; raise :func:`check_array`'s error (naming ``field``) if it has
+        the wrong shape or a NaN or inf, also one that float32 rounding makes (abs > 3.4e38)."""
+        buf = self._in[name]
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != buf.shape[1:]:
+            check_array(field, arr, buf.shape[1:])
+        if not np.abs(arr).max() <= _FLOAT32_MAX:  # also False for NaN
+            check_array(field, arr, buf.shape[1:])
+            raise ConfigError(f"{field}={arr.tolist()} overflows float32 (abs above 3.4e38); the graph's inputs are "
+                              "float32")
+        buf[0] = arr
 
     def step(self, state: np.ndarray, target_rel: np.ndarray, *, final: bool = False,
              bias: np.ndarray | None = None) -> np.ndarray:
         """The executed action ``(4,)`` (inputs as :meth:`OnboardController.step`)."""
-        feeds = {
-            "state": check_array("state", state, (12,)).astype(np.float32)[None],
-            "target_rel": check_array("target_rel", target_rel, (3,)).astype(np.float32)[None],
-            "final": np.full((1, 1), float(bool(final)), np.float32),
-            "attack_bias": (np.zeros(4) if bias is None else check_array("bias", bias, (4,))).astype(np.float32)[None],
-            **self.state,
-        }
-        out = self.run(feeds)
-        self.state = {name: out[out_name] for name, out_name in self.state_names}
-        return out["executed_action"][0].astype(np.float64)
+        self._put("state", "state", state)
+        self._put("target_rel", "target_rel", target_rel)
+        self._in["final"][0, 0] = float(bool(final))
+        if bias is None:
+            self._in["attack_bias"].fill(0.0)
+        else:
+            self._put("attack_bias", "bias", bias)
+        self.session.run_with_iobinding(self._binding)
+        for name, out_name in self.state_names:
+            np.copyto(self._in[name], self._out[out_name])
+        return self._out["executed_action"][0].astype(np.float64)
