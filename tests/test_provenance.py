@@ -131,6 +131,7 @@ def test_a_key_leaves_out_exactly_the_declared_fields(monkeypatch):
     assert jobs.config_hash(jobs.key_of(raw, student.method, "attack-mix")) != \
         jobs.config_hash(jobs.key_of(_raw(student), student.method, "attack-mix")), "under attacks it is"
     monkeypatch.setattr(jobs, "UNUSED", (*jobs.UNUSED, jobs.Unused("teacher.no_such_field", ("asgard-teacher",), "x")))
+    monkeypatch.setattr(jobs, "_TRAIN_KEYS", {})  # keys are memoised per process; this test changes what they hash
     with pytest.raises(ConfigError, match="no_such_field"):
         teacher.key()
 

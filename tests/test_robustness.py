@@ -18,7 +18,17 @@ from asgard.attacks.files import save_attack
 from asgard.errors import ConfigError
 from asgard.eval.detector import DetectionTrace, evaluate_cells_detection, evaluate_detection
 from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob
-from asgard.experiments.presets import ATTACKS, OPT_IN, Plan, Scale, build_plan, get_scale
+from asgard.experiments.presets import (
+    ATTACKS,
+    BASELINES,
+    OPT_IN,
+    STEALTHY,
+    Plan,
+    Scale,
+    baseline_job,
+    build_plan,
+    get_scale,
+)
 from asgard.experiments.report import write_report
 from asgard.experiments.robustness import ZOO_METHODS
 from asgard.provenance import PROVENANCE_KEY, RESULTS_VERSION
@@ -83,6 +93,54 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
     both = build_plan(TOY, ["table2", "robustness"]).evals
     flights = {(e.run, e.attack, e.defence, e.threat, e.detect, e.search) for e in both}
     assert len(flights) == len(both), "a cell of Table 2 and of the robustness experiment is one cell, flown once"
+
+
+def test_with_the_baselines_experiment_the_robust_rl_baselines_meet_the_zoo_and_every_searched_attack():
+    plan = build_plan(TOY, ["baselines", "robustness"])
+    alone = build_plan(TOY, ["robustness"])
+    baselines = {baseline_job(name, TOY, 0) for name in BASELINES}
+    assert len(baselines) == len(BASELINES) and baselines <= set(plan.train)
+    assert {s.run for s in plan.searches} == {s.run for s in alone.searches}, "no search against a baseline"
+    for run in baselines:
+        cells = [e for e in plan.evals if e.run == run]
+        assert {e.attack for e in cells if e.search is None} == {"none", *ATTACKS, *STEALTHY, *TOY.zoo_attacks}, \
+            f"{run.label}: Table 2, the stealthy table and every zoo attack, each once"
+        assert {e.search for e in cells if e.search is not None} == set(plan.searches), \
+            f"{run.label}: every searched attack (cross-application)"
+        assert all(e.defence == "own" and e.threat is None and not e.detect for e in cells)
+    assert not [e for e in plan.evals if e.run in baselines and e.run.seed == 1 and e.attack in TOY.zoo_attacks], \
+        "robustness_seeds=1: the seed-1 baselines fly Table 2 only"
+    assert set(alone.evals) <= set(plan.evals), "the robustness experiment's own cells unchanged"
+    assert len({e.path(Path("r")) for e in plan.evals}) == len(plan.evals), "no two cells share a file"
+
+
+def test_the_zoo_and_adaptive_tables_hold_the_baselines_each_from_its_own_scenario(tmp_path):
+    scale = replace(TOY, seeds=1)
+    plan = build_plan(scale, ["table2", "baselines", "robustness"])
+    root = tmp_path / "root"
+    for job in plan.evals:  # the baselines crash once in four under the zoo, nothing else crashes
+        crashes = 1 if job.method in BASELINES and job.attack in scale.zoo_attacks else 0
+        _write_cell(job, root, [{"crash_kind": "ground" if i < crashes else "none", "success_5m": i >= crashes,
+                                 "success": i >= crashes, "attack_label": 0} for i in range(scale.episodes)],
+                    THIS_CODE)
+        if job.detect:
+            _trace(job.attack != "none", alarm=False).save(job.detection_path(root))
+    for s in plan.searches:
+        _fake_search(s, root, 0.25)
+    out = tmp_path / "out"
+    write_report(plan, root, out)
+    zoo = _read(out / "robustness_zoo.csv")
+    got = {(r["attack"], r["method"], r["train_scenario"]): float(r["crash_mean"]) for r in zoo}
+    for name, scenario in BASELINES.items():
+        for attack in scale.zoo_attacks:
+            assert got.pop((attack, name, scenario)) == 0.25, f"{name} under {attack}, trained {scenario}"
+    assert set(got.values()) == {0.0} and {m for _, m, _ in got} == set(ZOO_METHODS), "the others as before"
+    adaptive = _read(out / "robustness_adaptive.csv")
+    for name in BASELINES:
+        against = {(r["row"], r["against"]) for r in adaptive if r["method"] == name}
+        assert against == {(row, a) for row in scale.search_rows
+                           for a in ("table1", "baseline-rl", "armor-student", "asgard-student")}, name
+        assert not any(r["own"] == "True" for r in adaptive if r["method"] == name), "not searched against"
 
 
 def test_robustness_is_opt_in_and_adds_to_the_paper_plan_without_renaming_it():

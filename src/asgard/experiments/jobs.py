@@ -147,6 +147,11 @@ def key_of(record: dict[str, Any], method: str, scenario: str) -> dict[str, Any]
     return out
 
 
+_TRAIN_KEYS: dict[Any, str] = {}
+""":meth:`TrainJob.key` by job (jobs are frozen and hashable; the code and its presets cannot change within a process,
+so neither can a key; a test that patches what a key hashes clears it)."""
+
+
 @dataclass(frozen=True)
 class TrainJob:
     """One training run of a reproduction."""
@@ -259,8 +264,12 @@ class TrainJob:
         return replace(cfg, teacher=replace(cfg.teacher, monitor=MONITOR_FORMS[self.monitor]))
 
     def key(self) -> str:
-        """Hash of everything that changes this run's results (a student's teacher by its own key)."""
-        return config_hash(self.key_record())
+        """Hash of everything that changes this run's results (a student's teacher by its own key); computed once
+        per job and process (:data:`_TRAIN_KEYS`: building the config is most of a report's time otherwise)."""
+        key = _TRAIN_KEYS.get(self)
+        if key is None:
+            key = _TRAIN_KEYS[self] = config_hash(self.key_record())
+        return key
 
     def key_record(self) -> dict[str, Any]:
         """What :meth:`key` hashes: the resolved config (a student's teacher by its key) through :func:`key_of`."""

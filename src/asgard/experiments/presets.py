@@ -327,15 +327,17 @@ def _xy_ablation(plan: Plan, scale: Scale, seed: int) -> None:
             plan.add_eval(EvalJob(run, attack, n, s0, trace=attack == "thrust"))
 
 
-def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -> None:
+def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
+                baselines: tuple[TrainJob, ...] = ()) -> None:
     """The robustness experiment of one training seed (beyond the paper; docs/robustness.md), every cell on Table
     2's missions (``scale.eval_seed``) through Table 2's evaluator:
 
-    * the zoo: the deployed methods (:data:`ROBUSTNESS_METHODS`) and the ASGARD student with each reference
-      defence (:data:`REFERENCE_DEFENCES`) under every ``scale.zoo_attacks``;
+    * the zoo: the deployed methods (:data:`ROBUSTNESS_METHODS`), the ASGARD student with each reference
+      defence (:data:`REFERENCE_DEFENCES`) and the ``baselines`` runs (the robust-RL baselines, where the plan has
+      the ``baselines`` experiment too) under every ``scale.zoo_attacks``;
     * the adaptive attacker: a search (:class:`SearchJob`) of every ``scale.search_rows`` row against each
-      deployed method, its attack flown against every method and reference (cross-application), beside the
-      row's Table 1 draws;
+      deployed method, its attack flown against every method and reference and every ``baselines`` run
+      (cross-application; the baselines are not searched against themselves), beside the row's Table 1 draws;
     * the threat models: an ASGARD student distilled under each ``scale.threat_models`` from the attack-mix
       teacher, under Table 2's attacks (and the paper's student and its recompute rule beside them); a blind
       one also with the disturbance observer on the received command, the classical reference under
@@ -355,6 +357,9 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -
     for attack in scale.zoo_attacks:
         for run, defence in flown:
             plan.add_eval(EvalJob(run, attack, n, s0, defence=defence))
+    for attack in scale.zoo_attacks:
+        for run in baselines:
+            plan.add_eval(EvalJob(run, attack, n, s0))
     for row in scale.search_rows:
         searches = [SearchJob(mix[m], row, scale.search_budget, scale.search_missions, scale.search_seed,
                               scale.search_population, s0) for m in ROBUSTNESS_METHODS]
@@ -362,6 +367,10 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob]) -
             plan.add_eval(table2_cell(run, row, defence))
             for search in searches:
                 plan.add_eval(EvalJob.searched(run, search, n, defence=defence))
+        for run in baselines:  # the row's Table 1 draws: the baselines experiment's own cell
+            plan.add_eval(EvalJob(run, row, n, s0))
+            for search in searches:
+                plan.add_eval(EvalJob.searched(run, search, n))
     sts = scale.budgets("attack-mix")[1]
     for attack in ("none", *ATTACKS):
         for defence in ("own", "recompute"):
@@ -412,14 +421,13 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             for m in ("baseline-rl", "asgard-teacher", "asgard-student"):
                 plan.add_eval(EvalJob(nom[m], "none", n, s0))
                 plan.add_curve(nom[m])
-        if "baselines" in experiments:  # the budget under attack for each: the adversary is their attack
-            for name in BASELINES:
-                job = baseline_job(name, scale, seed)
-                for attack in ("none", *ATTACKS, *STEALTHY):
-                    plan.add_eval(EvalJob(job, attack, n, s0))
-                plan.add_curve(job)
+        baselines = tuple(baseline_job(name, scale, seed) for name in BASELINES) if "baselines" in experiments else ()
+        for job in baselines:  # the budget under attack for each: the adversary is their attack
+            for attack in ("none", *ATTACKS, *STEALTHY):
+                plan.add_eval(EvalJob(job, attack, n, s0))
+            plan.add_curve(job)
         if "robustness" in experiments and seed < (scale.robustness_seeds or scale.seeds):
-            _robustness(plan, scale, seed, mix)
+            _robustness(plan, scale, seed, mix, baselines)
         if "monitor-ablation" in experiments:
             _monitor_ablation(plan, scale, seed)
         if "xy-ablation" in experiments:

@@ -3,7 +3,8 @@
 Every table rests on cells flown by Table 2's evaluator (:mod:`asgard.experiments.cells`) on Table 2's missions, so
 its numbers compare with Table 2's (:func:`asgard.experiments.presets._robustness` lists the cells):
 
-* :func:`zoo_table`: the deployed methods and the reference defences under the zoo's attacks;
+* :func:`zoo_table`: the deployed methods and the reference defences (and the robust-RL baselines, where the plan
+  has them) under the zoo's attacks;
 * :func:`adaptive_table`: per Table 1 row searched, each method under the row's Table 1 draws, under the worst attack
   the adaptive attacker found against it and under the worst found against each other method (cross-application);
   :func:`search_table`: the searches themselves (their objective on their own search missions);
@@ -24,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from asgard.experiments.presets import ATTACKS, REFERENCE_DEFENCES, ROBUSTNESS_METHODS, Plan
+from asgard.experiments.presets import ATTACKS, BASELINES, REFERENCE_DEFENCES, ROBUSTNESS_METHODS, Plan
 from asgard.experiments.tables import (
     attack_table,
     cell_metrics,
@@ -35,13 +36,17 @@ from asgard.experiments.tables import (
     write_table_csv,
 )
 
-__all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "SEARCH_TARGET", "ZOO_METHODS", "adaptive_table", "detection_tables",
-           "robustness_section", "search_table", "threat_table", "zoo_table"]
+__all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "SEARCH_TARGET", "TABLE_SCENARIOS", "ZOO_METHODS", "adaptive_table",
+           "detection_tables", "robustness_section", "search_table", "threat_table", "zoo_table"]
 
 Row = dict[str, Any]
 
 ZOO_METHODS: tuple[str, ...] = (*ROBUSTNESS_METHODS, *(f"asgard-student+{d}" for d in REFERENCE_DEFENCES))
-"""The methods of the zoo and adaptive tables: the deployed ones and the ASGARD student with each reference defence."""
+"""The methods of the zoo and adaptive tables: the deployed ones and the ASGARD student with each reference defence;
+the robust-RL baselines follow them where the plan has them (:data:`TABLE_SCENARIOS`)."""
+TABLE_SCENARIOS: dict[str, str] = {**dict.fromkeys(ZOO_METHODS, "attack-mix"), **BASELINES}
+"""Every method the zoo and adaptive tables can hold, in their order -> the training scenario of its runs (the
+robust-RL baselines' own, :data:`asgard.experiments.presets.BASELINES`)."""
 TABLE1_DRAWS = "table1"
 """The ``against`` of a row's Table 1 draws in :func:`adaptive_table` (the other values name a searched method)."""
 SEARCH_TARGET: tuple[int, int] = (500, 100)
@@ -59,8 +64,9 @@ def _metric_columns(summary: Row) -> Row:
 
 
 def zoo_table(rows: Sequence[Row], attacks: Sequence[str]) -> list[Row]:
-    """:data:`ZOO_METHODS` (trained on attack-mix) under ``attacks``, one row per (attack, method), as Table 2's."""
-    return attack_table(rows, "zoo", attacks, ZOO_METHODS)
+    """:data:`ZOO_METHODS` (trained on attack-mix) and the robust-RL baselines with records (each from its own
+    training scenario) under ``attacks``, one row per (attack, method), as Table 2's."""
+    return attack_table(rows, "zoo", attacks, list(TABLE_SCENARIOS), TABLE_SCENARIOS)
 
 
 def _paper_setting(row: Row) -> bool:
@@ -69,11 +75,12 @@ def _paper_setting(row: Row) -> bool:
 
 
 def adaptive_table(rows: Sequence[Row], search_rows: Sequence[str]) -> list[Row]:
-    """Per row of ``search_rows`` and method of :data:`ZOO_METHODS`: the method under the row's Table 1 draws
-    (``against`` = :data:`TABLE1_DRAWS`, Table 2's cell) and under the attack each search found (``against`` = the
-    method searched against; ``own`` where that is the method itself), on the same evaluation missions."""
-    wanted = [with_defence(r) for r in rows if _paper_setting(r) and r["train_scenario"] == "attack-mix"]
-    wanted = [r for r in wanted if r["method"] in ZOO_METHODS
+    """Per row of ``search_rows`` and method of :data:`TABLE_SCENARIOS` with records: the method under the row's
+    Table 1 draws (``against`` = :data:`TABLE1_DRAWS`, Table 2's cell) and under the attack each search found
+    (``against`` = the method searched against; ``own`` where that is the method itself), on the same evaluation
+    missions."""
+    wanted = [with_defence(r) for r in rows if _paper_setting(r)]
+    wanted = [r for r in wanted if TABLE_SCENARIOS.get(r["method"]) == r["train_scenario"]
               and (r.get("search_row") in search_rows or (not r.get("search_row") and r["attack"] in search_rows))]
     source = {r["attack"]: (r.get("search_row") or r["attack"], r.get("searched_against") or TABLE1_DRAWS,
                             r.get("search_budget"), r.get("search_missions")) for r in wanted}
@@ -82,7 +89,7 @@ def adaptive_table(rows: Sequence[Row], search_rows: Sequence[str]) -> list[Row]
                                                                                                  *ROBUSTNESS_METHODS})]
     table = []
     for row in search_rows:
-        for method in ZOO_METHODS:
+        for method in TABLE_SCENARIOS:
             for against in order:
                 attack = next((a for a, (r, g, _, _) in source.items() if r == row and g == against), None)
                 s = summary.get((attack, method))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -204,10 +204,12 @@ def _table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequ
 
 
 def attack_table(rows: Sequence[Row], name: str, attacks: Sequence[str], methods: Sequence[str],
-                 scenario: str = "attack-mix") -> list[Row]:
-    """A table of ``attacks`` × ``methods`` (attack-major) as Table 2's, every method trained on ``scenario``; the
-    paper's columns are empty unless ``name`` is one of the paper's tables."""
-    return _table(rows, name, attacks, methods, dict.fromkeys(methods, scenario))
+                 scenario: str | Mapping[str, str] = "attack-mix") -> list[Row]:
+    """A table of ``attacks`` × ``methods`` (attack-major) as Table 2's, every method trained on ``scenario`` (or
+    each on its own: method -> scenario); the paper's columns are empty unless ``name`` is one of the paper's
+    tables."""
+    scenarios = dict.fromkeys(methods, scenario) if isinstance(scenario, str) else {m: scenario[m] for m in methods}
+    return _table(rows, name, attacks, methods, scenarios)
 
 
 def beyond_paper(row: Row) -> bool:
