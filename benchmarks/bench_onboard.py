@@ -79,25 +79,15 @@ def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> tuple[floa
     preallocated buffers, us."""
     import warnings
 
-    import onnxruntime as ort
-
     from asgard.deploy.export import ONNX_INPUTS, ONNX_OUTPUTS
 
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
         torch.onnx.export(_Floor(), tuple(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS), str(path), dynamo=False,
                           opset_version=17, input_names=list(ONNX_INPUTS), output_names=list(ONNX_OUTPUTS))
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads, opts.inter_op_num_threads = 1, 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    binding = session.io_binding()
-    buffers = [*feeds.values(), *(np.zeros_like(x) for x in session.run(None, feeds))]
-    for bind, name, buf in zip([binding.bind_input] * len(feeds) + [binding.bind_output] * len(ONNX_OUTPUTS),
-                               [*feeds, *ONNX_OUTPUTS], buffers, strict=True):
-        bind(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
-    return (median_us(lambda: session.run(None, feeds), steps),
-            median_us(lambda: session.run_with_iobinding(binding), steps))
+    runner = OnnxOnboard(path, threads=1)  # the deployed runner's session and IO binding on the floor graph
+    return (median_us(lambda: runner.session.run(None, feeds), steps),
+            median_us(lambda: runner.session.run_with_iobinding(runner._binding), steps))
 
 
 def main() -> None:

@@ -355,11 +355,8 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
 
     flown = [*((mix[m], "own") for m in ROBUSTNESS_METHODS), *((asgard, d) for d in REFERENCE_DEFENCES)]
     for attack in scale.zoo_attacks:
-        for run, defence in flown:
+        for run, defence in [*flown, *((b, "own") for b in baselines)]:
             plan.add_eval(EvalJob(run, attack, n, s0, defence=defence))
-    for attack in scale.zoo_attacks:
-        for run in baselines:
-            plan.add_eval(EvalJob(run, attack, n, s0))
     for row in scale.search_rows:
         searches = [SearchJob(mix[m], row, scale.search_budget, scale.search_missions, scale.search_seed,
                               scale.search_population, s0) for m in ROBUSTNESS_METHODS]
