@@ -87,7 +87,7 @@ def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> tuple[floa
                           opset_version=17, input_names=list(ONNX_INPUTS), output_names=list(ONNX_OUTPUTS))
     runner = OnnxOnboard(path, threads=1)  # the deployed runner's session and IO binding on the floor graph
     return (median_us(lambda: runner.session.run(None, feeds), steps),
-            median_us(lambda: runner.session.run_with_iobinding(runner._binding), steps))
+            median_us(runner.run_bound, steps))
 
 
 def main() -> None:

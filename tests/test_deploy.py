@@ -16,8 +16,10 @@ from typer.testing import CliRunner
 
 from asgard.attacks import AttackSamplerConfig, AttackWindow
 from asgard.cli import app
+from asgard.defences.protocol import apply_defence
 from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx
 from asgard.deploy.export import ONNX_INPUTS
+from asgard.deploy.graph import StudentGraph
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval import evaluate
@@ -25,6 +27,7 @@ from asgard.methods.student import build_student, load_student_config, train_stu
 from asgard.nets import Activation, ExpectedStateConfig, MonitorConfig, StudentEncoderConfig
 from asgard.runner import latest_checkpoint, read_checkpoint
 from asgard.tasks import MissionConfig
+from asgard.threat import ThreatModel
 from test_student import tiny_student_config, tiny_teacher
 
 torch.set_num_threads(1)
@@ -88,6 +91,52 @@ def small_env(window: AttackWindow | None, n: int = 3) -> EnvConfig:
     return EnvConfig(num_envs=n, mission=MissionConfig(fixed=("straight-then-right", "square")), attack_window=window)
 
 
+# ----------------------------------------------------------------------------- the exported (folded) graph
+@pytest.mark.parametrize(("method", "monitor", "threat"), [
+    ("asgard-student", MonitorConfig(gated=True), ThreatModel()),
+    ("asgard-student", MonitorConfig(gated=True), ThreatModel(echo=True)),
+    ("asgard-student", MonitorConfig(), ThreatModel()),
+    ("asgard-student", MonitorConfig(residual=False), ThreatModel()),
+    ("armor-student", None, ThreatModel()),
+])
+def test_folded_graph_computes_the_pipelines_step(method, monitor, threat):
+    """StudentGraph (the module export_onnx traces) equals OnboardPipeline.forward on random inputs and live
+    states, large attack biases included (the gate open), with h and c layers first."""
+    ctrl = random_controller(method, monitor=monitor)
+    pipe = ctrl.pipeline.eval()
+    pipe.spec = replace(pipe.spec, threat=threat)
+    graph = StudentGraph(pipe)
+    g = torch.Generator().manual_seed(1)
+    b = 64
+    state, target = torch.randn(b, 12, generator=g) * 2, torch.randn(b, 3, generator=g) * 5
+    final = (torch.rand(b, 1, generator=g) > 0.5).float()
+    bias = torch.randn(b, 4, generator=g) * torch.tensor([0.5, 0.5, 5.0, 10.0]) * (torch.rand(b, 1, generator=g) > 0.5)
+    h, c = torch.randn(b, 1, 48, generator=g), torch.randn(b, 1, 48, generator=g)
+    prev_a, prev_r = torch.rand(b, 4, generator=g) * 2 - 1, torch.randn(b, 4, generator=g)
+    with torch.no_grad():
+        want = pipe(state, target, final, bias, h, c, prev_a, prev_r)
+        got = graph(state, target, final, bias, h.transpose(0, 1), c.transpose(0, 1), prev_a, prev_r)
+    names = ("executed", "clean", "h", "c", "prev_action", "prev_received")
+    for name, w, o in zip(names, want, got, strict=True):
+        o = o.transpose(0, 1) if name in ("h", "c") else o
+        assert torch.allclose(o, w, atol=1e-5, rtol=1e-5), f"{name}: max diff {(o - w).abs().max():.2e}"
+    if method == "asgard-student":
+        assert (want[0] - (want[1] + bias)).abs().max() > 0.1, "the monitor acts on these inputs"
+
+
+def test_exported_graph_has_no_transposes_or_slices(tmp_path):
+    """The folds reach the ONNX file: the LSTM state needs no Transposes, the latent no Slice, the normaliser one
+    Clip, and the gated student's graph is much smaller than its pipeline's own trace."""
+    import onnx
+
+    ctrl = random_controller("asgard-student", monitor=MonitorConfig(gated=True))
+    ops = [n.op_type for n in onnx.load(str(export_onnx(ctrl, tmp_path / "a.onnx", dynamic_batch=False))).graph.node]
+    assert "Transpose" not in ops and "Slice" not in ops, ops
+    assert ops.count("LSTM") == 1 and ops.count("Clip") == 2, ops  # the inputs' clip and the action's
+    # the pipeline's own trace has 53 non-constant nodes (44 after onnxruntime's fusions); the folded one 36 (27)
+    assert len([op for op in ops if op != "Constant"]) <= 40, ops
+
+
 # ----------------------------------------------------------------------------- the controller
 @pytest.mark.parametrize(("method", "gated"), [("asgard-student", False), ("asgard-student", True),
                                                ("armor-student", False)])
@@ -113,11 +162,13 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method, gated):
     feeds = {
         "state": rng.normal(size=(3, 12)).astype(np.float32), "target_rel": np.ones((3, 3), np.float32),
         "final": np.array([[0.0], [1.0], [0.0]], np.float32), "attack_bias": np.zeros((3, 4), np.float32),
-        "h": np.zeros((3, 1, 48), np.float32), "c": np.zeros((3, 1, 48), np.float32),
+        "h": rng.normal(size=(1, 3, 48)).astype(np.float32), "c": rng.normal(size=(1, 3, 48)).astype(np.float32),
         "prev_action": np.zeros((3, 4), np.float32), "prev_received": np.zeros((3, 4), np.float32),
-    }
+    }  # the graph's h, c are layers first (ONNX's LSTM layout); the PyTorch pipeline's batch first
     out = ort.run(feeds)
-    want = ctrl.pipeline(*(torch.from_numpy(feeds[k]) for k in ONNX_INPUTS))
+    want = ctrl.pipeline(*(torch.from_numpy(feeds[k]).transpose(0, 1) if k in ("h", "c") else torch.from_numpy(feeds[k])
+                           for k in ONNX_INPUTS))
+    assert np.allclose(out["h_out"], want[2].transpose(0, 1).detach().numpy(), atol=1e-5), "h_out, layers first"
     assert np.allclose(out["executed_action"], want[0].detach().numpy(), atol=1e-5), "batch of 3 agrees"
     # the bound step refuses bad input with the field's name, and a refused step leaves the recurrent state alone
     before = {k: v.copy() for k, v in ort.state.items()}
@@ -237,28 +288,32 @@ def test_the_evaluator_fly_and_the_single_drone_controller_fly_one_function_over
 
 @pytest.mark.parametrize("method", ["asgard-student", "armor-student"])
 def test_the_deployed_pipeline_acts_as_the_student_did_in_distillation(student_runs, method):
+    """Open loop, step by step: the deployed controller reads distillation's observations and its defence the
+    received actions distillation's env produced, so each step compares the two functions on the same inputs. (A
+    second env flown closed loop by the deployed controller drifts from the first by float rounding, amplified by
+    the attacked flight: on an Intel Xeon the observations of the two envs were 1e-7 apart after one step and 1e-2
+    after 29, with the actions equal to 1e-9 until then.)"""
     run = student_runs[method]
     cfg = load_student_config(run)
     cfg = replace(cfg, env=replace(cfg.env, attack_window=GAIN))
-    env_a, alg, _ = build_student(cfg)
+    env, alg, _ = build_student(cfg)
     tensors, meta = read_checkpoint(latest_checkpoint(run / "checkpoints"))
     alg.load(tensors, meta["algorithm"])
     alg.memory.reset(np.ones(alg.num_envs, dtype=bool))
     ctrl = OnboardController.from_run(run).batched()
-    env_b = WaypointEnv(cfg.env)
-    (obs_a, info_a), (obs_b, _) = env_a.reset(seed=5), env_b.reset(seed=5)
+    obs, info = env.reset(seed=5)
     ctrl.reset(np.ones(cfg.env.num_envs, dtype=bool))
     attacked = 0
     for t in range(40):
-        a = alg.act(torch.from_numpy(obs_a), torch.from_numpy(info_a["privileged"]))
-        b = ctrl.act(obs_b)
+        a = alg.act(torch.from_numpy(obs), torch.from_numpy(info["privileged"]))
+        b = ctrl.act(obs)
         assert np.allclose(a.clean, b.clean, atol=1e-6), f"step {t}: deployed {b.clean} vs distillation {a.clean}"
-        obs_a, r, term, trunc, info_a = env_a.step(a.clean, alg.defence, a.context)
-        alg.process_env_step(r, term, trunc, info_a)
+        obs, r, term, trunc, info = env.step(a.clean, alg.defence, a.context)
+        alg.process_env_step(r, term, trunc, info)
         alg.storage.clear()
-        obs_b, _, _, _, info_b = env_b.step(b.clean, ctrl.defence, b.context)
-        assert np.allclose(info_a["executed_action"], info_b["executed_action"], atol=1e-6), f"step {t}: executed"
-        attacked += int(info_b["attack_active"].sum())
+        executed = apply_defence(ctrl.defence, info["received_action"], b.context)
+        assert np.allclose(info["executed_action"], executed, atol=1e-6), f"step {t}: executed"
+        attacked += int(info["attack_active"].sum())
         if np.any(term | trunc):
             ctrl.reset(term | trunc)
     assert attacked > 40 * cfg.env.num_envs // 2, f"the comparison must cover attacked steps ({attacked})"

@@ -10,8 +10,8 @@ input               shape / dtype    meaning
 ``target_rel``      (B, 3) float32   target waypoint minus position, m
 ``final``           (B, 1) float32   1 if the target is the mission's last waypoint, else 0
 ``attack_bias``     (B, 4) float32   bias added at the attack point (zeros: no attack)
-``h``               (B, L, N)        recurrent state: the student LSTM's hidden state (L layers, N units)
-``c``               (B, L, N)        recurrent state: the student LSTM's cell state
+``h``               (L, B, N)        recurrent state: the student LSTM's hidden state (L layers, N units)
+``c``               (L, B, N)        recurrent state: the student LSTM's cell state
 ``prev_action``     (B, 4) float32   recurrent state: the policy's previous action
 ``prev_received``   (B, 4) float32   recurrent state: the previous received action (what the monitor received)
 ==================  ===============  ================================================================
@@ -19,7 +19,9 @@ input               shape / dtype    meaning
 Outputs: ``executed_action`` and ``clean_action`` (B, 4), and the new recurrent state ``h_out``, ``c_out``,
 ``prev_action_out``, ``prev_received_out``, to feed back as the next step's state inputs. A new episode starts
 from all-zero state tensors. One call is one LSTM step (the graph is the same function as
-:class:`~asgard.deploy.onboard.OnboardController`'s step, to float32 rounding).
+:class:`~asgard.deploy.onboard.OnboardController`'s step, to float32 rounding). ``h`` and ``c`` are in ONNX's LSTM
+layout, layers first (the PyTorch controllers keep theirs batch first); the exported module is the pipeline with
+its constants folded (:mod:`asgard.deploy.graph`), for fewer nodes.
 
 Recurrent PPO's graph (:meth:`~asgard.deploy.recurrent.RecurrentOnboardPipeline.forward`) has the same inputs and
 outputs less ``prev_received`` (it has no monitor, so the received action feeds nothing): its LSTM's ``h``, ``c``
@@ -36,6 +38,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from asgard.deploy.graph import export_module
 from asgard.deploy.onboard import load_onboard
 from asgard.errors import ConfigError, check_array
 
@@ -66,8 +69,8 @@ def _example_inputs(names: tuple[str, ...], layers: int, hidden: int, batch: int
         "target_rel": torch.randn(batch, 3, generator=g),
         "final": torch.zeros(batch, 1),
         "attack_bias": torch.zeros(batch, 4),
-        "h": torch.randn(batch, layers, hidden, generator=g),
-        "c": torch.randn(batch, layers, hidden, generator=g),
+        "h": torch.randn(layers, batch, hidden, generator=g),
+        "c": torch.randn(layers, batch, hidden, generator=g),
         "prev_action": torch.zeros(batch, 4),
         "prev_received": torch.zeros(batch, 4),
     }
@@ -94,25 +97,31 @@ def export_onnx(source: Any, path: Path | str, *, opset: int = 17, dynamic_batch
     path.parent.mkdir(parents=True, exist_ok=True)
     inputs, outputs = graph_names(pipeline.STATE_INPUTS)
     args = _example_inputs(inputs, *pipeline.hidden_shape)
-    dynamic = {name: {0: "batch"} for name in (*inputs, *outputs)} if dynamic_batch else None
+    batch_axis = {"h": 1, "c": 1, "h_out": 1, "c_out": 1}  # ONNX's LSTM layout: (layers, B, hidden)
+    dynamic = {name: {batch_axis.get(name, 0): "batch"} for name in (*inputs, *outputs)} if dynamic_batch else None
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation and tracer notices
-        torch.onnx.export(pipeline, args, str(path), opset_version=opset, dynamo=False,
+        torch.onnx.export(export_module(pipeline), args, str(path), opset_version=opset, dynamo=False,
                           input_names=list(inputs), output_names=list(outputs), dynamic_axes=dynamic)
     return path
 
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
+_SQUARE_MAX = 1e77
+"""Below float32 max squared (1.16e77): an input whose sum of squares is under it holds only values float32 can
+hold (the one-dot-product fast check of :meth:`OnnxOnboard._put`)."""
+_STEP_INPUTS: tuple[str, ...] = ONNX_INPUTS[:4]
+"""The inputs written every step (the rest is the recurrent state)."""
 
 
 class OnnxOnboard:
     """An exported onboard step run by onnxruntime, with :class:`OnboardController`'s ``reset``/``step`` API.
 
-    :meth:`step` runs the graph through an onnxruntime IO binding on buffers allocated once (batch 1): every input
-    and output is a preallocated float32 array whose memory onnxruntime reads and writes directly, and the new
-    recurrent state is copied into the state inputs after each call. That skips the per-call conversion and
-    allocation of ``InferenceSession.run`` (measured 1.6x faster per step, docs/benchmarks.md); :meth:`run` keeps
-    the plain call for any batch.
+    :meth:`step` runs the graph through onnxruntime IO bindings on buffers allocated once (batch 1): every input
+    and output is a float32 array whose memory onnxruntime reads and writes directly. The recurrent state lives in
+    two sets of buffers, and two bindings alternate: one reads set 0 and writes the new state into set 1, the next
+    reads set 1 and writes set 0, so the state is never copied. That skips the per-call conversion and allocation
+    of ``InferenceSession.run`` (docs/benchmarks.md); :meth:`run` keeps the plain call for any batch.
 
     Args:
         path: the ``.onnx`` file.
@@ -132,55 +141,69 @@ class OnnxOnboard:
         """(state input, the output that feeds it) of this graph's recurrent state (see :func:`graph_names`)."""
         self.outputs = [o.name for o in self.session.get_outputs()]
         shape = inputs["h"].shape
-        self.hidden_shape = (int(shape[1]), int(shape[2]))
-        """(LSTM layers, hidden units) of the recurrent state."""
-        self._in = {name: np.zeros((1, *(int(d) for d in i.shape[1:])), np.float32) for name, i in inputs.items()}
-        self._out = {name: np.zeros_like(value) for name, value in zip(self.outputs, self.session.run(
-            self.outputs, self._in), strict=True)}
-        self._binding = self.session.io_binding()
-        for bind, buffers in ((self._binding.bind_input, self._in), (self._binding.bind_output, self._out)):
-            for name, buf in buffers.items():
-                bind(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
+        self.hidden_shape = (int(shape[0]), int(shape[2]))
+        """(LSTM layers, hidden units) of the recurrent state (``h``, ``c`` are ``(layers, 1, hidden)``)."""
+        shapes = {name: tuple(d if isinstance(d, int) else 1 for d in i.shape) for name, i in inputs.items()}
+        self._step_in = {name: np.zeros(shapes[name], np.float32) for name in _STEP_INPUTS}
+        self._sets = [{name: np.zeros(shapes[name], np.float32) for name, _ in self.state_names} for _ in range(2)]
+        self._actions = {name: np.zeros((1, 4), np.float32) for name in ONNX_OUTPUTS[:2]}
+        self._bindings = []
+        for k in range(2):
+            binding = self.session.io_binding()
+            fed_by = dict(self.state_names)
+            for name, buf in (*self._step_in.items(), *self._sets[k].items()):
+                binding.bind_input(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
+            outputs = {**self._actions, **{fed_by[name]: buf for name, buf in self._sets[1 - k].items()}}
+            for name, buf in outputs.items():
+                binding.bind_output(name, "cpu", 0, np.float32, list(buf.shape), buf.ctypes.data)
+            self._bindings.append(binding)
+        self._rows = {name: buf[0] for name, buf in self._step_in.items()}  # the (k,) rows the step writes
+        self._executed = self._actions["executed_action"][0]
+        self._current = 0  # the set the next step reads
         self.reset()
 
     @property
     def state(self) -> dict[str, np.ndarray]:
         """The recurrent state the next :meth:`step` reads, by graph input name (views of the bound buffers)."""
-        return {name: self._in[name] for name, _ in self.state_names}
+        return self._sets[self._current]
 
     def reset(self) -> None:
         """Zero recurrent state (a new episode)."""
-        for name, _ in self.state_names:
-            self._in[name].fill(0.0)
+        for buf in self.state.values():
+            buf.fill(0.0)
 
     def run(self, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One raw graph call: every input by name -> every output by name (any batch; no state kept)."""
         return dict(zip(self.outputs, self.session.run(self.outputs, feeds), strict=True))
 
+    def run_bound(self) -> None:
+        """One graph call on the bound buffers as they are (no input checks; the state does not advance): what
+        :meth:`step` spends in onnxruntime (benchmarks/bench_onboard.py)."""
+        self.session.run_with_iobinding(self._bindings[self._current])
+
     def _put(self, name: str, field: str, value: np.ndarray) -> None:
-        """Write ``value`` into input buffer ``name``; raise :func:`check_array`'s error (naming ``field``) if it has
+        """Write ``value`` into input row ``name``; raise :func:`check_array`'s error (naming ``field``) if it has
         the wrong shape or a NaN or inf, also one that float32 rounding makes (abs > 3.4e38)."""
-        buf = self._in[name]
+        row = self._rows[name]
         arr = np.asarray(value, dtype=np.float64)
-        if arr.shape != buf.shape[1:]:
-            check_array(field, arr, buf.shape[1:])
-        if not np.abs(arr).max() <= _FLOAT32_MAX:  # also False for NaN
-            check_array(field, arr, buf.shape[1:])
+        if arr.shape != row.shape:
+            check_array(field, arr, row.shape)
+        if not arr.dot(arr) <= _SQUARE_MAX and not np.abs(arr).max() <= _FLOAT32_MAX:  # also True for NaN
+            check_array(field, arr, row.shape)
             raise ConfigError(f"{field}={arr.tolist()} overflows float32 (abs above 3.4e38); the graph's inputs are "
                               "float32")
-        buf[0] = arr
+        row[...] = arr
 
     def step(self, state: np.ndarray, target_rel: np.ndarray, *, final: bool = False,
              bias: np.ndarray | None = None) -> np.ndarray:
         """The executed action ``(4,)`` (inputs as :meth:`OnboardController.step`)."""
         self._put("state", "state", state)
         self._put("target_rel", "target_rel", target_rel)
-        self._in["final"][0, 0] = float(bool(final))
+        self._rows["final"][0] = float(bool(final))
         if bias is None:
-            self._in["attack_bias"].fill(0.0)
+            self._rows["attack_bias"].fill(0.0)
         else:
             self._put("attack_bias", "bias", bias)
-        self.session.run_with_iobinding(self._binding)
-        for name, out_name in self.state_names:
-            np.copyto(self._in[name], self._out[out_name])
-        return self._out["executed_action"][0].astype(np.float64)
+        self.session.run_with_iobinding(self._bindings[self._current])
+        self._current = 1 - self._current
+        return self._executed.astype(np.float64)
