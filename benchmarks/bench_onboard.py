@@ -10,10 +10,14 @@ warm-up; the figure is the median over ``--steps`` calls:
   onboard setting) with ``InferenceSession.run``, one intra-op thread, sequential execution;
   ``onboard_step_us_onnxruntime_dynamic_batch`` the same with a symbolic batch dimension;
 * ``onboard_step_us_onnxruntime_iobinding``: ``OnnxOnboard.step`` on the fixed-batch graph, the deployed call
-  (input checks, the graph run through an IO binding on buffers allocated once, the new state copied back);
+  (input checks, the graph run through IO bindings on buffers allocated once, the state ping-ponged between two
+  sets of them); ``onboard_graph_us_iobinding`` the bound graph call alone (``OnnxOnboard.run_bound``), and
+  ``onboard_graph_nodes`` its node count after onnxruntime's graph optimisation;
 * ``onnxruntime_floor_us`` / ``onnxruntime_floor_us_iobinding``: ``run`` / a bound run of a graph with the same
   inputs and outputs that only adds 1 to the state and reads every input (what a call costs before any network:
-  feeds, outputs, about ten small nodes), for scale.
+  feeds, outputs, about ten small nodes), for scale;
+* ``onnxruntime_node_us``: what one more node costs at batch 1: a bound run of a chain of 40 Relu nodes on a (1, 8)
+  tensor minus one of none, over 40 (the onboard step costs about the floor plus its node count times this).
 
 Also: parameters, bytes of every saved tensor (weights + input statistics) and of the ONNX file. Without
 ``--run`` the pipeline has the default architecture and random weights (timing does not depend on them).
@@ -40,16 +44,18 @@ import torch  # noqa: E402
 
 from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx  # noqa: E402
 from asgard.deploy.onboard import load_onboard  # noqa: E402
-from asgard.nets import Activation, ExpectedStateConfig, MonitorConfig, StudentEncoderConfig  # noqa: E402
+from asgard.methods.teacher import TeacherConfig  # noqa: E402
+from asgard.nets import Activation, ExpectedStateConfig, StudentEncoderConfig  # noqa: E402
 
 
 def default_controller(method: str, lstm_hidden: int | None) -> OnboardController:
-    """The default onboard architecture (the teacher presets' actor and heads) with random weights."""
+    """The default onboard architecture (the teacher presets' actor and heads, the default gated monitor) with
+    random weights."""
     enc = StudentEncoderConfig() if lstm_hidden is None else StudentEncoderConfig(lstm_hidden=lstm_hidden)
     asgard = method == "asgard-student"
     spec = OnboardSpec(method=method, encoder=enc, actor_hidden=(64, 64), actor_activation=Activation.TANH,
                        expected_state=ExpectedStateConfig() if asgard else None,
-                       monitor=MonitorConfig() if asgard else None)
+                       monitor=TeacherConfig().monitor if asgard else None)
     torch.manual_seed(0)
     return OnboardController(OnboardPipeline(spec), source="random weights")
 
@@ -88,6 +94,44 @@ def floor_us(feeds: dict[str, np.ndarray], path: Path, steps: int) -> tuple[floa
     runner = OnnxOnboard(path, threads=1)  # the deployed runner's session and IO binding on the floor graph
     return (median_us(lambda: runner.session.run(None, feeds), steps),
             median_us(runner.run_bound, steps))
+
+
+def node_us(steps: int) -> float:
+    """Cost of one trivial node at batch 1 in a bound onnxruntime run (a chain of 40 Relu against none), us."""
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    def bound_us(nodes: int) -> float:
+        names = ["x", *(f"t{k}" for k in range(nodes))]
+        graph = helper.make_graph(
+            [*(helper.make_node("Relu", [names[k]], [names[k + 1]]) for k in range(nodes)),
+             helper.make_node("Neg", [names[-1]], ["y"])], "chain",
+            [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 8])],
+            [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 8])])
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads, opts.inter_op_num_threads = 1, 1
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL  # keep every node
+        session = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+        x, y = np.zeros((1, 8), np.float32), np.zeros((1, 8), np.float32)
+        binding = session.io_binding()
+        binding.bind_input("x", "cpu", 0, np.float32, [1, 8], x.ctypes.data)
+        binding.bind_output("y", "cpu", 0, np.float32, [1, 8], y.ctypes.data)
+        return median_us(lambda: session.run_with_iobinding(binding), steps)
+
+    return (bound_us(40) - bound_us(0)) / 40
+
+
+def graph_nodes(path: Path) -> int:
+    """Nodes of the graph at ``path`` after onnxruntime's graph optimisation (its fusions)."""
+    import onnx
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.optimized_model_filepath = str(path.with_suffix(".opt.onnx"))
+    opts.log_severity_level = 3
+    ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return len(onnx.load(opts.optimized_model_filepath).graph.node)
 
 
 def main() -> None:
@@ -134,6 +178,8 @@ def main() -> None:
                 got = session.run(None, feeds)[0]
                 us_bound = median_us(lambda runner=runner: runner.step(feeds["state"][0], feeds["target_rel"][0]),
                                      args.steps)
+                us_graph = median_us(runner.run_bound, args.steps)
+                nodes = graph_nodes(onnx_path)
         us_floor, us_floor_bound = floor_us(feeds, Path(tmp) / "floor.onnx", args.steps)
     want = pipe(*tensors)[0].detach().numpy()
     figures = {
@@ -142,6 +188,9 @@ def main() -> None:
         "onboard_step_us_onnxruntime": round(us_ort[False], 1),
         "onboard_step_us_onnxruntime_dynamic_batch": round(us_ort[True], 1),
         "onboard_step_us_onnxruntime_iobinding": round(us_bound, 1),
+        "onboard_graph_us_iobinding": round(us_graph, 1),
+        "onboard_graph_nodes": nodes,
+        "onnxruntime_node_us": round(node_us(args.steps), 2),
         "onnxruntime_floor_us": round(us_floor, 1),
         "onnxruntime_floor_us_iobinding": round(us_floor_bound, 1),
         "onboard_params": ctrl.num_parameters,
