@@ -226,6 +226,24 @@ def test_fig3_plateau_and_fig4_fig5_files(plan: Plan, tmp_path: Path) -> None:
         "no traces: nothing drawn"
 
 
+def test_fig3_of_a_rebuild_without_the_runs_reads_the_earlier_reports_curves(plan: Plan, tmp_path: Path) -> None:
+    """A report rebuilt where none of a curve's runs is (records without the runs' metrics) draws that curve from the
+    earlier report's CSV: the same plateau and steps to 90 %, marked as read from there, without the mid-episode
+    column; a curve whose runs are present comes from the runs."""
+    _write_curves(plan, tmp_path / "first")
+    first = fig3(plan, tmp_path / "first", tmp_path / "report1")
+    assert first[0]["from_csv"] == "", first
+    again = fig3(plan, tmp_path / "empty_root", tmp_path / "report2", earlier=[tmp_path / "report1"])
+    assert [(r["method"], r["seeds"]) for r in again] == [("baseline-rl", 2)], again
+    for key, tol in (("plateau_mean", 1e-3), ("plateau_std", 1e-3), ("timesteps_to_90pct", 1), ("timesteps_end", 1)):
+        assert again[0][key] == pytest.approx(first[0][key], abs=tol), key  # the CSV: 4 decimals, whole steps
+    assert again[0]["from_csv"] == str(tmp_path / "report1" / "fig3a_nominal.csv"), again[0]
+    assert math.isnan(again[0]["timesteps_to_90pct_by_mid"]), "no runs: no mid-episode alignment"
+    assert fig3(plan, tmp_path / "empty_root", tmp_path / "report3") == [], "no runs and no earlier report: no curve"
+    with_runs = fig3(plan, tmp_path / "first", tmp_path / "report4", earlier=[tmp_path / "report1"])
+    assert with_runs[0]["from_csv"] == "", "the runs win over the earlier CSV"
+
+
 def test_paper_numbers_cover_the_tables() -> None:
     assert set(TABLE2) == set(ATTACKS), f"Table 2 attacks {list(TABLE2)}"
     assert all(set(c) == {"baseline-rl", "armor", "asgard"} for c in TABLE2.values()), "Table 2 methods"

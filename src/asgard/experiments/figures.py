@@ -21,7 +21,15 @@ from asgard.experiments.cells import read_cells
 from asgard.experiments.paper_numbers import FIG4
 from asgard.experiments.presets import BASELINES
 from asgard.experiments.tables import METHOD_LABELS, write_table_csv
-from asgard.report.curves import Curve, load_curve, plateau, plot_curves, timesteps_to_fraction, write_curve_csv
+from asgard.report.curves import (
+    Curve,
+    load_curve,
+    plateau,
+    plot_curves,
+    read_curve_csv,
+    timesteps_to_fraction,
+    write_curve_csv,
+)
 
 if TYPE_CHECKING:
     from asgard.experiments.presets import Plan
@@ -74,22 +82,31 @@ def _curve(label: str, run_dirs: Sequence[Path], align: str = "end") -> Curve | 
     return load_curve(label, usable, column=FIG3_COLUMN, align=align) if usable else None
 
 
-def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
+def fig3(plan: Plan, root: Path, out_dir: Path, earlier: Sequence[Path] = ()) -> list[Row]:
     """Fig. 3a (nominal) and 3b (attack-mix) training curves of the plan's curve runs that have a ``metrics.csv``.
 
     Writes ``fig3a_nominal.{csv,png}`` and ``fig3b_attack_mix.{csv,png}`` (a panel with no runs is skipped).
     Returns one row per curve: panel, method, seeds, the plateau (mean episodic return of the last 10 % of each
     seed's curve; mean and std over seeds, ddof=0), the first timestep the mean curve reaches 90 % of it and the
-    last timestep of the curve (env steps).
+    last timestep of the curve (env steps), and ``from_csv``: the earlier report's CSV the curve was read from, or
+    "" (its runs).
+
+    ``earlier``: report folders whose panel CSVs supply a curve none of whose runs is under ``root`` (a report
+    rebuilt from records that lack the runs' metrics: those of reports made before 2026-12-17, whose ``records/runs``
+    the project's .gitignore dropped). Such a curve has no mid-episode alignment (that needs the runs).
     """
     out_dir = Path(out_dir)
     rows: list[Row] = []
     for panel, (scenario, methods, stem, title) in FIG3_PANELS.items():
+        saved: dict[str, Curve] = {}
+        for folder in reversed([Path(e) / f"{stem}.csv" for e in earlier]):  # the first folder wins
+            if folder.is_file():
+                saved.update(read_curve_csv(folder))
         curves: list[tuple[str, Curve]] = []
         for m in methods:
             trained = BASELINES[m] if scenario is None else scenario
             dirs = [d for j in plan.curve_runs(m, trained) if ((d := j.run_dir(root)) / "metrics.csv").is_file()]
-            curve = _curve(CURVE_LABELS[m], dirs)
+            curve = _curve(CURVE_LABELS[m], dirs) if dirs else saved.get(CURVE_LABELS[m])
             if curve is not None:
                 curves.append((m, curve))
         if not curves:
@@ -98,7 +115,8 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
         plot_curves([c for _, c in curves], out_dir / f"{stem}.png", title)
         for m, c in curves:
             level, spread = plateau(c)
-            by_mid = _curve(c.label, [Path(r) for r in c.runs], align="mid")
+            from_csv = c.runs[0] if c.runs and c.runs[0].endswith(".csv") else ""
+            by_mid = None if from_csv else _curve(c.label, [Path(r) for r in c.runs], align="mid")
             rows.append({"figure": panel, "method": m, "label": c.label,
                          "scenario": BASELINES[m] if scenario is None else scenario,
                          "seeds": c.per_seed.shape[0], "plateau_mean": level, "plateau_std": spread,
@@ -106,7 +124,7 @@ def fig3(plan: Plan, root: Path, out_dir: Path) -> list[Row]:
                          "timesteps_to_90pct_by_mid": (float("nan") if by_mid is None else
                                                        timesteps_to_fraction(by_mid, 0.9)),
                          "timesteps_end": float(c.timesteps[-1]),
-                         "png": f"{stem}.png", "csv": f"{stem}.csv"})
+                         "png": f"{stem}.png", "csv": f"{stem}.csv", "from_csv": from_csv})
     return rows
 
 

@@ -195,9 +195,16 @@ def _fig3_section(curves: Sequence[Row]) -> list[str]:
               "",
               "| Panel | Curve | Seeds | Plateau (ours) | Steps to 90 % (ours) | Mid-episode | Curve ends at, "
               "steps | Paper |", "|---|---|---|---|---|---|---|---|"]
+    from_csv = sorted({r["from_csv"] for r in curves if r.get("from_csv")})
+    if from_csv:
+        lines[-3:-3] = [f"Curves marked † are read from an earlier report's curve CSV ({', '.join(from_csv)}): none of "
+                        "their runs is in this report's root, and the records they were imported from lack the runs' "
+                        "metrics (reports made before 2026-12-17 lost their `records/runs/` to the project's "
+                        ".gitignore), so they have no mid-episode column.", ""]
     for r in curves:
         paper = FIG3.get(r["figure"], {}).get(r["method"])
-        lines.append(f"| {r['figure']} | {r['label']} | {r['seeds']} "
+        mark = " †" if r.get("from_csv") else ""
+        lines.append(f"| {r['figure']} | {r['label']}{mark} | {r['seeds']} "
                      f"| {r['plateau_mean']:.0f} ± {r['plateau_std']:.0f} "
                      f"| {_sci(r['timesteps_to_90pct'])} | {_sci(r.get('timesteps_to_90pct_by_mid'))} "
                      f"| {_sci(r['timesteps_end'])} | {paper.text if paper else '—'} |")
@@ -284,7 +291,8 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     lines = _header(plan, root, cells, made, radius_m)
     lines += _stale_section(bad, via_runs)
     lines += _table_sections(rows, out_dir, radius_m)
-    lines += _fig3_section(fig3(plan, root, out_dir))
+    earlier = [Path(src).parent for src in imported(root)["sources"]]  # the reports whose records were imported
+    lines += _fig3_section(fig3(plan, root, out_dir, earlier))
     lines += _fig4_section(fig4(plan, root, out_dir))
     lines += _fig5_section(fig5(cells, out_dir))
     lines += robustness_section(plan, root, rows, out_dir, radius_m)

@@ -138,6 +138,27 @@ def write_curve_csv(curves: Sequence[Curve], path: Path) -> None:
                             *[f"{v:.4f}" for v in c.per_seed[:, j]]])
 
 
+def read_curve_csv(path: Path) -> dict[str, Curve]:
+    """The curves of a :func:`write_curve_csv` file, by label (each seed's column as written; the curve's ``runs``
+    is the file)."""
+    rows: dict[str, list[list[float]]] = {}
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        if header[:4] != ["label", "timesteps", "mean", "std"]:
+            raise ConfigError(f"{path}: not a curve CSV (header {header[:4]}; expected label, timesteps, mean, std, "
+                              "then one column per seed)")
+        for row in reader:
+            rows.setdefault(row[0], []).append([float(row[1]), *(float(v) for v in row[4:] if v != "")])
+    curves = {}
+    for label, values in rows.items():
+        if len({len(v) for v in values}) != 1:
+            raise ConfigError(f"{path}: curve {label!r} has rows with different numbers of seeds")
+        table = np.array(values)
+        curves[label] = Curve(label, table[:, 0], table[:, 1:].T, [str(path)])
+    return curves
+
+
 def plot_curves(curves: Sequence[Curve], path: Path, title: str, ylabel: str = "mean episodic return") -> None:
     """Mean curves with a shaded band of one std over seeds."""
     import matplotlib
