@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -180,7 +181,7 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
     return lines
 
 
-def _fig3_section(curves: Sequence[Row]) -> list[str]:
+def _fig3_section(curves: Sequence[Row], out_dir: Path) -> list[str]:
     if not curves:
         return []
     lines = ["## Fig. 3: training curves", ""]
@@ -195,7 +196,7 @@ def _fig3_section(curves: Sequence[Row]) -> list[str]:
               "",
               "| Panel | Curve | Seeds | Plateau (ours) | Steps to 90 % (ours) | Mid-episode | Curve ends at, "
               "steps | Paper |", "|---|---|---|---|---|---|---|---|"]
-    from_csv = sorted({r["from_csv"] for r in curves if r.get("from_csv")})
+    from_csv = sorted({os.path.relpath(r["from_csv"], out_dir) for r in curves if r.get("from_csv")})
     if from_csv:
         lines[-3:-3] = [f"Curves marked † are read from an earlier report's curve CSV ({', '.join(from_csv)}): none of "
                         "their runs is in this report's root, and the records they were imported from lack the runs' "
@@ -292,7 +293,7 @@ def write_report(plan: Plan, root: Path, out_dir: Path, timings: Mapping[str, fl
     lines += _stale_section(bad, via_runs)
     lines += _table_sections(rows, out_dir, radius_m)
     earlier = [Path(src).parent for src in imported(root)["sources"]]  # the reports whose records were imported
-    lines += _fig3_section(fig3(plan, root, out_dir, earlier))
+    lines += _fig3_section(fig3(plan, root, out_dir, earlier), out_dir)
     lines += _fig4_section(fig4(plan, root, out_dir))
     lines += _fig5_section(fig5(cells, out_dir))
     lines += robustness_section(plan, root, rows, out_dir, radius_m)
