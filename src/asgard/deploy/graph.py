@@ -41,7 +41,7 @@ def _linears(net: nn.Sequential) -> list[nn.Linear]:
     return [m for m in net if isinstance(m, nn.Linear)]
 
 
-def _set(linear: nn.Linear, weight: torch.Tensor, bias: torch.Tensor) -> nn.Linear:
+def _linear(weight: torch.Tensor, bias: torch.Tensor) -> nn.Linear:
     """A new Linear holding ``weight (out, in)`` and ``bias (out,)`` (float64 folds, stored float32)."""
     out = nn.Linear(weight.shape[1], weight.shape[0])
     with torch.no_grad():
@@ -54,11 +54,15 @@ def _f64(linear: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
     return linear.weight.detach().double(), linear.bias.detach().double()
 
 
+def _linear_positions(net: nn.Sequential) -> list[int]:
+    return [i for i, m in enumerate(net) if isinstance(m, nn.Linear)]
+
+
 def _replace_linear(net: nn.Sequential, index: int, weight: torch.Tensor, bias: torch.Tensor) -> nn.Sequential:
-    """A copy of ``net`` with its ``index``-th Linear (of the Linears) replaced by ``weight``, ``bias``."""
+    """A copy of ``net`` with its ``index``-th Linear (of the Linears; negative counts from the last) replaced by
+    ``weight``, ``bias``."""
     net = copy.deepcopy(net)
-    positions = [i for i, m in enumerate(net) if isinstance(m, nn.Linear)]
-    net[positions[index]] = _set(net[positions[index]], weight, bias)
+    net[_linear_positions(net)[index]] = _linear(weight, bias)
     return net
 
 
@@ -76,7 +80,7 @@ class StudentGraph(nn.Module):
         mean = torch.cat((enc.step_mean, enc.current_mean)).double()
         std = torch.cat((enc.step_std, enc.current_std)).double()
         # the normaliser as x @ diag(1 / std) - mean / std (one Gemm), then one clip
-        self.normalize = _set(nn.Linear(width, width), torch.diag(1.0 / std), -mean / std)
+        self.normalize = _linear(torch.diag(1.0 / std), -mean / std)
         self.clip = enc.cfg.input_clip
         # the LSTM reads the whole normalised vector: zero weights on the current input's columns
         self.lstm = copy.deepcopy(enc.lstm)
@@ -90,7 +94,7 @@ class StudentGraph(nn.Module):
         w0 = torch.cat((w0[:, :hidden], torch.zeros(w0.shape[0], step_dim, dtype=w0.dtype), w0[:, hidden:]), dim=1)
         head = _replace_linear(enc.head, 0, w0, b0)
         wl, bl = _f64(_linears(head)[-1])
-        self.head = _replace_linear(head, len(_linears(head)) - 1, wl[:latent], bl[:latent])
+        self.head = _replace_linear(head, -1, wl[:latent], bl[:latent])
         self.actor = pipeline.actor
         self.gated = pipeline.monitor is not None and pipeline.monitor.cfg.gated
         self.monitor = None if self.gated else pipeline.monitor
@@ -104,15 +108,14 @@ class StudentGraph(nn.Module):
         latent = monitor.latent_dim
         # F without its last layer; that layer folded into the anchor's first: A [l; W3 f + b3] + a
         f_last = _linears(head.net)[-1]
-        positions = [i for i, m in enumerate(head.net) if isinstance(m, nn.Linear)]
-        self.expected_hidden = copy.deepcopy(head.net[:positions[-1]])
+        self.expected_hidden = copy.deepcopy(head.net[:_linear_positions(head.net)[-1]])
         w3, b3 = _f64(f_last)
         a0, c0 = _f64(_linears(monitor.net)[0])
         a_lat, a_f = a0[:, :latent], a0[:, latent:]
         anchor = _replace_linear(monitor.net, 0, torch.cat((a_lat, a_f @ w3), dim=1), a_f @ b3 + c0)
         scale = monitor.cfg.action_scale
         wl, bl = _f64(_linears(anchor)[-1])
-        self.anchor = _replace_linear(anchor, len(_linears(anchor)) - 1, scale * wl, scale * bl)
+        self.anchor = _replace_linear(anchor, -1, scale * wl, scale * bl)
         # the per-channel gate as one block-diagonal MLP over the channels, 1 / gate_scale in its first layer
         channels = monitor.act_dim
         gate = copy.deepcopy(monitor.gate)
