@@ -378,3 +378,22 @@ def test_the_xy_ablation_table_pairs_each_method_with_its_shown_xy_run():
     table = xy_ablation(rows)
     assert [(r["method"], r["observe_xy"], r["success_mean"]) for r in table] == [
         ("asgard-student", False, 0.5), ("asgard-student/absxy", True, 1.0), ("baseline-rl", False, 1.0)]
+
+
+def test_the_monitor_ablation_compares_the_forms_on_the_same_training_seeds():
+    from asgard.experiments.tables import monitor_ablation
+
+    def row(method: str, seed: int, success: bool, scenario: str = "pitch-only", attack: str = "thrust") -> dict:
+        return {"method": method, "train_scenario": scenario, "train_seed": seed, "train_timesteps": 10,
+                "attack": attack, "episode": 0, "success": success, "success_5m": success, "crash": not success,
+                "crash_kind": "none" if success else "ground", "timeout": False, "drift_attack_m": 1.0,
+                "restore_ratio": 0.5, "attack_bias_sum": 1.0, "passthrough_err": 0.0, "episode_return": 1.0}
+
+    # the default (gated) at seeds 0, 1, 2 (its seed 0 failed); the residual form at seed 0 only
+    rows = [row("asgard-student", 0, False), row("asgard-student", 1, True), row("asgard-student", 2, True),
+            row("asgard-student/residual", 0, True),
+            row("asgard-student", 0, True, "gain-only", "pitch"), row("asgard-student", 1, False, "gain-only", "pitch")]
+    got = {(r["train_scenario"], r["form"]): (r["seeds"], r["success_mean"]) for r in monitor_ablation(rows)}
+    assert got[("pitch-only", "gated")] == (1, 0.0), "the default's seed 0 only, beside the residual's seed 0"
+    assert got[("pitch-only", "residual")] == (1, 1.0)
+    assert ("gain-only", "gated") not in got, "no other form trained on gain-only: no paired seed"

@@ -163,7 +163,9 @@ def _table_sections(rows: Sequence[Row], out_dir: Path, radius_m: float) -> list
                           "The deployed ASGARD student with each monitor form (`asgard.methods.teacher.MONITOR_FORMS`: "
                           "ASGARD's own is the gated one; residual is the paper's; direct outputs the action), "
                           "the same budgets, missions and attacks"
-                          + (" (the training scenario's unseen ones)." if scenario != "attack-mix" else ".")))
+                          + (" (the training scenario's unseen ones)" if scenario != "attack-mix" else "")
+                          + ", over the training seeds every form has (the gated form's other seeds are in the "
+                          "tables above)."))
     observation = xy_ablation(rows)
     if any(r["observe_xy"] for r in observation):  # only when the ablation's own runs exist
         specs.append(("Observation ablation: absolute x, y shown or hidden", observation, "xy_ablation.csv",

@@ -240,12 +240,20 @@ method name (the default form's is ASGARD itself)."""
 def monitor_ablation(rows: Sequence[Row]) -> list[Row]:
     """The monitor-form ablation (issue 18): the deployed ASGARD student of each form trained on attack-mix under
     none and Table 2's attacks, and trained on pitch-only and gain-only under their unseen attacks; each row has a
-    ``form`` column, scenario-major then attack, form."""
+    ``form`` column, scenario-major then attack, form.
+
+    The forms are compared on the same training seeds: per scenario, the default form's rows keep only the seeds
+    that another form has cells of (its other seeds are Table 2's and the zero-shot tables' own), so a seed-0
+    ablation sits beside the default's seed 0, not beside its mean over more seeds."""
     methods = [m for _, m in MONITOR_ABLATION]
     form = {m: f for f, m in MONITOR_ABLATION}
+    default = methods[0]
     out = []
     for scenario, attacks in (("attack-mix", ("none", *ATTACKS)), *ZERO_SHOT_ATTACKS.items()):
-        table = _table(rows, f"monitor-ablation ({scenario})", attacks, methods, dict.fromkeys(methods, scenario))
+        mine = [r for r in rows if r["method"] in methods and r["train_scenario"] == scenario]
+        paired = {r["train_seed"] for r in mine if r["method"] != default}
+        mine = [r for r in mine if r["method"] != default or r["train_seed"] in paired]
+        table = _table(mine, f"monitor-ablation ({scenario})", attacks, methods, dict.fromkeys(methods, scenario))
         out += [{**r, "form": form[r["method"]]} for r in table]
     return out
 
