@@ -37,8 +37,12 @@ from asgard.nets import ACTION_BOUND
 __all__ = ["RecurrentGraph", "StudentGraph", "export_module"]
 
 
+def _linear_positions(net: nn.Sequential) -> list[int]:
+    return [i for i, m in enumerate(net) if isinstance(m, nn.Linear)]
+
+
 def _linears(net: nn.Sequential) -> list[nn.Linear]:
-    return [m for m in net if isinstance(m, nn.Linear)]
+    return [net[i] for i in _linear_positions(net)]
 
 
 def _linear(weight: torch.Tensor, bias: torch.Tensor) -> nn.Linear:
@@ -52,10 +56,6 @@ def _linear(weight: torch.Tensor, bias: torch.Tensor) -> nn.Linear:
 
 def _f64(linear: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
     return linear.weight.detach().double(), linear.bias.detach().double()
-
-
-def _linear_positions(net: nn.Sequential) -> list[int]:
-    return [i for i, m in enumerate(net) if isinstance(m, nn.Linear)]
 
 
 def _replace_linear(net: nn.Sequential, index: int, weight: torch.Tensor, bias: torch.Tensor) -> nn.Sequential:
@@ -107,9 +107,9 @@ class StudentGraph(nn.Module):
         assert monitor is not None and head is not None
         latent = monitor.latent_dim
         # F without its last layer; that layer folded into the anchor's first: A [l; W3 f + b3] + a
-        f_last = _linears(head.net)[-1]
-        self.expected_hidden = copy.deepcopy(head.net[:_linear_positions(head.net)[-1]])
-        w3, b3 = _f64(f_last)
+        last = _linear_positions(head.net)[-1]
+        self.expected_hidden = copy.deepcopy(head.net[:last])
+        w3, b3 = _f64(head.net[last])
         a0, c0 = _f64(_linears(monitor.net)[0])
         a_lat, a_f = a0[:, :latent], a0[:, latent:]
         anchor = _replace_linear(monitor.net, 0, torch.cat((a_lat, a_f @ w3), dim=1), a_f @ b3 + c0)
