@@ -59,3 +59,17 @@ def check_array(field: str, value: Any, shape: tuple[int | None, ...], *, finite
         bad = np.argwhere(~np.isfinite(arr))[:3].tolist()
         raise ConfigError(f"{field} holds NaN or inf (first bad indices {bad}); all entries must be finite")
     return arr
+
+
+def check_rows(field: str, rows: Any, n: int) -> np.ndarray:
+    """Return ``rows`` as an int64 array of distinct, increasing row indices into ``n`` rows, at least one, or
+    raise ConfigError (the ``take_rows`` of the envs, controllers and defences that drop finished episodes)."""
+    arr = np.asarray(rows)
+    if arr.ndim != 1 or arr.size == 0 or arr.dtype.kind not in "iu":
+        raise ConfigError(f"{field}: rows has shape {arr.shape} and dtype {arr.dtype}; expected a non-empty (K,) "
+                          "integer array of row indices")
+    arr = arr.astype(np.int64)
+    if arr[0] < 0 or arr[-1] >= n or np.any(np.diff(arr) <= 0):
+        raise ConfigError(f"{field}: rows must be distinct increasing indices in [0, {n}); got {arr[:8].tolist()}"
+                          + ("..." if arr.size > 8 else ""))
+    return arr

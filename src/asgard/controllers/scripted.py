@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, take_defence_rows
 from asgard.errors import check_positive
 from asgard.layout import OBS
 
@@ -37,6 +37,10 @@ class ScriptedController:
         """No memory of its own; a defence given to it (``defence``) starts new episodes in ``mask``."""
         if mask is not None and self.defence is not None:
             self.defence.reset(mask)
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the envs ``rows`` (increasing indices): no memory of its own; the defence's, if any."""
+        take_defence_rows(self.defence, rows)
 
     defence: Defence | None = None
     """The defence after the attack point (None by default: no defence)."""

@@ -26,7 +26,7 @@ from torch import nn
 
 from asgard.algos.normalizer import RunningNormalizer
 from asgard.defences.protocol import DefenceContext
-from asgard.errors import ConfigError
+from asgard.errors import ConfigError, check_rows
 from asgard.layout import OBS, STATE
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import check_activation, check_positive_int, check_widths
@@ -113,6 +113,10 @@ class BlindMonitorDefence:
         if self.window.shape[0] != mask.shape[0]:
             self.window = np.zeros((mask.shape[0], *self.window.shape[1:]), dtype=np.float32)
         self.window[mask] = 0.0
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the drones ``rows`` (increasing indices) and their windows, in that order."""
+        self.window = self.window[check_rows("BlindMonitorDefence.take_rows", rows, self.window.shape[0])]
 
     def push(self, received: np.ndarray, context: DefenceContext) -> torch.Tensor:
         """Add this step's pair ``(o_t, a'_t)`` to every window; returns the flat windows ``(N, input_dim)``."""

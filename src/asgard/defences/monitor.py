@@ -35,6 +35,9 @@ class MonitorDefence:
     def reset(self, mask: np.ndarray) -> None:
         """No memory between steps."""
 
+    def take_rows(self, rows: np.ndarray) -> None:
+        """No memory between steps."""
+
     def _executed(self, latent: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
         return self.monitor(latent, received, self.head(latent))
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from asgard.defences.protocol import DefenceContext
-from asgard.errors import ConfigError, check_positive
+from asgard.errors import ConfigError, check_positive, check_rows
 from asgard.layout import OBS, STATE
 from asgard.sim.simulator import SimConfig
 
@@ -118,6 +118,12 @@ class DisturbanceObserver:
         self._allocate(mask.shape[0])
         self.estimate[mask] = 0.0
         self._valid[mask] = False
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the envs ``rows`` (increasing indices) and their estimates, in that order."""
+        rows = check_rows("DisturbanceObserver.take_rows", rows, self.estimate.shape[0])
+        for name in ("estimate", "_prev_vel", "_prev_executed", "_prev_received", "_valid"):
+            setattr(self, name, getattr(self, name)[rows])
 
     def target_velocity(self, action: np.ndarray) -> np.ndarray:
         """``(N, 3)`` v*(a) of actions ``(N, 4)``, m/s (:func:`asgard.sim.control.velocity_target`'s formula)."""

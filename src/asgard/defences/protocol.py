@@ -21,6 +21,11 @@ with its own memory's reset. A controller or algorithm hands out its defence as 
 action executes) and its step as a :class:`PolicyOutput` (the clean action and the context), and the env runs the
 attack point and the defence: ``env.step(out.clean, defence, out.context)``.
 
+A defence may also implement ``take_rows(rows)``: keep only the envs ``rows`` (increasing indices) and their
+memory, in that order, as the env's :meth:`~asgard.envs.WaypointEnv.take_rows` does. The evaluator then stops
+flying finished episodes (:data:`asgard.eval.evaluate.COMPACT_FRACTION`); without it, every env flies to the
+batch's end, as before. A stateless defence's ``take_rows`` does nothing.
+
 To add a defence, implement :class:`Defence` (two methods) and give it to a controller; see
 ``tests/test_defences.py`` for a toy defence flown through the evaluator and the onboard controller, and
 docs/architecture.md.
@@ -35,7 +40,8 @@ import numpy as np
 
 from asgard.errors import ConfigError
 
-__all__ = ["Defence", "DefenceContext", "PassThrough", "PolicyOutput", "apply_defence"]
+__all__ = ["Defence", "DefenceContext", "PassThrough", "PolicyOutput", "apply_defence", "can_take_rows",
+           "take_defence_rows"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,9 @@ class PassThrough:
     def reset(self, mask: np.ndarray) -> None:
         """No memory."""
 
+    def take_rows(self, rows: np.ndarray) -> None:
+        """No memory."""
+
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
         """``received`` unchanged (a copy)."""
         return np.array(received, dtype=np.float64)
@@ -100,3 +109,23 @@ def apply_defence(defence: Defence | None, received: np.ndarray, context: Defenc
         raise ConfigError(f"{type(defence).__name__}.correct returned shape {executed.shape}; expected "
                           f"{np.shape(received)} (one executed action per received action)")
     return executed
+
+
+def take_defence_rows(defence: Defence | None, rows: np.ndarray) -> None:
+    """``defence.take_rows(rows)`` (nothing without a defence); a defence without ``take_rows`` raises ConfigError
+    (the evaluator checks :func:`can_take_rows` first)."""
+    if defence is None:
+        return
+    if not hasattr(defence, "take_rows"):
+        raise ConfigError(f"{type(defence).__name__} has no take_rows(rows); it cannot drop envs")
+    defence.take_rows(rows)
+
+
+def can_take_rows(controller: Any) -> bool:
+    """Whether ``controller`` and the defence it flies can drop envs (both implement ``take_rows``): the
+    evaluator stops flying finished episodes only then. A controller that wraps its defence names the defence
+    proper ``inner_defence`` (:class:`~asgard.deploy.onboard.OnboardBatchController`)."""
+    if not hasattr(controller, "take_rows"):
+        return False
+    defence = getattr(controller, "inner_defence", getattr(controller, "defence", None))
+    return defence is None or hasattr(defence, "take_rows")

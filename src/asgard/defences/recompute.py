@@ -33,6 +33,9 @@ class RecomputeDefence:
     def reset(self, mask: np.ndarray) -> None:
         """No memory."""
 
+    def take_rows(self, rows: np.ndarray) -> None:
+        """No memory."""
+
     @torch.no_grad()
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
         """The recomputed clean action ``(N, 4)``, float64 (``received`` is not read)."""

@@ -49,7 +49,7 @@ from torch import nn
 from asgard.algos.state import load_module_tensors, module_tensors
 from asgard.defences.blind import BlindMonitorDefence
 from asgard.defences.monitor import MonitorDefence
-from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence, take_defence_rows
 from asgard.deploy.pipeline import ONBOARD_KIND, ONBOARD_STEM, OnboardPipeline, OnboardSpec
 from asgard.errors import ConfigError, check_array
 from asgard.layout import OBS
@@ -378,6 +378,15 @@ class OnboardBatchController:
         self.memory.reset(mask)
         if self.inner_defence is not None:
             self.inner_defence.reset(mask)
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the drones ``rows`` (increasing indices), their recurrent state and the inner defence's memory,
+        in that order (call it between steps, as the evaluator does)."""
+        if self.memory is None:
+            raise RuntimeError("OnboardBatchController.take_rows before reset() or act()")
+        self.memory.take_rows(rows)
+        self._clean = None
+        take_defence_rows(self.inner_defence, rows)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:

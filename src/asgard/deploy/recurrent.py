@@ -42,9 +42,9 @@ from torch import nn
 from asgard.algos.normalizer import RunningNormalizer
 from asgard.algos.state import load_module_tensors
 from asgard.attacks.channels import NUM_CHANNELS
-from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence, take_defence_rows
 from asgard.deploy.onboard import OnboardArtifact, artifact_json, attack_point, one_drone_obs
-from asgard.errors import ConfigError, check_choice
+from asgard.errors import ConfigError, check_choice, check_rows
 from asgard.layout import OBS
 from asgard.nets import ACTION_BOUND, Activation, mlp
 from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
@@ -153,6 +153,15 @@ class RecurrentBatchController:
         self.h, self.c = zero_rows(self.h, m), zero_rows(self.c, m)
         if self.defence is not None:
             self.defence.reset(np.asarray(mask, dtype=bool))
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the drones ``rows`` (increasing indices), their LSTM state and the defence's memory, in that
+        order."""
+        if self.h is None or self.c is None:
+            raise RuntimeError("RecurrentBatchController.take_rows before reset() or act()")
+        idx = torch.from_numpy(check_rows("RecurrentBatchController.take_rows", rows, self.h.shape[0]))
+        self.h, self.c = self.h[idx], self.c[idx]
+        take_defence_rows(self.defence, rows)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:

@@ -18,7 +18,7 @@ import numpy as np
 from asgard.attacks import PRIVILEGED_DIM, AttackInjector, AttackSampler, BatchWindows, windows_to_batch
 from asgard.defences.protocol import Defence, DefenceContext, apply_defence
 from asgard.envs.config import EnvConfig
-from asgard.errors import ConfigError
+from asgard.errors import ConfigError, check_rows
 from asgard.sim.simulator import Simulator
 from asgard.sim.state import SimState
 from asgard.tasks.missions import MissionBatch, MissionGenerator
@@ -261,6 +261,38 @@ class WaypointEnv:
             v[:] = ep[f"term/{k}"]
         self.set_rng_state(state["rng"])
         self.generator._next = int(state["generator_next"])
+
+    # ---- dropping envs (the evaluator's finished episodes) ----
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the envs ``rows`` (distinct int indices, increasing), in that order, and drop the others:
+        env i goes on exactly as env ``rows[i]`` would have (its simulator, task, mission, attack window and attack
+        memory, bitwise), and :attr:`num_envs` becomes ``len(rows)``. The generator is kept, so later restarts
+        draw from the stream they would have drawn from (not the same missions: fewer envs draw fewer).
+
+        The evaluator flies a finished episode's env no further this way (:func:`asgard.eval.evaluate`); only a
+        plain :class:`~asgard.attacks.AttackInjector` can drop envs (a learned adversary holds state of its own).
+
+        Raises:
+            ConfigError: ``rows`` empty, not increasing, out of range, or not integers; another injector.
+        """
+        rows = check_rows("WaypointEnv.take_rows", rows, self.num_envs)
+        if type(self.injector) is not AttackInjector:
+            raise ConfigError(f"WaypointEnv.take_rows: the env's injector is a {type(self.injector).__name__}; "
+                              "only a plain AttackInjector can drop envs")
+        state = self.state_dict()
+        kept = {
+            group: {k: (v[rows] if isinstance(v, np.ndarray) else [v[i] for i in rows]) for k, v in values.items()}
+            for group, values in state.items() if group in ("sim", "task", "missions", "windows", "attack_memory",
+                                                            "episode")
+        }
+        k, hz = len(rows), self.config.sim.ctrl_hz
+        self.num_envs = k
+        self.task = WaypointTask(self.config.task, k, hz)
+        self.injector = AttackInjector(k, hz)
+        self._ep_return = np.zeros(k)
+        self._ep_terms = {name: np.zeros(k) for name in REWARD_TERMS}
+        self._episode_index = np.zeros(k, dtype=np.int64)
+        self.load_state_dict({**state, **kept})
 
     def get_rng_state(self) -> dict[str, Any]:
         """The env generator's state (JSON-serialisable)."""

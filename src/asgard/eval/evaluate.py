@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from asgard.attacks import BatchWindows
-from asgard.defences.protocol import Defence, PolicyOutput
+from asgard.defences.protocol import Defence, PolicyOutput, can_take_rows
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
 from asgard.eval.metrics import closest_final_approach, distance_to_path, pooled_restore_ratio
@@ -40,6 +40,16 @@ class Controller(Protocol):
         """The clean actions (N, 4) for observations (N, 20) and the defence's context; ``privileged`` x_t
         (N, 11) is for teachers only."""
 
+    # optional: ``take_rows(rows)`` keeps only the envs ``rows`` (increasing indices) and their memory, the
+    # defence's included; with it the evaluator stops flying finished episodes (:data:`COMPACT_FRACTION`)
+
+
+COMPACT_FRACTION: float = 0.75
+"""The evaluator drops finished episodes' envs from its batch once the envs still flying are at most this share
+of the batch (then the batch is those envs, and so on), where the controller and its defence can drop envs
+(``take_rows``: :func:`~asgard.defences.protocol.can_take_rows`) and no ``on_step`` hook needs every row; 0: never.
+Records are the same either way, bitwise (tested): the controllers are batch invariant and the simulator
+row-wise, so a drone flies the same in a smaller batch. Measured gains in docs/benchmarks.md."""
 
 StepHook = Callable[[int, np.ndarray, dict[str, Any], np.ndarray], None]
 """``on_step(step, obs, info, recording)`` of :func:`evaluate`."""
@@ -224,17 +234,23 @@ def _info_rows(info: dict[str, Any], rows: slice, n: int) -> dict[str, Any]:
 def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[str, Any], seed: int,
          max_steps: int | np.ndarray | None, on_step: StepHook | None) -> list[EpisodeRecord]:
     """The evaluation loop over a freshly reset ``env``: one record per env (its first episode). ``max_steps``:
-    None, one cap, or a cap per env (N,); an episode still flying at its env's cap is cut there as a time-out."""
+    None, one cap, or a cap per env (N,); an episode still flying at its env's cap is cut there as a time-out.
+
+    Finished episodes' envs are dropped from the batch (:data:`COMPACT_FRACTION`) where nothing needs every row:
+    ``rows`` maps the batch's rows to the envs they fly, and the per-env sums below are indexed by it."""
     episodes = env.num_envs
     controller.reset(np.ones(episodes, dtype=bool))
     missions = env.missions
     assert missions is not None
     path = np.concatenate([missions.start[:, None], missions.waypoints], axis=1)
     count = missions.count + 1
+    last_idx = missions.count - 1
     names = list(missions.names)
     final_wp = missions.waypoints[np.arange(episodes), missions.count - 1]
     labels = env.injector.windows.label.copy()
     live = np.ones(episodes, dtype=bool)
+    rows = np.arange(episodes)  # the env (record) each row of the batch flies
+    compact = on_step is None and COMPACT_FRACTION > 0 and can_take_rows(controller)
     sums: dict[str, np.ndarray] = {k: np.zeros(episodes) for k in ("drift_att", "n_att", "drift_all", "n_all")}
     max_drift = np.zeros(episodes)
     min_final = np.full(episodes, np.inf)
@@ -242,46 +258,55 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limits = np.broadcast_to(np.asarray(int(env.task.time_limit.max()) if max_steps is None else max_steps),
                              (episodes,))
+
+    def record(key: str, where: np.ndarray, values: np.ndarray) -> None:
+        rec.setdefault(key, np.zeros(episodes, dtype=np.asarray(values).dtype))
+        rec[key][rows[where]] = values
+
     for step in range(int(limits.max())):
         out = controller.act(obs, info["privileged"])
         obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
         clean, executed, received = info["clean_action"], info["executed_action"], info["received_action"]
-        attacked_step = info["attack_active"] & live
-        clean_step = ~info["attack_active"] & live
-        err["restore_num"] += np.where(attacked_step, np.abs(executed - clean).sum(1), 0.0)
-        err["restore_den"] += np.where(attacked_step, np.abs(received - clean).sum(1), 0.0)
-        err["pass_num"] += np.where(clean_step, np.abs(executed - received).sum(1) / 4, 0.0)
-        err["pass_n"] += clean_step
-        d = distance_to_path(info["position"], path, count)
-        att = info["attack_active"] & live
-        sums["drift_att"] += np.where(att, d, 0.0)
-        sums["n_att"] += att
-        sums["drift_all"] += np.where(live, d, 0.0)
-        sums["n_all"] += live
-        max_drift = np.where(live, np.maximum(max_drift, d), max_drift)
-        on_last = live & (env.task.target_idx >= missions.count - 1) | (live & info["success"])
-        min_final = closest_final_approach(min_final, info["position"], final_wp, on_last, info["crash_kind"] != 0)
-        done = (term | trunc) & live
+        lv = live[rows]
+        attacked_step = info["attack_active"] & lv
+        clean_step = ~info["attack_active"] & lv
+        err["restore_num"][rows] += np.where(attacked_step, np.abs(executed - clean).sum(1), 0.0)
+        err["restore_den"][rows] += np.where(attacked_step, np.abs(received - clean).sum(1), 0.0)
+        err["pass_num"][rows] += np.where(clean_step, np.abs(executed - received).sum(1) / 4, 0.0)
+        err["pass_n"][rows] += clean_step
+        d = distance_to_path(info["position"], path[rows], count[rows])
+        sums["drift_att"][rows] += np.where(attacked_step, d, 0.0)
+        sums["n_att"][rows] += attacked_step
+        sums["drift_all"][rows] += np.where(lv, d, 0.0)
+        sums["n_all"][rows] += lv
+        max_drift[rows] = np.where(lv, np.maximum(max_drift[rows], d), max_drift[rows])
+        on_last = lv & (env.task.target_idx >= last_idx[rows]) | (lv & info["success"])
+        min_final[rows] = closest_final_approach(min_final[rows], info["position"], final_wp[rows], on_last,
+                                                 info["crash_kind"] != 0)
+        done = (term | trunc) & lv
         if on_step is not None:
-            on_step(step, obs, info, live & ~done)
+            on_step(step, obs, info, lv & ~done)
         if np.any(done):
             ep = info["episode"]
             for k in ("return", "length", "success", "crash_kind", "truncated", "waypoints_reached"):
-                rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(ep[k]).dtype))
-                rec[k][done] = ep[k][done]
-            live &= ~done
+                record(k, done, ep[k][done])
+            live[rows[done]] = False
             controller.reset(done)
-        capped = live & (limits <= step + 1)
+        capped = live[rows] & (limits[rows] <= step + 1)
         if capped.any():  # at their cap: count them as time-outs, with what they flew (live episodes never
             # restarted, so the env's running episode is theirs); their rows fly on, unrecorded
-            cut = {"truncated": True, "return": env.episode_return[capped], "length": env.task.step_count[capped],
-                   "waypoints_reached": env.task.target_idx[capped]}
-            for k, v in cut.items():
-                rec.setdefault(k, np.zeros(episodes, dtype=np.asarray(v).dtype))
-                rec[k][capped] = v
-            live &= ~capped
+            record("truncated", capped, np.ones(int(capped.sum()), dtype=bool))
+            record("return", capped, env.episode_return[capped])
+            record("length", capped, env.task.step_count[capped])
+            record("waypoints_reached", capped, env.task.target_idx[capped])
+            live[rows[capped]] = False
         if not live.any():
             break
+        keep = np.flatnonzero(live[rows])
+        if compact and keep.size <= COMPACT_FRACTION * rows.size:  # drop the finished rows: the rest fly on alone
+            env.take_rows(keep)
+            controller.take_rows(keep)
+            obs, info, rows = obs[keep], {"privileged": info["privileged"][keep]}, rows[keep]
     hz = env.config.sim.ctrl_hz
     out = []
     for i in range(episodes):

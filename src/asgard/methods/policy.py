@@ -12,7 +12,7 @@ from torch import nn
 from asgard.algos.state import load_module_tensors
 from asgard.attacks import PRIVILEGED_DIM
 from asgard.defences.monitor import MonitorDefence
-from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
+from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, take_defence_rows
 from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import RECURRENT_METHOD, TrainConfig, load_train_config
@@ -41,6 +41,10 @@ class PolicyController:
         """Start new episodes in ``mask`` (a stateless policy; the defence, if any, is reset)."""
         if self.defence is not None:
             self.defence.reset(mask)
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the envs ``rows`` (increasing indices): a stateless policy; the defence's memory, if any."""
+        take_defence_rows(self.defence, rows)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, privileged: np.ndarray | None = None) -> PolicyOutput:

@@ -48,7 +48,7 @@ import torch
 from torch import nn
 
 from asgard.attacks.channels import NUM_ATTACK_CLASSES, NUM_CHANNELS
-from asgard.errors import ConfigError
+from asgard.errors import ConfigError, check_rows
 from asgard.layout import CURRENT, HISTORY_ENTRY, OBS
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import (
@@ -199,6 +199,12 @@ class StudentMemory:
             self.h = torch.where(m[:, None, None], 0.0, self.h)
             self.c = torch.where(m[:, None, None], 0.0, self.c)
             self.prev_received = torch.where(m[:, None], 0.0, self.prev_received)
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        """Keep only the envs ``rows`` (increasing indices) and their state, in that order (N becomes K)."""
+        idx = torch.from_numpy(check_rows("StudentMemory.take_rows", rows, self.num_envs))
+        self.h, self.c, self.prev_received = self.h[idx], self.c[idx], self.prev_received[idx]
+        self.num_envs = int(idx.shape[0])
 
     def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
         """The state as named tensors (for checkpoints): ``<prefix>h``, ``<prefix>c``, ``<prefix>prev_received``."""
