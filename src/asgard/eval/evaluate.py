@@ -246,7 +246,7 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
     count = missions.count + 1
     last_idx = missions.count - 1
     names = list(missions.names)
-    final_wp = missions.waypoints[np.arange(episodes), missions.count - 1]
+    final_wp = missions.waypoints[np.arange(episodes), last_idx]
     labels = env.injector.windows.label.copy()
     live = np.ones(episodes, dtype=bool)
     rows = np.arange(episodes)  # the env (record) each row of the batch flies
@@ -302,11 +302,12 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
             live[rows[capped]] = False
         if not live.any():
             break
-        keep = np.flatnonzero(live[rows])
-        if compact and keep.size <= COMPACT_FRACTION * rows.size:  # drop the finished rows: the rest fly on alone
-            env.take_rows(keep)
-            controller.take_rows(keep)
-            obs, info, rows = obs[keep], {"privileged": info["privileged"][keep]}, rows[keep]
+        if compact:
+            keep = np.flatnonzero(live[rows])
+            if keep.size <= COMPACT_FRACTION * rows.size:  # drop the finished rows: the rest fly on alone
+                env.take_rows(keep)
+                controller.take_rows(keep)
+                obs, info, rows = obs[keep], {"privileged": info["privileged"][keep]}, rows[keep]
     hz = env.config.sim.ctrl_hz
     out = []
     for i in range(episodes):
