@@ -67,18 +67,21 @@ def test_an_env_that_drops_rows_flies_the_kept_rows_exactly_as_the_full_env():
     assert acted > 100, "the attacks acted on the kept rows after the drop: the check meant something"
 
 
-def test_take_rows_refuses_rows_that_are_not_increasing_indices():
+def test_take_rows_copies_repeated_rows_and_refuses_rows_that_are_not_indices():
     env = WaypointEnv(EnvConfig(num_envs=4, mission=MISSIONS))
     env.reset(seed=0)
-    for bad in ([2, 1], [0, 4], [], [1.0, 2.0], [[0, 1]]):
+    for bad in ([0, 4], [-1], [], [1.0, 2.0], [[0, 1]]):
         with pytest.raises(ConfigError, match=r"WaypointEnv\.take_rows: rows"):
             env.take_rows(np.array(bad))
+    start = env.state.pos.copy()
+    env.take_rows(np.array([3, 0, 0]))  # a repeated row is copied (the evaluator's forks)
+    assert env.num_envs == 3 and np.array_equal(env.state.pos, start[[3, 0, 0]])
     memory = StudentMemory(4, StudentEncoderConfig())
     memory.h = torch.arange(4.0)[:, None, None].expand_as(memory.h).clone()
-    memory.take_rows(np.array([0, 3]))
-    assert memory.num_envs == 2 and memory.h[:, 0, 0].tolist() == [0.0, 3.0]
+    memory.take_rows(np.array([0, 3, 3]))
+    assert memory.num_envs == 3 and memory.h[:, 0, 0].tolist() == [0.0, 3.0, 3.0]
     with pytest.raises(ConfigError, match=r"StudentMemory\.take_rows"):
-        memory.take_rows(np.array([2]))
+        memory.take_rows(np.array([3]))
 
 
 class _NoRows:

@@ -106,6 +106,30 @@ def test_a_saved_attack_replays_to_identical_records(found, tmp_path: Path):
     assert all(r.attack_label == 3 for r in full), "recorded as a thrust attack"
 
 
+def test_an_interrupted_search_resumes_from_its_checkpoint_to_the_uninterrupted_result(found, tmp_path: Path):
+    checkpoint = tmp_path / "search.checkpoint"
+
+    class Stop(Exception):
+        pass
+
+    def stop_in_generation_2(c):
+        if c.generation == 2:
+            raise Stop  # after generation 1's checkpoint, in the middle of generation 2
+
+    with pytest.raises(Stop):
+        search_attack(_Toy(), ENV, ROW, CONFIG, progress=stop_in_generation_2, checkpoint=checkpoint)
+    assert json.loads(checkpoint.read_text())["generation"] == 2
+    seen: list[int] = []
+    resumed = search_attack(_Toy(), ENV, ROW, CONFIG, progress=lambda c: seen.append(c.index),
+                            checkpoint=checkpoint)
+    assert seen == list(range(2 * CONFIG.population, CONFIG.budget)), "only generation 2 was flown again"
+    assert resumed.candidates == found.candidates and resumed.best == found.best
+    assert resumed.centre == found.centre
+    assert records_json(resumed.best_records) == records_json(found.best_records)
+    with pytest.raises(ConfigError, match="belongs to another search"):
+        search_attack(_Toy(), ENV, ROW, replace(CONFIG, budget=32), checkpoint=checkpoint)
+
+
 def test_the_parameters_map_inside_the_row_and_the_search_is_deterministic():
     space = AttackSearch(TABLE1["all"], SearchConfig(segments=3), horizon_s=160.0, ctrl_hz=30)
     rng = np.random.default_rng(0)

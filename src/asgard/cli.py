@@ -389,6 +389,8 @@ def attack_search(
     out: Path | None = typer.Option(None, help="Attack file to write (default results/attacks/<run>__<row>_b<budget>"
                                                "_s<seed>.json)."),
     progress: bool = typer.Option(True, help="Print every candidate."),
+    checkpoint: Path | None = typer.Option(None, help="Save the search's state here after every generation and "
+                                                      "resume from it if it exists (same run, row and settings)."),
 ) -> None:
     """Search the worst attack inside one Table 1 row's bound and window against a run (black box, cross-entropy
     method; objective: crash rate + 0.01 x mean drift in m), and save it as an attack file that
@@ -414,7 +416,10 @@ def attack_search(
             typer.echo(f"[{c.index + 1}/{budget}] generation {c.generation}: objective {c.objective:.3f} (crash "
                        f"{c.crash_rate:.0%}, drift {c.drift_attack_m:.2f} m, within 5 m {c.success_rate_5m:.0%})")
 
-    result = search_attack(controller, env, TABLE1[row], cfg, progress=show)
+    try:
+        result = search_attack(controller, env, TABLE1[row], cfg, progress=show, checkpoint=checkpoint)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err), param_hint="--checkpoint") from None
     path = out or Path("results") / "attacks" / f"{Path(run).name}__{row}_b{budget}_s{seed}.json"
     save_attack(path, result.best.window, {**result.meta(), "run": str(run), "controller": label})
     b, null = result.best, result.candidates[0]

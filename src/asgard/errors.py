@@ -62,14 +62,16 @@ def check_array(field: str, value: Any, shape: tuple[int | None, ...], *, finite
 
 
 def check_rows(field: str, rows: Any, n: int) -> np.ndarray:
-    """Return ``rows`` as an int64 array of distinct, increasing row indices into ``n`` rows, at least one, or
-    raise ConfigError (the ``take_rows`` of the envs, controllers and defences that drop finished episodes)."""
+    """Return ``rows`` as an int64 array of row indices into ``n`` rows, at least one, or raise ConfigError (the
+    ``take_rows`` of the envs, controllers and defences). A row may appear more than once and in any order: row i
+    of the result is a copy of row ``rows[i]`` (the evaluator drops finished episodes with increasing indices and
+    forks an episode into copies with repeated ones)."""
     arr = np.asarray(rows)
     if arr.ndim != 1 or arr.size == 0 or arr.dtype.kind not in "iu":
         raise ConfigError(f"{field}: rows has shape {arr.shape} and dtype {arr.dtype}; expected a non-empty (K,) "
                           "integer array of row indices")
     arr = arr.astype(np.int64)
-    if arr[0] < 0 or arr[-1] >= n or np.any(np.diff(arr) <= 0):
-        raise ConfigError(f"{field}: rows must be distinct increasing indices in [0, {n}); got {arr[:8].tolist()}"
+    if arr.min() < 0 or arr.max() >= n:
+        raise ConfigError(f"{field}: rows must be indices in [0, {n}); got {arr[:8].tolist()}"
                           + ("..." if arr.size > 8 else ""))
     return arr

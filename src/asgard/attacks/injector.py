@@ -345,6 +345,11 @@ class BatchWindows:
         return cls(ctrl_hz=parts[0].ctrl_hz, **{f.name: np.concatenate([getattr(p, f.name) for p in parts])
                                                  for f in fields(cls) if f.name != "ctrl_hz"})
 
+    def take(self, rows: np.ndarray) -> BatchWindows:
+        """The rows ``rows`` (indices or a bool mask) as a new batch."""
+        return BatchWindows(ctrl_hz=self.ctrl_hz, **{f.name: getattr(self, f.name)[rows] for f in fields(self)
+                                                     if f.name != "ctrl_hz"})
+
     def set(self, mask: np.ndarray, other: BatchWindows) -> None:
         """Overwrite the rows where ``mask`` is True with rows of ``other`` (in place).
 

@@ -39,7 +39,8 @@ class ScriptedController:
             self.defence.reset(mask)
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the envs ``rows`` (increasing indices): no memory of its own; the defence's, if any."""
+        """Keep only the envs ``rows`` (indices; a repeated one is copied): no memory of its own; the defence's,
+        if any."""
         take_defence_rows(self.defence, rows)
 
     defence: Defence | None = None

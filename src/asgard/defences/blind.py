@@ -115,7 +115,7 @@ class BlindMonitorDefence:
         self.window[mask] = 0.0
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the drones ``rows`` (increasing indices) and their windows, in that order."""
+        """Keep only the drones ``rows`` (indices; a repeated one is copied) and their windows, in that order."""
         self.window = self.window[check_rows("BlindMonitorDefence.take_rows", rows, self.window.shape[0])]
 
     def push(self, received: np.ndarray, context: DefenceContext) -> torch.Tensor:

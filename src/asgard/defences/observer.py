@@ -120,7 +120,7 @@ class DisturbanceObserver:
         self._valid[mask] = False
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the envs ``rows`` (increasing indices) and their estimates, in that order."""
+        """Keep only the envs ``rows`` (indices; a repeated one is copied) and their estimates, in that order."""
         rows = check_rows("DisturbanceObserver.take_rows", rows, self.estimate.shape[0])
         for name in ("estimate", "_prev_vel", "_prev_executed", "_prev_received", "_valid"):
             setattr(self, name, getattr(self, name)[rows])

@@ -21,10 +21,11 @@ with its own memory's reset. A controller or algorithm hands out its defence as 
 action executes) and its step as a :class:`PolicyOutput` (the clean action and the context), and the env runs the
 attack point and the defence: ``env.step(out.clean, defence, out.context)``.
 
-A defence may also implement ``take_rows(rows)``: keep only the envs ``rows`` (increasing indices) and their
-memory, in that order, as the env's :meth:`~asgard.envs.WaypointEnv.take_rows` does. The evaluator then stops
-flying finished episodes (:data:`asgard.eval.evaluate.COMPACT_FRACTION`); without it, every env flies to the
-batch's end, as before. A stateless defence's ``take_rows`` does nothing.
+A defence may also implement ``take_rows(rows)``: keep only the envs ``rows`` (indices; a repeated one is
+copied) and their memory, in that order, as the env's :meth:`~asgard.envs.WaypointEnv.take_rows` does. The
+evaluator then stops flying finished episodes (:data:`asgard.eval.evaluate.COMPACT_FRACTION`) and a search forks
+its candidates from one clean flight (:func:`asgard.eval.evaluate.evaluate_forks`); without it, every env flies to
+the batch's end, as before. A stateless defence's ``take_rows`` does nothing.
 
 To add a defence, implement :class:`Defence` (two methods) and give it to a controller; see
 ``tests/test_defences.py`` for a toy defence flown through the evaluator and the onboard controller, and

@@ -380,8 +380,8 @@ class OnboardBatchController:
             self.inner_defence.reset(mask)
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the drones ``rows`` (increasing indices), their recurrent state and the inner defence's memory,
-        in that order (call it between steps, as the evaluator does)."""
+        """Keep only the drones ``rows`` (indices; a repeated one is copied), their recurrent state and the inner
+        defence's memory, in that order (call it between steps, as the evaluator does)."""
         if self.memory is None:
             raise RuntimeError("OnboardBatchController.take_rows before reset() or act()")
         self.memory.take_rows(rows)

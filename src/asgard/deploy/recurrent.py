@@ -155,8 +155,8 @@ class RecurrentBatchController:
             self.defence.reset(np.asarray(mask, dtype=bool))
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the drones ``rows`` (increasing indices), their LSTM state and the defence's memory, in that
-        order."""
+        """Keep only the drones ``rows`` (indices; a repeated one is copied), their LSTM state and the defence's
+        memory, in that order."""
         if self.h is None or self.c is None:
             raise RuntimeError("RecurrentBatchController.take_rows before reset() or act()")
         idx = torch.from_numpy(check_rows("RecurrentBatchController.take_rows", rows, self.h.shape[0]))

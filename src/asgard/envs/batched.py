@@ -264,7 +264,7 @@ class WaypointEnv:
 
     # ---- dropping envs (the evaluator's finished episodes) ----
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the envs ``rows`` (distinct int indices, increasing), in that order, and drop the others:
+        """Keep only the envs ``rows`` (int indices; a repeated one is copied), in that order, and drop the others:
         env i goes on exactly as env ``rows[i]`` would have (its simulator, task, mission, attack window and attack
         memory, bitwise), and :attr:`num_envs` becomes ``len(rows)``. The generator is kept, so later restarts
         draw from the stream they would have drawn from (not the same missions: fewer envs draw fewer).
@@ -273,7 +273,7 @@ class WaypointEnv:
         plain :class:`~asgard.attacks.AttackInjector` can drop envs (a learned adversary holds state of its own).
 
         Raises:
-            ConfigError: ``rows`` empty, not increasing, out of range, or not integers; another injector.
+            ConfigError: ``rows`` empty, out of range, or not integers; another injector.
         """
         rows = check_rows("WaypointEnv.take_rows", rows, self.num_envs)
         if type(self.injector) is not AttackInjector:
@@ -293,6 +293,43 @@ class WaypointEnv:
         self._ep_terms = {name: np.zeros(k) for name in REWARD_TERMS}
         self._episode_index = np.zeros(k, dtype=np.int64)
         self.load_state_dict({**state, **kept})
+
+    # ---- forking envs (the adaptive attacker's candidates share their clean start) ----
+    def fork(self, sources: np.ndarray, windows: BatchWindows) -> np.ndarray:
+        """Append ``len(sources)`` envs: env ``num_envs + j`` is a copy of env ``sources[j]`` so far (as
+        :meth:`take_rows` copies a row) whose attack window is row j of ``windows`` from now on. Returns the
+        privileged information x_t of every env for the step about to be taken (the new envs' from their windows).
+
+        A copy flies exactly as an env given that window at its episode's start would have (bitwise), because no
+        window has acted yet: the source's window has not started, the new window starts at or after the current
+        step, and a new window that replays recorded commands (which it records before its start) is only forked
+        at the episode's first step. The adaptive attacker flies its candidates this way
+        (:func:`asgard.eval.evaluate_forks`): the flight before a window is flown once, not once per candidate.
+
+        Raises:
+            ConfigError: bad ``sources``; ``windows`` of another count or control rate; a fork that would not be
+                exact (named); another injector than a plain :class:`~asgard.attacks.AttackInjector`.
+        """
+        sources = check_rows("WaypointEnv.fork", sources, self.num_envs)
+        k, n = sources.size, self.num_envs
+        if windows.num_envs != k or windows.ctrl_hz != self.config.sim.ctrl_hz:
+            raise ConfigError(f"WaypointEnv.fork: {windows.num_envs} windows at {windows.ctrl_hz} Hz for {k} sources "
+                              f"at {self.config.sim.ctrl_hz} Hz; give one window per source at the env's rate")
+        step = self.task.step_count[sources]
+        own = self.injector.windows.take(sources)
+        checks = {
+            "the source's attack window has already started": own.attacked & (own.start_step < step),
+            "the new window starts before the source's current step": windows.attacked & (windows.start_step < step),
+            "the new window replays commands recorded before its start, and the source is past its first step":
+                windows.attacked & (windows.hold_steps > 0) & (step > 0),
+        }
+        for why, bad in checks.items():
+            if bad.any():
+                raise ConfigError(f"WaypointEnv.fork: source envs {sources[bad][:8].tolist()} cannot be forked "
+                                  f"exactly: {why}")
+        self.take_rows(np.concatenate([np.arange(n), sources]))
+        self.injector.reset(np.arange(n + k) >= n, windows)
+        return self._privileged()
 
     def get_rng_state(self) -> dict[str, Any]:
         """The env generator's state (JSON-serialisable)."""

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from asgard.attacks import BatchWindows
+from asgard.attacks import AttackSamplerConfig, AttackWindow, BatchWindows, windows_to_batch
 from asgard.defences.protocol import Defence, PolicyOutput, can_take_rows
 from asgard.envs import EnvConfig, WaypointEnv
 from asgard.errors import ConfigError
@@ -40,8 +40,9 @@ class Controller(Protocol):
         """The clean actions (N, 4) for observations (N, 20) and the defence's context; ``privileged`` x_t
         (N, 11) is for teachers only."""
 
-    # optional: ``take_rows(rows)`` keeps only the envs ``rows`` (increasing indices) and their memory, the
-    # defence's included; with it the evaluator stops flying finished episodes (:data:`COMPACT_FRACTION`)
+    # optional: ``take_rows(rows)`` keeps only the envs ``rows`` (indices; a repeated one is copied) and their
+    # memory, the defence's included; with it the evaluator stops flying finished episodes (:data:`COMPACT_FRACTION`)
+    # and forks episodes (:func:`evaluate_forks`)
 
 
 COMPACT_FRACTION: float = 0.75
@@ -209,6 +210,67 @@ def evaluate_cells(
     return [[replace(r, episode=r.episode - rows.start) for r in records[rows]] for rows in cells]
 
 
+def evaluate_forks(
+    controller: Controller,
+    env_config: EnvConfig,
+    windows: Sequence[AttackWindow],
+    episodes: int,
+    seed: int = 0,
+    max_steps: Sequence[int | None] | None = None,
+) -> list[list[EpisodeRecord]]:
+    """Cell g is ``evaluate(controller, replace(env_config, attack_window=windows[g]), episodes, seed,
+    max_steps[g])``, and its records are exactly those (tested bitwise), as in :func:`evaluate_cells`; but the
+    flight before each window is flown once per mission instead of once per cell.
+
+    The missions fly clean from their start; when they reach window g's first step, each mission still flying is
+    copied into cell g's episode (:class:`Fork`, :meth:`~asgard.envs.WaypointEnv.fork`), and one that has already
+    ended gives its record (a window that never started changes nothing). The adaptive attacker flies a
+    generation's candidates this way (:func:`asgard.eval.search.evaluate_windows`): their windows start anywhere
+    in the flight, and the clean part before them was a large share of a generation's drone-steps. A controller
+    whose memory cannot be copied (no ``take_rows``: :func:`~asgard.defences.protocol.can_take_rows`) flies the
+    cells as :func:`evaluate_cells` does.
+
+    Args:
+        controller: the controller (policy plus optional defence), shared by the cells.
+        env_config: the env of every cell but its window (its own ``attack`` is not flown).
+        windows: one attack window per cell.
+        episodes: missions per cell.
+        seed: env seed of every cell.
+        max_steps: optional cap per cell (None entries: uncapped), each >= 1.
+
+    Raises:
+        ConfigError: no windows, caps of another count or below 1, or an env whose injector is not a plain one.
+    """
+    if not windows:
+        raise ConfigError("evaluate_forks: windows is empty; give at least one cell")
+    caps = list(max_steps) if max_steps is not None else [None] * len(windows)
+    if len(caps) != len(windows):
+        raise ConfigError(f"evaluate_forks: {len(caps)} max_steps for {len(windows)} windows; give one per window")
+    for cap in caps:
+        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int | np.integer) or cap < 1):
+            raise ConfigError(f"evaluate_forks: max_steps entry {cap!r} must be None or an integer >= 1")
+    cells = [replace(env_config, attack_window=w) for w in windows]
+    if not can_take_rows(controller):
+        return evaluate_cells(controller, cells, episodes, seed, caps)
+    clean = replace(env_config, num_envs=episodes, attack=AttackSamplerConfig(p_attack=0.0, presets=()),
+                    attack_window=None)
+    env = WaypointEnv(clean)
+    obs, info = env.reset(seed=seed)
+    uncapped = int(env.task.time_limit.max())
+    limits = [uncapped if c is None else int(c) for c in caps]
+    forks = []
+    for w, cap in zip(windows, limits, strict=True):
+        batch = windows_to_batch([w] * episodes, clean.sim.ctrl_hz)
+        start = int(batch.start_step[0]) if batch.hold_steps[0] == 0 else 0  # a replay records from step 0
+        forks.append(Fork(min(start, cap - 1), np.arange(episodes), batch))  # a flight cut before its window
+    # the clean flights are needed until the last copy is made; their own records are not returned
+    trunk = max(f.step for f in forks) + 1
+    records = _fly(controller, env, obs, info, seed, np.repeat([trunk] + limits, episodes), None, forks)
+    return [[replace(r, episode=r.episode - (g + 1) * episodes) for r in records[(g + 1) * episodes:
+                                                                                 (g + 2) * episodes]]
+            for g in range(len(windows))]
+
+
 def _both(first: StepHook, second: StepHook | None) -> StepHook:
     """A hook that calls ``first``, then ``second`` (if any), with the same arguments."""
     def hook(step: int, obs: np.ndarray, info: dict[str, Any], recording: np.ndarray) -> None:
@@ -231,25 +293,45 @@ def _info_rows(info: dict[str, Any], rows: slice, n: int) -> dict[str, Any]:
     return out
 
 
-def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[str, Any], seed: int,
-         max_steps: int | np.ndarray | None, on_step: StepHook | None) -> list[EpisodeRecord]:
-    """The evaluation loop over a freshly reset ``env``: one record per env (its first episode). ``max_steps``:
-    None, one cap, or a cap per env (N,); an episode still flying at its env's cap is cut there as a time-out.
+@dataclass(frozen=True)
+class Fork:
+    """Episodes that begin as copies of others (:func:`evaluate_forks`): when the batch's first episodes have
+    flown ``step`` control steps, episode ``sources[j]`` is copied (its env, its controller's memory and its record
+    so far) into a new episode that flies on under row j of ``windows`` (:meth:`~asgard.envs.WaypointEnv.fork`);
+    a source that has already ended gives its record as the copy's."""
 
-    Finished episodes' envs are dropped from the batch (:data:`COMPACT_FRACTION`) where nothing needs every row:
-    ``rows`` maps the batch's rows to the envs they fly, and the per-env sums below are indexed by it."""
-    episodes = env.num_envs
-    controller.reset(np.ones(episodes, dtype=bool))
+    step: int
+    """Control steps flown when the sources are copied (>= 0)."""
+    sources: np.ndarray
+    """(K,) the episodes copied: indices of the batch's first episodes (the env's rows at its reset)."""
+    windows: BatchWindows
+    """K rows: each copy's attack window."""
+
+
+def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[str, Any], seed: int,
+         max_steps: int | np.ndarray | None, on_step: StepHook | None,
+         forks: Sequence[Fork] = ()) -> list[EpisodeRecord]:
+    """The evaluation loop over a freshly reset ``env``: one record per env (its first episode), then one per
+    ``forks`` copy, in order. ``max_steps``: None, one cap, or a cap per record; an episode still flying at its
+    cap is cut there as a time-out.
+
+    Finished episodes' envs are dropped from the batch (:data:`COMPACT_FRACTION`) where nothing needs every row,
+    and forks append rows: ``rows`` maps the batch's rows to the records they fly, and the per-record sums below are
+    indexed by it."""
+    first = env.num_envs
+    origin = np.concatenate([np.arange(first)] + [f.sources for f in forks])  # the mission each record flies
+    episodes = origin.size
+    controller.reset(np.ones(first, dtype=bool))
     missions = env.missions
     assert missions is not None
-    path = np.concatenate([missions.start[:, None], missions.waypoints], axis=1)
-    count = missions.count + 1
-    last_idx = missions.count - 1
-    names = list(missions.names)
-    final_wp = missions.waypoints[np.arange(episodes), last_idx]
-    labels = env.injector.windows.label.copy()
-    live = np.ones(episodes, dtype=bool)
-    rows = np.arange(episodes)  # the env (record) each row of the batch flies
+    path = np.concatenate([missions.start[:, None], missions.waypoints], axis=1)[origin]
+    count = (missions.count + 1)[origin]
+    last_idx = (missions.count - 1)[origin]
+    names = [missions.names[i] for i in origin]
+    final_wp = missions.waypoints[origin, last_idx]
+    labels = np.concatenate([env.injector.windows.label] + [f.windows.label for f in forks])
+    live = np.arange(episodes) < first  # the records being flown (a fork's once it is copied)
+    rows = np.arange(first)  # the record each row of the batch flies
     compact = on_step is None and COMPACT_FRACTION > 0 and can_take_rows(controller)
     sums: dict[str, np.ndarray] = {k: np.zeros(episodes) for k in ("drift_att", "n_att", "drift_all", "n_all")}
     max_drift = np.zeros(episodes)
@@ -258,12 +340,36 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
     err = {k: np.zeros(episodes) for k in ("restore_num", "restore_den", "pass_num", "pass_n")}
     limits = np.broadcast_to(np.asarray(int(env.task.time_limit.max()) if max_steps is None else max_steps),
                              (episodes,))
+    pending: dict[int, list[tuple[int, Fork]]] = {}
+    offset = first
+    for f in forks:
+        pending.setdefault(f.step, []).append((offset, f))
+        offset += f.sources.size
+
+    def copy(f: Fork, start: int) -> None:
+        """Make ``f``'s records copies of its sources' (their env rows and memory too, where still flying)."""
+        nonlocal obs, info, rows
+        new = start + np.arange(f.sources.size)
+        for values in (*sums.values(), *err.values(), *rec.values(), max_drift, min_final):
+            values[new] = values[f.sources]
+        flying = live[f.sources]
+        live[new] = flying
+        if flying.any():
+            where = np.full(episodes, -1)
+            where[rows] = np.arange(rows.size)
+            src = where[f.sources[flying]]
+            grown = np.concatenate([np.arange(rows.size), src])
+            info = {"privileged": env.fork(src, f.windows.take(flying))}
+            controller.take_rows(grown)
+            obs, rows = obs[grown], np.concatenate([rows, new[flying]])
 
     def record(key: str, where: np.ndarray, values: np.ndarray) -> None:
         rec.setdefault(key, np.zeros(episodes, dtype=np.asarray(values).dtype))
         rec[key][rows[where]] = values
 
     for step in range(int(limits.max())):
+        for start, f in pending.pop(step, ()):
+            copy(f, start)
         out = controller.act(obs, info["privileged"])
         obs, _, term, trunc, info = env.step(out.clean, controller.defence, out.context)
         clean, executed, received = info["clean_action"], info["executed_action"], info["received_action"]
@@ -301,6 +407,8 @@ def _fly(controller: Controller, env: WaypointEnv, obs: np.ndarray, info: dict[s
             record("waypoints_reached", capped, env.task.target_idx[capped])
             live[rows[capped]] = False
         if not live.any():
+            for start, f in (x for later in sorted(pending) for x in pending[later]):
+                copy(f, start)  # their sources have all ended: the copies are their records
             break
         if compact:
             keep = np.flatnonzero(live[rows])

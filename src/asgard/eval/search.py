@@ -20,7 +20,8 @@ evaluation seeds, so the attack is found on missions disjoint from those it is r
 parameters scaled to [0, 1]: a Gaussian per parameter, ``population`` candidates per generation, refitted to the
 best ``elite_frac`` of them; the first candidate is the null attack (no bias, gain 1), the controller's own
 objective on the search missions. A generation's candidates fly side by side as one batch
-(:func:`evaluate_windows`), each exactly as it would fly alone. To keep the search cheap, a candidate's flights
+(:func:`evaluate_windows`), each exactly as it would fly alone, and share the clean flight before their
+windows. To keep the search cheap, a candidate's flights
 stop ``settle_s`` after its window ends (an episode still flying is a time-out); the saved attack is replayed in
 full by ``asgard eval --attack FILE``.
 """
@@ -32,6 +33,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,12 +42,18 @@ from asgard.attacks import CHANNEL_INDEX, NUM_CHANNELS, AttackSamplerConfig, Att
 from asgard.attacks.spec import MAX_SEGMENTS, SCALE_LIMIT
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError, check_positive
-from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate_cells, summarize
+from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate_cells, evaluate_forks, summarize
 from asgard.tasks.missions import MissionGenerator
 from asgard.utils.config import to_plain
 
 __all__ = ["AttackSearch", "Candidate", "SearchConfig", "SearchResult", "evaluate_window", "evaluate_windows",
            "records_json", "search_attack", "search_env"]
+
+
+FORK_CANDIDATES: bool = True
+"""A generation's candidates share the clean flight before their windows (:func:`asgard.eval.evaluate_forks`);
+False flies each from its mission's start (:func:`asgard.eval.evaluate_cells`). The records are the same either
+way, bitwise (tested); the switch is for benchmarks/bench_search_forks.py."""
 
 
 @dataclass(frozen=True)
@@ -280,13 +288,14 @@ def evaluate_window(controller: Controller, env: EnvConfig, window: AttackWindow
 def evaluate_windows(controller: Controller, env: EnvConfig, windows: Sequence[AttackWindow], episodes: int,
                      seed: int, settle_s: float | None = None) -> list[list[EpisodeRecord]]:
     """:func:`evaluate_window` of each of ``windows``, flown side by side as one batch
-    (:func:`~asgard.eval.evaluate.evaluate_cells`: each window's records exactly those it gets alone, its flights
-    cut at its own ``settle_s``). A search generation costs one batch of ``len(windows) * episodes`` drones instead
-    of ``len(windows)`` batches of ``episodes``."""
-    base = search_env(env)
-    configs = [replace(base, attack_window=w) for w in windows]
+    (:func:`~asgard.eval.evaluate.evaluate_forks`: each window's records exactly those it gets alone, its flights
+    cut at its own ``settle_s``). A search generation costs one batch instead of ``len(windows)`` batches of
+    ``episodes``, and the clean flight before each window is flown once per mission, not once per window."""
     caps = [None if settle_s is None else math.ceil((w.end_s + settle_s) * env.sim.ctrl_hz - 1e-9) for w in windows]
-    return evaluate_cells(controller, configs, episodes=episodes, seed=seed, max_steps=caps)
+    if not FORK_CANDIDATES:
+        return evaluate_cells(controller, [replace(search_env(env), attack_window=w) for w in windows],
+                              episodes=episodes, seed=seed, max_steps=caps)
+    return evaluate_forks(controller, search_env(env), list(windows), episodes=episodes, seed=seed, max_steps=caps)
 
 
 def search_env(env: EnvConfig) -> EnvConfig:
@@ -297,7 +306,8 @@ def search_env(env: EnvConfig) -> EnvConfig:
 
 
 def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, config: SearchConfig | None = None,
-                  progress: Callable[[Candidate], None] | None = None) -> SearchResult:
+                  progress: Callable[[Candidate], None] | None = None,
+                  checkpoint: Path | None = None) -> SearchResult:
     """Search the worst attack of ``row`` against ``controller`` (see the module docstring).
 
     Args:
@@ -305,10 +315,17 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
         env: the env it flies (its missions generated, never fixed).
         row: the Table 1 row whose bound and window the attack keeps (``asgard.attacks.TABLE1[name]``).
         config: the search settings.
-        progress: called with every candidate once evaluated.
+        progress: called with every candidate once evaluated (on a resumed search, the new ones only).
+        checkpoint: a JSON file the search's state is written to after every generation and resumed from when it
+            exists (the result is then bitwise the uninterrupted search's, tested); None: no checkpoint. It must
+            belong to the same row and settings against the same controller (the caller's to keep apart: the
+            sweep names it after its job).
 
     Returns:
         The best candidate, every candidate and the best one's search records.
+
+    Raises:
+        ConfigError: a checkpoint of another row or other settings.
     """
     config = config or SearchConfig()
     start = time.time()
@@ -316,10 +333,11 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
     space = AttackSearch(row, config, horizon, env.sim.ctrl_hz)
     _disjoint(env, config)
     rng = np.random.default_rng([config.seed, 1])  # the search's own draws, apart from the missions' seed
-    mean, std = space.null(), np.full(space.dim, config.init_std)
-    candidates: list[Candidate] = []
-    best_records: list[EpisodeRecord] = []
-    generation = 0
+    state = _SearchState(space.null(), np.full(space.dim, config.init_std), [], [], [], 0, 0.0)
+    if checkpoint is not None and Path(checkpoint).exists():
+        state = _SearchState.load(Path(checkpoint), space, rng)
+    mean, std, xs_all, candidates, best_records = state.mean, state.std, state.xs, state.candidates, state.best_records
+    generation = state.generation
     while len(candidates) < config.budget:
         size = min(config.population, config.budget - len(candidates))
         xs = np.clip(mean + std * rng.standard_normal((size, space.dim)), 0.0, 1.0)
@@ -328,12 +346,13 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
         scores = []
         windows = [space.window(x) for x in xs]
         flown = evaluate_windows(controller, env, windows, config.missions, config.seed, config.settle_s)
-        for window, records in zip(windows, flown, strict=True):
+        for x, window, records in zip(xs, windows, flown, strict=True):
             objective, crash, drift, success = _score(records, config.drift_weight)
             cand = Candidate(len(candidates), generation, window, objective, crash, drift, success)
             if not candidates or objective > max(c.objective for c in candidates):
                 best_records = records
             candidates.append(cand)
+            xs_all.append(x)
             scores.append(objective)
             if progress is not None:
                 progress(cand)
@@ -343,9 +362,57 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
         mean = a * elite.mean(axis=0) + (1 - a) * mean
         std = np.maximum(a * elite.std(axis=0) + (1 - a) * std, config.min_std)
         generation += 1
+        if checkpoint is not None:
+            _SearchState(mean, std, xs_all, candidates, best_records, generation,
+                         state.elapsed_s + time.time() - start).save(Path(checkpoint), row, config, rng)
     best = max(candidates, key=lambda c: (c.objective, -c.index))
     return SearchResult(row=row, config=config, best=best, candidates=candidates, best_records=best_records,
-                        wall_s=time.time() - start, horizon_s=horizon, centre=space.window(mean))
+                        wall_s=state.elapsed_s + time.time() - start, horizon_s=horizon, centre=space.window(mean))
+
+
+@dataclass
+class _SearchState:
+    """What a search resumes from (:func:`search_attack`'s ``checkpoint``): the search distribution, every
+    candidate's parameters and scores, the best one's records, the generations done, and the seconds spent."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    xs: list[np.ndarray]
+    candidates: list[Candidate]
+    best_records: list[EpisodeRecord]
+    generation: int
+    elapsed_s: float
+
+    def save(self, path: Path, row: AttackSpec, config: SearchConfig, rng: np.random.Generator) -> None:
+        """Write the state (JSON; floats exactly, as Python writes them) atomically: a crash leaves the last one."""
+        data = {
+            "made_by": "asgard.eval.search.search_attack checkpoint", "row": to_plain(row),
+            "search": to_plain(config), "generation": self.generation, "elapsed_s": self.elapsed_s,
+            "mean": self.mean.tolist(), "std": self.std.tolist(), "rng": rng.bit_generator.state,
+            "candidates": [{"x": x.tolist(), **{k: v for k, v in asdict(c).items() if k != "window"}}
+                           for x, c in zip(self.xs, self.candidates, strict=True)],
+            "best_records": [asdict(r) for r in self.best_records],
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(data, allow_nan=True))
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path, space: AttackSearch, rng: np.random.Generator) -> _SearchState:
+        """The state saved at ``path`` for the search of ``space`` (its row and settings, checked), with ``rng``
+        set to the saved draws (the search's own generator)."""
+        data = json.loads(path.read_text())
+        for name, want in (("row", to_plain(space.row)), ("search", to_plain(space.config))):
+            if data.get(name) != json.loads(json.dumps(want)):
+                raise ConfigError(f"search checkpoint {path}: its {name} is {data.get(name)!r}, this search's "
+                                  f"{want!r}; it belongs to another search (delete it, or give another path)")
+        rng.bit_generator.state = data["rng"]
+        xs = [np.asarray(c.pop("x"), dtype=np.float64) for c in data["candidates"]]
+        candidates = [Candidate(window=space.window(x), **c) for x, c in zip(xs, data["candidates"], strict=True)]
+        return cls(np.asarray(data["mean"], dtype=np.float64), np.asarray(data["std"], dtype=np.float64), xs,
+                   candidates, [EpisodeRecord(**r) for r in data["best_records"]], int(data["generation"]),
+                   float(data["elapsed_s"]))
 
 
 def records_json(records: list[EpisodeRecord]) -> str:

@@ -163,7 +163,8 @@ def run_search(job: SearchJob, root: Path) -> Path:
     """Run the adaptive attacker of ``job`` unless it is done (:func:`asgard.eval.search.search_attack` against
     the run's deployed controller on its own env, defence and threat model) and write the best attack as the
     job's attack file (its ``meta``: the search's record, the job, the wall time, the code's provenance);
-    returns the file's path."""
+    returns the file's path. The search checkpoints after every generation (``<label>.checkpoint`` beside the
+    attack file, removed once the file is written), so an interrupted sweep resumes it where it stopped."""
     import time
 
     from asgard.attacks import TABLE1
@@ -175,11 +176,14 @@ def run_search(job: SearchJob, root: Path) -> Path:
         return path
     start = time.time()
     controller, env = controller_for(job.run, root)
-    result = search_attack(controller, search_env(env), TABLE1[job.row], job.config())
+    checkpoint = path.with_suffix(".checkpoint")  # resumed after an interruption: the job's key is in its name
+    result = search_attack(controller, search_env(env), TABLE1[job.row], job.config(), checkpoint=checkpoint)
     tmp = save_attack(path.with_suffix(".tmp"), result.best.window,
                       {**result.meta(), "job": job.label, "attack": job.attack, "searched_against": job.target,
-                       "wall_s": time.time() - start, PROVENANCE_KEY: to_plain(current())})
+                       "wall_s": result.wall_s, "wall_s_this_process": time.time() - start,
+                       PROVENANCE_KEY: to_plain(current())})
     tmp.replace(path)  # the attack file appears last: a search is done exactly when it exists
+    checkpoint.unlink(missing_ok=True)
     return path
 
 

@@ -43,7 +43,8 @@ class PolicyController:
             self.defence.reset(mask)
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the envs ``rows`` (increasing indices): a stateless policy; the defence's memory, if any."""
+        """Keep only the envs ``rows`` (indices; a repeated one is copied): a stateless policy; the
+        defence's memory, if any."""
         take_defence_rows(self.defence, rows)
 
     @torch.no_grad()

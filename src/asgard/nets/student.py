@@ -201,7 +201,8 @@ class StudentMemory:
             self.prev_received = torch.where(m[:, None], 0.0, self.prev_received)
 
     def take_rows(self, rows: np.ndarray) -> None:
-        """Keep only the envs ``rows`` (increasing indices) and their state, in that order (N becomes K)."""
+        """Keep only the envs ``rows`` (indices; a repeated one is copied) and their state, in that
+        order (N becomes K)."""
         idx = torch.from_numpy(check_rows("StudentMemory.take_rows", rows, self.num_envs))
         self.h, self.c, self.prev_received = self.h[idx], self.c[idx], self.prev_received[idx]
         self.num_envs = int(idx.shape[0])
