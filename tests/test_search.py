@@ -109,14 +109,14 @@ def test_a_saved_attack_replays_to_identical_records(found, tmp_path: Path):
 def test_an_interrupted_search_resumes_from_its_checkpoint_to_the_uninterrupted_result(found, tmp_path: Path):
     checkpoint = tmp_path / "search.checkpoint"
 
-    class Stop(Exception):
+    class StopError(Exception):
         pass
 
     def stop_in_generation_2(c):
         if c.generation == 2:
-            raise Stop  # after generation 1's checkpoint, in the middle of generation 2
+            raise StopError  # after generation 1's checkpoint, in the middle of generation 2
 
-    with pytest.raises(Stop):
+    with pytest.raises(StopError):
         search_attack(_Toy(), ENV, ROW, CONFIG, progress=stop_in_generation_2, checkpoint=checkpoint)
     assert json.loads(checkpoint.read_text())["generation"] == 2
     seen: list[int] = []
