@@ -95,6 +95,14 @@ step (the last agrees with a 24-candidate x 100-mission thrust search against th
 results/attacks)."""
 
 
+_FORK_SHARE = 0.65
+"""The drone-steps a generation flies with its candidates forked from one clean flight per mission
+(:func:`asgard.eval.evaluate_forks`) over those without, from the windows of the paper search's first three
+generations (512 x 100, 16 a generation; crashes and compaction not counted): 0.65 on the thrust row, 0.72 on gain,
+0.57 on pitch, 0.48 on all. Measured (benchmarks/bench_search_forks.py, docs/benchmarks.md): a 16 x 100 thrust
+generation against the paper-scale ASGARD student flew 0.60 of the drone-steps in 0.59 of the time."""
+
+
 def _flown(job: EvalJob | SearchJob | FlightJob) -> str:
     """The method whose networks a cell, search or flight runs: its run's ``TrainJob.method`` (a variant, such as
     the privileged critic or a monitor form, costs what its method does), or ``scripted``."""
@@ -114,7 +122,7 @@ def estimate_cost_s(job: Job | CellGroup) -> float:
         a, b = _SEARCH_STEP_S[_flown(job)]
         full, last = divmod(job.budget, job.population)
         sizes = [job.population] * full + ([last] if last else [])
-        return 5.0 + sum(_generation_steps() * (a + b * job.missions * n) for n in sizes)
+        return 5.0 + sum(_generation_steps() * (a + b * _FORK_SHARE * job.missions * n) for n in sizes)
     return 3.0 + 5000 * _EVAL_STEP_S[_flown(job)] * 10
 
 
