@@ -226,6 +226,16 @@ def test_fig3_plateau_and_fig4_fig5_files(plan: Plan, tmp_path: Path) -> None:
         "no traces: nothing drawn"
 
 
+def test_fig3_leaves_out_a_run_still_training_once_another_seed_has_finished(plan: Plan, tmp_path: Path) -> None:
+    _write_curves(plan, tmp_path)
+    seed1 = max(plan.curve_runs("baseline-rl", "nominal"), key=lambda j: j.seed)
+    assert [r["seeds"] for r in fig3(plan, tmp_path, tmp_path / "a")] == [2], "none finished: both drawn"
+    (seed1.run_dir(tmp_path) / "done.json").write_text("{}")
+    curves = fig3(plan, tmp_path, tmp_path / "b")
+    assert [r["seeds"] for r in curves] == [1] and curves[0]["plateau_mean"] == pytest.approx(3000.0), \
+        f"only the finished seed 1 (flat at 3000), not seed 0 still training: {curves}"
+
+
 def test_fig3_of_a_rebuild_without_the_runs_reads_the_earlier_reports_curves(plan: Plan, tmp_path: Path) -> None:
     """A report rebuilt where none of a curve's runs is (records without the runs' metrics) draws that curve from the
     earlier report's CSV: the same plateau and steps to 90 %, marked as read from there, without the mid-episode

@@ -83,7 +83,8 @@ def _curve(label: str, run_dirs: Sequence[Path], align: str = "end") -> Curve | 
 
 
 def fig3(plan: Plan, root: Path, out_dir: Path, earlier: Sequence[Path] = ()) -> list[Row]:
-    """Fig. 3a (nominal) and 3b (attack-mix) training curves of the plan's curve runs that have a ``metrics.csv``.
+    """Fig. 3a (nominal) and 3b (attack-mix) training curves of the plan's curve runs that have a ``metrics.csv``
+    (those that have finished, where any has).
 
     Writes ``fig3a_nominal.{csv,png}`` and ``fig3b_attack_mix.{csv,png}`` (a panel with no runs is skipped).
     Returns one row per curve: panel, method, seeds, the plateau (mean episodic return of the last 10 % of each
@@ -105,7 +106,10 @@ def fig3(plan: Plan, root: Path, out_dir: Path, earlier: Sequence[Path] = ()) ->
         curves: list[tuple[str, Curve]] = []
         for m in methods:
             trained = BASELINES[m] if scenario is None else scenario
-            dirs = [d for j in plan.curve_runs(m, trained) if ((d := j.run_dir(root)) / "metrics.csv").is_file()]
+            runs = [j for j in plan.curve_runs(m, trained) if (j.run_dir(root) / "metrics.csv").is_file()]
+            # a run still training is drawn only while none of the curve's runs has finished (a report made
+            # mid-training shows its progress; a rebuild beside a retraining keeps the finished seeds' curve)
+            dirs = [j.run_dir(root) for j in ([j for j in runs if j.done(root)] or runs)]
             curve = _curve(CURVE_LABELS[m], dirs) if dirs else saved.get(CURVE_LABELS[m])
             if curve is not None:
                 curves.append((m, curve))
