@@ -249,9 +249,9 @@ def evaluate_forks(
     for cap in caps:
         if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int | np.integer) or cap < 1):
             raise ConfigError(f"evaluate_forks: max_steps entry {cap!r} must be None or an integer >= 1")
-    cells = [replace(env_config, attack_window=w) for w in windows]
     if not can_take_rows(controller):
-        return evaluate_cells(controller, cells, episodes, seed, caps)
+        return evaluate_cells(controller, [replace(env_config, attack_window=w) for w in windows], episodes, seed,
+                              caps)
     clean = replace(env_config, num_envs=episodes, attack=AttackSamplerConfig(p_attack=0.0, presets=()),
                     attack_window=None)
     env = WaypointEnv(clean)
