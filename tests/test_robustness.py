@@ -425,3 +425,16 @@ def test_attack_files_travel_with_the_records_into_a_fresh_root(tmp_path):
     assert search.path(tmp_path / "b").read_text() == search.path(tmp_path / "a").read_text()
     assert imported(tmp_path / "b")["attacks"] == [search.path(tmp_path).name]
 
+
+
+def test_the_goal_is_never_read_as_met_while_a_search_against_asgard_has_no_cell():
+    from asgard.experiments.robustness import _goal
+
+    held = {"method": "asgard-student", "success_5m_mean": 1.0, "crash_mean": 0.0, "seeds": 1, "episodes": 100}
+    zoo = [{**held, "attack": "sinusoid-thrust"}]
+    own_thrust = {**held, "row": "thrust", "own": True}
+    pending = _goal(zoo, [own_thrust], ("thrust", "gain"))
+    assert "met under all 2 attacks" in pending and "row(s) gain" in pending and "thrust," not in pending
+    assert "Not checked" not in _goal(zoo, [own_thrust, {**own_thrust, "row": "gain"}], ("thrust", "gain"))
+    broken = _goal(zoo, [{**own_thrust, "crash_mean": 0.5, "success_5m_mean": 0.5}], ("thrust",))
+    assert "**not met** under 1 of 2" in broken and "Not checked" not in broken

@@ -235,21 +235,25 @@ def _markdown_threat(table: Sequence[Row], radius_m: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _goal(zoo: Sequence[Row], adaptive: Sequence[Row]) -> str:
+def _goal(zoo: Sequence[Row], adaptive: Sequence[Row], search_rows: Sequence[str]) -> str:
     """Whether ASGARD (paper, own monitor) meets the issue's goal under every zoo attack and the worst adaptive
-    attack found against it, and where not."""
+    attack found against it, and where not; names the rows of ``search_rows`` whose search against ASGARD has no
+    flown cell yet, so a goal met on the zoo alone never reads as met."""
     mine = [(r["attack"], r) for r in zoo if r["method"] == "asgard-student"]
-    mine += [(f"the worst {r['row']} attack found against it", r) for r in adaptive
-             if r["method"] == "asgard-student" and r["own"]]
+    own = [r for r in adaptive if r["method"] == "asgard-student" and r["own"]]
+    mine += [(f"the worst {r['row']} attack found against it", r) for r in own]
+    missing = [row for row in search_rows if row not in {r["row"] for r in own}]
+    pending = (f" Not checked yet under the worst attack found against it for row(s) {', '.join(missing)}: that "
+               "search or its cell has no records." if missing else "")
     if not mine:
-        return "The goal for ASGARD cannot be checked yet: no zoo or adaptive cell of it has records."
+        return "The goal for ASGARD cannot be checked yet: no zoo or adaptive cell of it has records." + pending
     short = [f"{name} ({_pct(r, 'success_5m')} within 5 m, {_pct(r, 'crash')} crashes)" for name, r in mine
              if not (r["success_5m_mean"] >= GOAL_SUCCESS_5M and r["crash_mean"] <= GOAL_CRASH)]
     goal = (f"The issue's goal for ASGARD under `paper`: ≥ {100 * GOAL_SUCCESS_5M:.0f} % success within 5 m and ≤ "
             f"{100 * GOAL_CRASH:.0f} % crashes under every zoo attack and the best adaptive attack found against it")
     if not short:
-        return f"{goal}: met under all {len(mine)} attacks with records."
-    return f"{goal}: **not met** under {len(short)} of {len(mine)}: {'; '.join(short)}."
+        return f"{goal}: met under all {len(mine)} attacks with records.{pending}"
+    return f"{goal}: **not met** under {len(short)} of {len(mine)}: {'; '.join(short)}.{pending}"
 
 
 def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
@@ -305,7 +309,7 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
                       "searched):", "", _markdown_searches(searches),
                       "CSV: [robustness_searches.csv](robustness_searches.csv)", ""]
     if zoo or adaptive:
-        lines += [_goal(zoo, adaptive), ""]
+        lines += [_goal(zoo, adaptive, s.search_rows), ""]
     threat = threat_table(rows, s.threat_models)
     if threat:
         write_table_csv(threat, out_dir / "robustness_threat.csv")
