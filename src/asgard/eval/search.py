@@ -364,7 +364,7 @@ def search_attack(controller: Controller, env: EnvConfig, row: AttackSpec, confi
         generation += 1
         if checkpoint is not None:
             _SearchState(mean, std, xs_all, candidates, best_records, generation,
-                         state.elapsed_s + time.time() - start).save(Path(checkpoint), row, config, rng)
+                         state.elapsed_s + time.time() - start).save(Path(checkpoint), space, rng)
     best = max(candidates, key=lambda c: (c.objective, -c.index))
     return SearchResult(row=row, config=config, best=best, candidates=candidates, best_records=best_records,
                         wall_s=state.elapsed_s + time.time() - start, horizon_s=horizon, centre=space.window(mean))
@@ -383,11 +383,12 @@ class _SearchState:
     generation: int
     elapsed_s: float
 
-    def save(self, path: Path, row: AttackSpec, config: SearchConfig, rng: np.random.Generator) -> None:
-        """Write the state (JSON; floats exactly, as Python writes them) atomically: a crash leaves the last one."""
+    def save(self, path: Path, space: AttackSearch, rng: np.random.Generator) -> None:
+        """Write the state of the search of ``space`` with ``rng``'s draws (JSON; floats exactly, as Python writes
+        them) atomically: a crash leaves the last one. :meth:`load` reads it back."""
         data = {
-            "made_by": "asgard.eval.search.search_attack checkpoint", "row": to_plain(row),
-            "search": to_plain(config), "generation": self.generation, "elapsed_s": self.elapsed_s,
+            "made_by": "asgard.eval.search.search_attack checkpoint", "row": to_plain(space.row),
+            "search": to_plain(space.config), "generation": self.generation, "elapsed_s": self.elapsed_s,
             "mean": self.mean.tolist(), "std": self.std.tolist(), "rng": rng.bit_generator.state,
             "candidates": [{"x": x.tolist(), **{k: v for k, v in asdict(c).items() if k != "window"}}
                            for x, c in zip(self.xs, self.candidates, strict=True)],
