@@ -426,7 +426,6 @@ def test_attack_files_travel_with_the_records_into_a_fresh_root(tmp_path):
     assert imported(tmp_path / "b")["attacks"] == [search.path(tmp_path).name]
 
 
-
 def test_the_goal_is_never_read_as_met_while_a_search_against_asgard_has_no_cell():
     from asgard.experiments.robustness import _goal
 

@@ -242,7 +242,8 @@ def _goal(zoo: Sequence[Row], adaptive: Sequence[Row], search_rows: Sequence[str
     mine = [(r["attack"], r) for r in zoo if r["method"] == "asgard-student"]
     own = [r for r in adaptive if r["method"] == "asgard-student" and r["own"]]
     mine += [(f"the worst {r['row']} attack found against it", r) for r in own]
-    missing = [row for row in search_rows if row not in {r["row"] for r in own}]
+    flown = {r["row"] for r in own}
+    missing = [row for row in search_rows if row not in flown]
     pending = (f" Not checked yet under the worst attack found against it for row(s) {', '.join(missing)}: that "
                "search or its cell has no records." if missing else "")
     if not mine:
