@@ -75,13 +75,30 @@ def test_a_constant_bias_on_each_channel_is_found_within_ten_percent_twelve_seco
 
 
 def test_a_gain_bias_that_flips_the_gains_sign_is_undone_in_speed_not_in_sign():
-    """v* depends on |a3|: a -5 bias on a gain of 1 is met by an executed gain of -1, the clean speed (stated in
-    the module docstring)."""
+    """v* depends on |a3|: a -5 bias on a gain of 1 is met by an executed gain near -1, the clean speed within 10 %
+    (stated in the module docstring; the estimate sits at the gain's clip, a speed the velocity misfit keeps a few
+    per cent short of it)."""
     dob, steps = _fly("gain", -5.0, ALONG_Y, ONSET_S + SETTLE_S)
     last = steps[-1]
-    assert abs(last["executed"][3] + 1.0) <= 0.05 and abs(last["clean"][3] - 1.0) <= 1e-9
+    assert abs(last["executed"][3] + 1.0) <= 0.1 and abs(last["clean"][3] - 1.0) <= 1e-9
     assert np.linalg.norm(dob.target_velocity(last["executed"][None]) - dob.target_velocity(last["clean"][None])) \
-        <= 0.02
+        <= 0.025, "within 10 % of the clean speed (0.25 m/s)"
+
+
+def test_the_estimate_does_not_wind_up_where_the_drone_cannot_follow():
+    """A drone that never moves while commanded at full speed: the velocity mismatch reads as a bias lowering the
+    gain forever. Without anti-windup the executed gain grew without bound (the crashes of the paper-scale student's
+    clean flights, module docstring); with it the executed gain stays at the policy's bound and the estimate at
+    received - executed."""
+    dob = DisturbanceObserver(ObserverConfig(reference="received"))
+    dob.reset(np.ones(1, dtype=bool))
+    context = DefenceContext(obs=np.zeros((1, OBS.dim), np.float32))  # velocity 0 at every step
+    received = np.array([[0.0, 1.0, 0.0, 1.0]])
+    for _ in range(30 * 20):
+        executed = dob.correct(received, context)
+        assert -1.0 <= executed[0, 3] <= 1.0, f"executed gain {executed[0, 3]:.3f} left the policy's bound"
+    assert dob.estimate[0, 3] == received[0, 3] - executed[0, 3], "the gain's estimate is set back at the clip"
+    assert executed[0, 3] == 1.0, "the mismatch keeps asking for more speed; the clip holds it at the bound"
 
 
 def test_clean_flight_passes_nearly_unchanged():
@@ -108,13 +125,18 @@ def test_under_echo_the_stored_command_is_the_received_one_and_the_observer_sees
 
 
 def test_on_the_received_command_it_cannot_see_an_attack_written_before_it():
-    """All a blind monitor reads: the drone does what the received command says, so the response shows no bias."""
-    for channel, bias, mission in (("pitch", 4.0, ALONG_Y), ("roll", 1.0, ALONG_X), ("gain", 5.0, ALONG_Y)):
+    """All a blind monitor reads: the drone does what the received command says, so the response shows no bias;
+    a gain beyond the policy's bound is cut by the clip, not seen in the response."""
+    for channel, bias, mission in (("pitch", 4.0, ALONG_Y), ("roll", 1.0, ALONG_X), ("gain", -1.5, ALONG_Y)):
         _, steps = _fly(channel, bias, mission, ONSET_S + SETTLE_S, reference="received",
                         threat=ThreatModel("blind-monitor"))
         c = CHANNELS.index(channel)
         mean = np.mean([abs(s["estimate"][c]) for s in steps if s["active"]])
         assert mean <= 0.1 * abs(bias), f"{channel}: mean estimate {mean:.3f} under a {bias} bias"
+    _, steps = _fly("gain", 5.0, ALONG_Y, ONSET_S + SETTLE_S, reference="received", threat=ThreatModel("blind-monitor"))
+    active = [s for s in steps if s["active"]]
+    assert all(s["executed"][3] == 1.0 for s in active), "a received gain of 6 is executed at the bound 1"
+    assert all(s["clean"][3] == 1.0 for s in active), "(the scripted controller flies at its top speed here)"
 
 
 def test_the_stored_reference_is_refused_where_blind_monitor_hides_it():

@@ -10,11 +10,23 @@ from a *reference* command r_{t-1}; the observed v_t differs from it by ``alpha 
 where e_{t-1} is what actually reached the actuators. The observer turns that velocity mismatch into an action
 estimate through the pseudo-inverse of the Jacobian of v* at e_{t-1} (along-track error -> gain channel,
 cross-track error -> direction channels), integrates it with time constant ``time_constant_s`` and executes
-``received - estimate``. The first-order model ignores the attitude loop (the horizontal force needs a tilt
+``received - estimate`` with the gain channel clipped to [-1, 1]: the policy never commands a gain outside it
+(:data:`asgard.nets.ACTION_BOUND`), so a larger executed speed is the estimate's error, never the policy's intent;
+where the clip acts, the gain's estimate is set back to ``received - executed`` (anti-windup by back-calculation),
+so it never stands for a speed the policy cannot ask for. The direction channels are not clipped: only their
+direction reaches v*, and clipping them to the box would turn the direction (it stalled the estimate of a pitch bias
+of 4 at 3 in the tests). The first-order model ignores the attitude loop (the horizontal force needs a tilt
 first: the measured step response rises in about 0.27 s and overshoots by a third), so in turns, stops and the
 take-off it misreads the response; that misfit, not the bias, is what a clean flight's executed action differs by
 (measured on the scripted controller over random missions: 0.02 per channel on average, 0.12 at most, with the
 default 2 s time constant; 0.03 and 0.2 with 1 s).
+
+Why the clip (measured 2026-12-18 on the paper-scale seed-0 ASGARD student, 24 clean missions): without it the
+observer crashed 12 % of clean flights (over_tilt). That policy flies with its gain at the bound 1 most of the time;
+in turns the first-order model's misfit reads as a bias that lowers the gain, the estimate ran negative, the executed
+gain rose to 4 (four times the policy's top speed), the misfit grew with the speed and the attitude, and the
+estimate wound up until the drone tipped over. The clip keeps the executed gain at the policy's 1 there: no crash
+in the same 24 missions, clean or under Table 1's pitch, thrust and gain draws.
 
 What it can see is set by ``ObserverConfig.reference`` (docs/threat-models.md):
 
@@ -45,6 +57,7 @@ import numpy as np
 from asgard.defences.protocol import DefenceContext
 from asgard.errors import ConfigError, check_positive, check_rows
 from asgard.layout import OBS, STATE
+from asgard.nets.actor_critic import ACTION_BOUND
 from asgard.sim.simulator import SimConfig
 
 __all__ = ["OBSERVER_REFERENCES", "DisturbanceObserver", "ObserverConfig"]
@@ -152,7 +165,9 @@ class DisturbanceObserver:
         return step
 
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
-        """Update the estimate from the velocity response to the previous step, then ``received - estimate``."""
+        """Update the estimate from the velocity response to the previous step, then execute ``received -
+        estimate`` with the gain clipped to [-1, 1] and its estimate set back where the clip acts (module
+        docstring)."""
         received = np.asarray(received, dtype=np.float64)
         n = received.shape[0]
         self._allocate(n)
@@ -171,6 +186,10 @@ class DisturbanceObserver:
             step = self._action_step(self._prev_executed, dv)
             self.estimate = np.where(upd[:, None], self.estimate + self.rate * step, self.estimate)
         executed = received - self.estimate
+        raw_gain = executed[:, 3].copy()
+        executed[:, 3] = np.clip(raw_gain, -ACTION_BOUND, ACTION_BOUND)  # the speed the policy can command
+        self.estimate[:, 3] = np.where(executed[:, 3] != raw_gain, received[:, 3] - executed[:, 3],
+                                       self.estimate[:, 3])  # anti-windup
         self._prev_vel = vel.copy()
         self._prev_executed = executed.copy()
         self._prev_received = received.copy()
