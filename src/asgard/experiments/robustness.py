@@ -277,8 +277,9 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
              f"evaluator, for {seeds} ({covered} of the preset's {s.seeds}). Success "
              f"≤{radius_m:g} m is the strict one (our success radius, TaskConfig.success_radius_m) and ≤5 m the "
              "paper's ε; both are given. Reference defences: `recompute` executes clip(pi(l_t)); `observer` is the "
-             "model-based disturbance observer on the pipeline's stored previous command, `observer on received` "
-             "the same on the received command (all a blind monitor may read; docs/threat-models.md).", ""]
+             "model-based disturbance observer on the pipeline's stored previous command (its executed gain clipped "
+             "to the policy's bound, the observer's anti-windup), `observer on received` the same on the received "
+             "command (all a blind monitor may read; docs/threat-models.md).", ""]
     zoo = zoo_table(rows, s.zoo_attacks)
     if zoo:
         write_table_csv(zoo, out_dir / "robustness_zoo.csv")
