@@ -119,3 +119,25 @@ def test_recompute_restores_every_constant_bias_exactly():
         assert ctrl.last is not None
         assert np.allclose(executed, ctrl.last.clean_action, atol=1e-6), f"bias {bias} must be undone exactly"
         assert not np.allclose(ctrl.last.received_action, ctrl.last.clean_action), "the attack was applied"
+
+
+def test_clip_cuts_exactly_the_part_of_a_command_outside_the_policys_box():
+    """clip(received, -1, 1): a command inside the box passes bitwise, one outside is cut to the bound, and per
+    channel it never moves a command further from any clean command in the box (random draws at Table 1 scale)."""
+    from asgard.defences.clip import ClipDefence
+    from asgard.defences.registry import make_defence
+    from asgard.threat import ThreatModel
+
+    clip = make_defence("clip", None, threat=ThreatModel("blind-monitor"))  # it reads only the received command
+    assert isinstance(clip, ClipDefence)
+    rng = np.random.default_rng(7)
+    clean = rng.uniform(-1.0, 1.0, size=(1000, 4))
+    received = clean + rng.uniform(-15.0, 15.0, size=(1000, 4))
+    context = DefenceContext(obs=np.zeros((1000, 20)))
+    executed = clip.correct(received, context)
+    inside = np.abs(received) <= 1.0
+    assert np.array_equal(executed[inside], received[inside]), "inside the box it is the received command"
+    assert np.array_equal(executed[~inside], np.sign(received[~inside])), "outside, the bound on its side"
+    assert np.all(np.abs(executed - clean) <= np.abs(received - clean)), "never further from the clean command"
+    gain = np.array([[0.2, 0.5, 0.0, 1.0 + 9.0]])
+    assert clip.correct(gain, DefenceContext(obs=np.zeros((1, 20))))[0, 3] == 1.0, "a gain bias of +9 on 1: undone"

@@ -53,12 +53,13 @@ def test_plan_holds_every_cell_once_with_teachers_first():
             assert trained.index(j.teacher.label) < trained.index(j.label), "teacher before its student"
     methods = {"baseline-rl", "armor-teacher", "asgard-teacher", "armor-student", "asgard-student", "scripted"}
     own = [e for e in plan.evals if e.defence == "own"]
-    assert len(plan.evals) == len(set(plan.evals)) == (len(ATTACKS) + 1) * (len(methods) + 1)
+    assert len(plan.evals) == len(set(plan.evals)) == (len(ATTACKS) + 1) * (len(methods) + 2)
     assert {e.method for e in own} == methods
     assert all(e.trace == (e.attack == "thrust") for e in own), "thrust cells give Fig. 5's traces"
     reference = [e for e in plan.evals if e.defence != "own"]
-    assert {(e.method, e.defence) for e in reference} == {("asgard-student", "recompute")}, \
-        "the recompute rule flies beside the ASGARD student under every attack"
+    assert {(e.method, e.defence) for e in reference} == {("asgard-student", "recompute"), ("baseline-rl", "clip")}, \
+        "the recompute rule flies beside the ASGARD student and the box clip beside Baseline-RL"
+    assert {e.attack for e in reference if e.defence == "clip"} == {"none", *ATTACKS}, "under every attack"
     paper = build_plan(get_scale("paper", seeds=3), ["table2"])
     assert {j.seed for j in paper.train} == {0, 1, 2}
     assert {j.timesteps for j in paper.train if not j.is_student} == {10_000_000}

@@ -2,6 +2,8 @@
 
 * ``own``: the controller's own defence (the ASGARD monitor, a blind student's blind monitor, none for the rest);
 * ``none``: no defence (the received action executes);
+* ``clip``: :class:`~asgard.defences.clip.ClipDefence`, ``clip(received, -1, 1)``, the policy's box (reads only the
+  received command: every threat model);
 * ``recompute``: :class:`~asgard.defences.recompute.RecomputeDefence`, ``clip(pi(l_t))`` (needs the policy's
   latent: ``paper`` only);
 * ``observer``: :class:`~asgard.defences.observer.DisturbanceObserver` on the pipeline's stored previous command
@@ -23,7 +25,7 @@ from asgard.threat import ThreatModel
 
 __all__ = ["DEFENCE_NAMES", "fly_under", "make_defence", "use_defence"]
 
-DEFENCE_NAMES: tuple[str, ...] = ("own", "none", "recompute", "observer", "observer-received")
+DEFENCE_NAMES: tuple[str, ...] = ("own", "none", "clip", "recompute", "observer", "observer-received")
 """Names :func:`make_defence` knows (see the module docstring)."""
 NEEDS_PAPER: tuple[str, ...] = ("recompute", "observer")
 """Defences that read what ``blind-monitor`` hides (the latent; the stored previous command)."""
@@ -62,6 +64,10 @@ def make_defence(name: str, controller: Any, sim: SimConfig | None = None,
         return getattr(controller, "inner_defence", getattr(controller, "defence", None))
     if name == "none":
         return None
+    if name == "clip":
+        from asgard.defences.clip import ClipDefence
+
+        return ClipDefence()
     if name == "recompute":
         from asgard.defences.recompute import RecomputeDefence
 

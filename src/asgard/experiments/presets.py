@@ -398,8 +398,10 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             for attack in attacks:
                 for m in ("baseline-rl", "armor-teacher", "asgard-teacher", "armor-student", "asgard-student"):
                     plan.add_eval(EvalJob(mix[m], attack, n, s0, trace=attack == "thrust"))
-                if "table2" in experiments:  # the trivial rule beside the learned monitor (asgard.defences.recompute)
+                if "table2" in experiments:  # the trivial rules: beside the learned monitor (asgard.defences.recompute)
                     plan.add_eval(EvalJob(mix["asgard-student"], attack, n, s0, defence="recompute"))
+                    # and the policy's box on the plain policy (asgard.defences.clip)
+                    plan.add_eval(EvalJob(mix["baseline-rl"], attack, n, s0, defence="clip"))
         if "fig3b" in experiments:
             for m in ("asgard-teacher", "armor-teacher", "asgard-student", "armor-student"):
                 plan.add_curve(mix[m])

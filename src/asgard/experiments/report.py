@@ -93,7 +93,9 @@ def _header(plan: Plan, root: Path, cells: Sequence[Path], made: Sequence[Made],
         "ASGARD + recompute flies the ASGARD student with the reference defence executed = clip(pi(l_t)) in place "
         "of its monitor: under the paper's threat model the monitor reads the latent the policy reads, so this "
         "trivial rule is the upper bound of any monitor, and where ASGARD matches it the learned monitor adds "
-        "nothing the rule does not (docs/threat-models.md).",
+        "nothing the rule does not (docs/threat-models.md). Baseline-RL + clip flies Baseline-RL with executed = "
+        "clip(received, -1, 1), the policy's own action box, the one rule that needs nothing but the received "
+        "command (allowed under every threat model): a learned defence adds something only where it beats it.",
         "",
     ]
 

@@ -68,6 +68,7 @@ METHOD_LABELS: dict[str, str] = {
     "asgard-teacher": "ASGARD teacher",
     "scripted": "scripted (reference)",
     "asgard-student+recompute": "ASGARD + recompute (reference)",
+    "baseline-rl+clip": "Baseline-RL + clip (reference)",
 }
 """Report names: the deployed pipelines (students) are ARMOR and ASGARD, as in the paper."""
 TABLE2_METHODS: tuple[str, ...] = tuple(METHOD_LABELS)
