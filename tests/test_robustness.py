@@ -84,6 +84,8 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
         assert attacks == {"none", *ATTACKS}, f"{label}: under Table 2's attacks"
     observer = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "observer-received"}
     assert observer == {"none", *ATTACKS}, "the observer on the received command flies beside the blind monitor"
+    clip = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "clip"}
+    assert clip == {"none", *ATTACKS}, "and the box clip, the rule a learned blind monitor has to beat"
     echo = {e.attack for e in plan.evals if e.run == paper["asgard-student"] and e.threat == "paper+echo"}
     assert echo == {"none", *ATTACKS}, "the paper's student meets the echo attacker it was not trained for"
     detect = {(e.method, e.attack) for e in plan.evals if e.detect}
@@ -366,6 +368,7 @@ def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
     assert settings == {("paper", "paper", "own"), ("paper", "paper", "recompute"),
                         ("blind-monitor", "blind-monitor", "own"),
                         ("blind-monitor", "blind-monitor", "observer-received"),
+                        ("blind-monitor", "blind-monitor", "clip"),
                         ("paper+echo", "paper+echo", "own"), ("paper", "paper+echo", "own")}
     assert all(int(r["episodes"]) == scale.episodes for r in threat), "one cell each, detection cells left out"
     detection = {(r["method"], r["attack"]): r for r in _read(out / "robustness_detection.csv")}
