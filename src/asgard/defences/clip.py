@@ -14,20 +14,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from asgard.defences.protocol import DefenceContext
+from asgard.defences.protocol import DefenceContext, PassThrough
 from asgard.nets.actor_critic import ACTION_BOUND
 
 __all__ = ["ClipDefence"]
 
 
-class ClipDefence:
-    """Executes ``clip(received, -ACTION_BOUND, ACTION_BOUND)`` (stateless; module docstring)."""
-
-    def reset(self, mask: np.ndarray) -> None:
-        """No memory."""
-
-    def take_rows(self, rows: np.ndarray) -> None:
-        """No memory."""
+class ClipDefence(PassThrough):
+    """The pass-through cut to the box: executes ``clip(received, -ACTION_BOUND, ACTION_BOUND)`` (no memory, as
+    :class:`~asgard.defences.PassThrough`; module docstring)."""
 
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
         """The received actions ``(N, 4)`` clipped to the policy's box, float64 (``context`` is not read)."""
