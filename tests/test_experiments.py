@@ -187,15 +187,23 @@ def test_a_sweep_worker_ends_when_its_parent_is_gone():
     import subprocess
     import sys
 
-    # the worker's recorded parent (-1) is not its parent: as after the sweep was killed and it was re-parented
-    code = ("import time; from asgard.experiments.sweep import _exit_with_parent; "
-            "_exit_with_parent(-1, period_s=0.05); time.sleep(30)")
-    t0 = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", code], timeout=25)
-    assert done.returncode == 1 and time.monotonic() - t0 < 20, "the orphaned worker exits instead of working on"
+    # the worker's recorded parent (-1) is not its parent: as after the sweep was killed and it was re-parented.
+    # The child says "imported" once it has imported asgard (torch: seconds, and tens of seconds on a loaded or
+    # cold machine, which once ran a 25 s limit out in CI), so the time to exit is measured from there alone.
+    code = ("import sys, time; from asgard.experiments.sweep import _exit_with_parent; "
+            "print('imported', flush=True); _exit_with_parent(-1, period_s=0.05); time.sleep(600)")
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "imported", "the child imported asgard"
+        imported = time.monotonic()
+        assert child.wait(timeout=120) == 1, "the orphaned worker exits with status 1"
+        assert time.monotonic() - imported < 60, "the orphaned worker exits within a few polls, not after its work"
+    finally:
+        child.kill()
+        child.wait()
     keep = subprocess.run([sys.executable, "-c", "import os, time; from asgard.experiments.sweep import "
                            "_exit_with_parent; _exit_with_parent(os.getppid(), period_s=0.05); time.sleep(0.5)"],
-                          timeout=25)
+                          timeout=300)
     assert keep.returncode == 0, "a worker whose parent lives runs to its end"
 
 
