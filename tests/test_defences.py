@@ -141,3 +141,20 @@ def test_clip_cuts_exactly_the_part_of_a_command_outside_the_policys_box():
     assert np.all(np.abs(executed - clean) <= np.abs(received - clean)), "never further from the clean command"
     gain = np.array([[0.2, 0.5, 0.0, 1.0 + 9.0]])
     assert clip.correct(gain, DefenceContext(obs=np.zeros((1, 20))))[0, 3] == 1.0, "a gain bias of +9 on 1: undone"
+
+
+def test_eval_help_names_every_defence_and_threat_model():
+    """``asgard eval --help`` spells the defence and threat names out by hand (the CLI module stays light); this
+    fails when a name is added to the registry or the threat models and not to the help."""
+    import re
+
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+    from asgard.defences.registry import DEFENCE_NAMES
+    from asgard.threat import THREAT_MODELS
+
+    text = re.sub(r"[\s│|]+", " ", CliRunner().invoke(app, ["eval", "--help"], terminal_width=400, env={"COLUMNS": "400"}).output)
+    labels = [f"{name}{tag}" for name in THREAT_MODELS for tag in ("", "+echo")]
+    missing = [n for n in (*DEFENCE_NAMES, *labels) if not re.search(rf"(?<![\w+-]){re.escape(n)}(?![\w+-])", text)]
+    assert not missing, f"asgard eval --help does not name {missing}"
