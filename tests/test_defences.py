@@ -154,7 +154,8 @@ def test_eval_help_names_every_defence_and_threat_model():
     from asgard.defences.registry import DEFENCE_NAMES
     from asgard.threat import THREAT_MODELS
 
-    text = re.sub(r"[\s│|]+", " ", CliRunner().invoke(app, ["eval", "--help"], terminal_width=400, env={"COLUMNS": "400"}).output)
+    res = CliRunner().invoke(app, ["eval", "--help"], terminal_width=400, env={"COLUMNS": "400"})
+    text = re.sub(r"[\s│|]+", " ", res.output)
     labels = [f"{name}{tag}" for name in THREAT_MODELS for tag in ("", "+echo")]
     missing = [n for n in (*DEFENCE_NAMES, *labels) if not re.search(rf"(?<![\w+-]){re.escape(n)}(?![\w+-])", text)]
     assert not missing, f"asgard eval --help does not name {missing}"
