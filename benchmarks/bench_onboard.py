@@ -17,7 +17,13 @@ warm-up; the figure is the median over ``--steps`` calls:
   inputs and outputs that only adds 1 to the state and reads every input (what a call costs before any network:
   feeds, outputs, about ten small nodes), for scale;
 * ``onnxruntime_node_us``: what one more node costs at batch 1: a bound run of a chain of 40 Relu nodes on a (1, 8)
-  tensor minus one of none, over 40 (the onboard step costs about the floor plus its node count times this).
+  tensor minus one of none, over 40 (the onboard step costs about the floor plus its node count times this);
+* ``onboard_step_us_c``: the exported C step (``asgard.deploy.export_c``, compiled with ``c_export.C_FLAGS``) timed
+  in C (a generated loop of ``--steps`` calls with changing inputs, median of 21 rounds; no Python in it);
+  ``onboard_step_us_c_fast_math`` the same compiled with ``-O3 -march=native -ffast-math``;
+  ``onboard_step_us_c_ctypes`` the default build through ``CompiledOnboard.step`` (input checks, ctypes);
+  ``c_vs_torch_max_abs`` / ``c_fast_math_vs_torch_max_abs``: the largest executed-action difference from the
+  PyTorch controller over 500 consecutive steps of random inputs with bursts of attack bias.
 
 Also: parameters, bytes of every saved tensor (weights + input statistics) and of the ONNX file. Without
 ``--run`` the pipeline has the default architecture and random weights (timing does not depend on them).
@@ -122,6 +128,68 @@ def node_us(steps: int) -> float:
     return (bound_us(40) - bound_us(0)) / 40
 
 
+_C_TIMER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "asgard_onboard.h"
+
+static int cmp(const void *a, const void *b) { double x = *(const double *)a, y = *(const double *)b;
+                                               return (x > y) - (x < y); }
+
+int main(int argc, char **argv) {
+    int steps = atoi(argv[1]);
+    asgard_onboard_state s;
+    asgard_onboard_reset(&s);
+    float st[12] = {0}, tr[3] = {1.0f, 2.0f, 0.5f}, b[4] = {0}, ex[4], cl[4];
+    double rounds[21], sink = 0.0;
+    for (int r = 0; r < 21; ++r) {
+        struct timespec t0, t1;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (int k = 0; k < steps; ++k) {
+            st[0] = 0.001f * (float)k; st[6] = -0.002f * (float)k; tr[0] = 1.0f + 0.001f * (float)(k % 50);
+            asgard_onboard_step(&s, st, tr, 0.0f, b, ex, cl);
+            sink += ex[0];
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        rounds[r] = ((double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec)) / steps / 1e3;
+    }
+    qsort(rounds, 21, sizeof(double), cmp);
+    printf("%.4f %g\n", rounds[10], sink);
+    return 0;
+}
+"""
+
+
+def c_figures(ctrl, steps: int, folder: Path) -> dict[str, float]:
+    """The exported C step timed in C (default flags and fast math), through ctypes, and its agreement with the
+    PyTorch controller (module docstring)."""
+    import subprocess
+
+    from asgard.deploy.c_export import C_FLAGS, CompiledOnboard, compile_c, export_c
+
+    _, source = export_c(ctrl, folder)
+    (folder / "timer.c").write_text(_C_TIMER)
+    fast = ("-O3", "-march=native", "-ffast-math")
+    out: dict[str, float] = {}
+    for key, flags in (("onboard_step_us_c", C_FLAGS), ("onboard_step_us_c_fast_math", fast)):
+        exe = compile_c(folder / "timer.c", folder / key, flags=flags, shared=False, extra=(source,))
+        out[key] = round(float(subprocess.run([str(exe), str(steps)], capture_output=True, text=True,
+                                              check=True).stdout.split()[0]), 2)
+    rng = np.random.default_rng(1)
+    seq = [(rng.normal(size=12), rng.normal(size=3) * 3, rng.normal(size=4) * (t % 100 > 50)) for t in range(500)]
+    for key, flags in (("c_vs_torch_max_abs", C_FLAGS), ("c_fast_math_vs_torch_max_abs", fast)):
+        compiled = CompiledOnboard(folder, flags=flags)
+        ctrl.reset()
+        out[key] = float(max(np.abs(ctrl.step(s, g, bias=b) - compiled.step(s, g, bias=b)).max() for s, g, b in seq))
+        if flags == C_FLAGS:
+            out["onboard_step_us_c_ctypes"] = round(median_us(
+                lambda c=compiled, s=seq[0][0], g=seq[0][1]: c.step(s, g), steps), 1)
+    ctrl.reset()
+    return out
+
+
 def graph_nodes(path: Path) -> int:
     """Nodes of the graph at ``path`` after onnxruntime's graph optimisation (its fusions)."""
     import onnx
@@ -181,6 +249,7 @@ def main() -> None:
                 us_graph = median_us(runner.run_bound, args.steps)
                 nodes = graph_nodes(onnx_path)
         us_floor, us_floor_bound = floor_us(feeds, Path(tmp) / "floor.onnx", args.steps)
+        c = c_figures(ctrl, args.steps, Path(tmp) / "c")
     want = pipe(*tensors)[0].detach().numpy()
     figures = {
         "onboard_step_us_torch": round(us_torch, 1),
@@ -193,6 +262,7 @@ def main() -> None:
         "onnxruntime_node_us": round(node_us(args.steps), 2),
         "onnxruntime_floor_us": round(us_floor, 1),
         "onnxruntime_floor_us_iobinding": round(us_floor_bound, 1),
+        **c,
         "onboard_params": ctrl.num_parameters,
         "onboard_weight_bytes": ctrl.weight_bytes,
         "onboard_onnx_bytes": onnx_bytes,
@@ -204,7 +274,8 @@ def main() -> None:
     print(f"{'figure':<34} {'value':>12}")
     for k, v in figures.items():
         print(f"{k:<34} {v:>12}")
-    print(f"targets: onnxruntime < 20 us (the deployed, bound step: {'met' if us_bound < 20 else 'NOT met'}), "
+    print(f"targets: onnxruntime < 20 us (the deployed, bound step: {'met' if us_bound < 20 else 'NOT met'}; the C "
+          f"step {c['onboard_step_us_c']} us: {'under' if c['onboard_step_us_c'] < 20 else 'NOT under'} 20 us), "
           f"params < 100 000 ({'met' if ctrl.num_parameters < 100_000 else 'NOT met'})")
     print(json.dumps(figures))
 

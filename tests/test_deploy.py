@@ -4,6 +4,7 @@ ONNX parity with PyTorch, and the train/export/fly command line."""
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -18,6 +19,7 @@ from asgard.attacks import AttackSamplerConfig, AttackWindow
 from asgard.cli import app
 from asgard.defences.protocol import apply_defence
 from asgard.deploy import OnboardController, OnboardPipeline, OnboardSpec, OnnxOnboard, export_onnx
+from asgard.deploy.c_export import CompiledOnboard, compile_c, export_c
 from asgard.deploy.export import ONNX_INPUTS
 from asgard.deploy.graph import StudentGraph
 from asgard.envs import EnvConfig, WaypointEnv
@@ -83,6 +85,23 @@ def fly_onnx_beside_torch(ctrl: Any, ort: OnnxOnboard, env: WaypointEnv, steps: 
     return t, obs
 
 
+def assert_refuses_bad_input_then_resets(runner: Any, fresh: Callable[[], Any], rng: np.random.Generator) -> None:
+    """A runner with live recurrent state refuses bad input with the field's name and keeps its state on a refused
+    step; after ``reset`` its next step is a ``fresh()`` runner's first."""
+    before = {k: v.copy() for k, v in runner.state.items()}
+    for bad, match in ((np.zeros(11), "state has shape"), (np.full(12, np.nan), "state holds NaN"),
+                       (np.full(12, 1e39), "state=.* overflows float32")):
+        with pytest.raises(ConfigError, match=match):
+            runner.step(bad, np.zeros(3))
+    with pytest.raises(ConfigError, match="bias has shape"):
+        runner.step(np.zeros(12), np.zeros(3), bias=np.zeros(3))
+    assert all(np.array_equal(runner.state[k], v) for k, v in before.items()), "a refused step keeps the state"
+    assert any(np.abs(v).sum() > 0 for v in before.values()), "the state is live here, so the check has teeth"
+    runner.reset()
+    s, g, b = inputs(rng)
+    assert np.array_equal(runner.step(s, g, bias=b), fresh().step(s, g, bias=b)), "reset = a fresh runner"
+
+
 def inputs(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rng.normal(size=12) * 2, rng.normal(size=3) * 5, rng.normal(size=4) * rng.integers(0, 2)
 
@@ -92,13 +111,17 @@ def small_env(window: AttackWindow | None, n: int = 3) -> EnvConfig:
 
 
 # ----------------------------------------------------------------------------- the exported (folded) graph
-@pytest.mark.parametrize(("method", "monitor", "threat"), [
+PIPELINE_FORMS = pytest.mark.parametrize(("method", "monitor", "threat"), [
     ("asgard-student", MonitorConfig(gated=True), ThreatModel()),
     ("asgard-student", MonitorConfig(gated=True), ThreatModel(echo=True)),
     ("asgard-student", MonitorConfig(), ThreatModel()),
     ("asgard-student", MonitorConfig(residual=False), ThreatModel()),
     ("armor-student", None, ThreatModel()),
 ])
+"""Every onboard pipeline form an export has to get right: each monitor form, the echo threat's state, ARMOR."""
+
+
+@PIPELINE_FORMS
 def test_folded_graph_computes_the_pipelines_step(method, monitor, threat):
     """StudentGraph (the module export_onnx traces) equals OnboardPipeline.forward on random inputs and live
     states, large attack biases included (the gate open), with h and c layers first."""
@@ -170,20 +193,54 @@ def test_onnx_matches_pytorch_over_consecutive_steps(tmp_path, method, gated):
                            for k in ONNX_INPUTS))
     assert np.allclose(out["h_out"], want[2].transpose(0, 1).detach().numpy(), atol=1e-5), "h_out, layers first"
     assert np.allclose(out["executed_action"], want[0].detach().numpy(), atol=1e-5), "batch of 3 agrees"
-    # the bound step refuses bad input with the field's name, and a refused step leaves the recurrent state alone
-    before = {k: v.copy() for k, v in ort.state.items()}
-    for bad, match in ((np.zeros(11), "state has shape"), (np.full(12, np.nan), "state holds NaN"),
-                       (np.full(12, 1e39), "state=.* overflows float32")):
-        with pytest.raises(ConfigError, match=match):
-            ort.step(bad, np.zeros(3))
-    with pytest.raises(ConfigError, match="bias has shape"):
-        ort.step(np.zeros(12), np.zeros(3), bias=np.zeros(3))
-    assert all(np.array_equal(ort.state[k], v) for k, v in before.items()), "a refused step keeps the state"
-    assert any(np.abs(v).sum() > 0 for v in before.values()), "the state is live here, so the check has teeth"
-    # reset: the next step acts as a fresh runner's first
-    ort.reset()
-    s, g, b = inputs(rng)
-    assert np.array_equal(ort.step(s, g, bias=b), OnnxOnboard(path).step(s, g, bias=b)), "reset = a fresh runner"
+    assert_refuses_bad_input_then_resets(ort, lambda: OnnxOnboard(path), rng)
+
+
+# ----------------------------------------------------------------------------- the C export
+needs_cc = pytest.mark.skipif(not any(shutil.which(c) for c in ("cc", "gcc", "clang")),
+                              reason="no C compiler on PATH (asgard.deploy.c_export compiles with one)")
+
+
+@needs_cc
+@PIPELINE_FORMS
+def test_the_c_step_equals_pytorch_over_a_whole_episode(tmp_path, method, monitor, threat):
+    """The exported C step (every monitor form, ARMOR, the echo threat's state) flies a whole closed-loop episode
+    beside the PyTorch controller: executed actions and recurrent state to 1e-5 at every step, bursts of attack
+    bias included; bad input is refused with the field's name and leaves the state alone; reset = a fresh one."""
+    pipe = random_controller(method, monitor=monitor).pipeline
+    pipe.spec = replace(pipe.spec, threat=threat)
+    ctrl = OnboardController(pipe, source="random")
+    header, source = export_c(ctrl, tmp_path / "c")
+    assert header.name == "asgard_onboard.h" and source.name == "asgard_onboard.c"
+    compiled = CompiledOnboard(tmp_path / "c")
+    assert compiled.hidden_shape == (1, 48)
+    env = WaypointEnv(replace(small_env(None, n=1), attack=AttackSamplerConfig(p_attack=0.0, presets=())))
+    rng = np.random.default_rng(0)
+    t, _ = fly_onnx_beside_torch(ctrl, compiled, env, 400, lambda: {
+        "h": ctrl.memory.h.numpy(), "c": ctrl.memory.c.numpy(), "prev_received": ctrl.memory.prev_received.numpy(),
+        "prev_action": ctrl.prev_action[None]}, rng)
+    assert t >= 200, f"the episode must run well past 80 steps ({t + 1})"
+    if method == "asgard-student":
+        assert not np.allclose(ctrl.last.executed_action, ctrl.last.received_action), "the monitor acts"
+    assert np.allclose(compiled.clean_action, ctrl.last.clean_action, atol=1e-5), "the clean action too"
+    assert_refuses_bad_input_then_resets(compiled, lambda: CompiledOnboard(tmp_path / "c"), rng)
+
+
+@needs_cc
+def test_the_c_file_compiles_warning_free_as_strict_c99(tmp_path):
+    """The generated C is plain C99 that a flight controller's toolchain takes: no warning under -Wall -Wextra
+    -pedantic, and it links with only libm; a weight that is not finite is refused at export."""
+    ctrl = random_controller("asgard-student", monitor=MonitorConfig(gated=True))
+    _, source = export_c(ctrl, tmp_path, prefix="drone7")
+    assert "drone7_step" in source.read_text() and (tmp_path / "drone7.h").is_file()
+    compile_c(source, tmp_path / "drone7.o", flags=("-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c"),
+              shared=False)
+    with pytest.raises(ConfigError, match="prefix="):
+        export_c(ctrl, tmp_path, prefix="not-a-c-name")
+    with torch.no_grad():
+        ctrl.pipeline.actor[0].bias[0] = float("nan")
+    with pytest.raises(ConfigError, match="only finite weights"):
+        export_c(ctrl, tmp_path / "nan")
 
 
 def test_onboard_save_load_round_trip_gives_identical_actions(tmp_path, student_runs):
@@ -335,9 +392,12 @@ def test_cli_trains_a_student_then_exports_and_flies_it(tmp_path):
     assert res.exit_code != 0, "an armor-student from an asgard-teacher is refused"
     assert "armor-teacher" in str(res.exception), f"the refusal names the teacher it needs: {res.exception}"
     res = runner.invoke(app, ["export", str(run), "--onnx", str(tmp_path / "s.onnx"), "--artifact",
-                              str(tmp_path / "art")])
+                              str(tmp_path / "art"), "--c", str(tmp_path / "c")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "s.onnx").is_file() and (tmp_path / "art" / "onboard.json").is_file(), "exported files"
+    assert (tmp_path / "c" / "asgard_onboard.c").is_file() and (tmp_path / "c" / "asgard_onboard.h").is_file()
+    res = runner.invoke(app, ["export", str(run)])
+    assert res.exit_code != 0 and "--c DIR" in res.output, "export without a target says which it takes"
     res = runner.invoke(app, ["fly", str(tmp_path / "art"), "--mission", "square", "--attack", "pitch",
                               "--seconds", "3", "--plot", str(tmp_path / "fly.png")])
     assert res.exit_code == 0, res.output

@@ -36,7 +36,7 @@ from asgard.runner import OnPolicyRunner, RunConfig, latest_checkpoint, read_che
 from asgard.tasks import MissionConfig
 from asgard.utils.config import with_changes
 from asgard.utils.seeding import seed_everything
-from test_deploy import fly_onnx_beside_torch
+from test_deploy import fly_onnx_beside_torch, needs_cc
 from toy_envs import PointMassEnv
 
 torch.set_num_threads(1)
@@ -233,9 +233,9 @@ def test_other_methods_keep_their_config_records(tmp_path: Path):
 
 
 # ----------------------------------------------------------------------------- deployment
-def random_pipeline(seed: int = 0) -> RecurrentOnboardPipeline:
+def random_pipeline(seed: int = 0, layers: int = 1) -> RecurrentOnboardPipeline:
     torch.manual_seed(seed)
-    spec = RecurrentOnboardSpec(memory=RecurrentConfig(hidden=24), actor_hidden=(32, 32),
+    spec = RecurrentOnboardSpec(memory=RecurrentConfig(hidden=24, layers=layers), actor_hidden=(32, 32),
                                 actor_activation=Activation.TANH)
     pipeline = RecurrentOnboardPipeline(spec)
     with torch.no_grad():
@@ -266,6 +266,25 @@ def test_onnx_step_equals_pytorch_over_a_whole_episode(tmp_path: Path):
     ort.reset()
     s, g = obs[0, :12], obs[0, 12:15]
     assert np.abs(ctrl.step(s, g) - ort.step(s, g)).max() <= 1e-5, "both reset to the same zero state"
+
+
+@needs_cc
+def test_the_c_step_equals_pytorch_over_a_whole_episode(tmp_path: Path):
+    """Recurrent PPO's exported C step (normaliser, a two-layer LSTM, actor) flies an episode beside the PyTorch
+    controller."""
+    from asgard.deploy import CompiledOnboard, export_c
+
+    ctrl = RecurrentOnboardController(random_pipeline(layers=2), source="random")
+    export_c(ctrl, tmp_path)
+    compiled = CompiledOnboard(tmp_path)
+    assert set(compiled.state) == {"h", "c", "prev_action"}, "its state: h, c and the previous action"
+    assert compiled.hidden_shape == (2, 24)
+    env = WaypointEnv(EnvConfig(num_envs=1, mission=MissionConfig(fixed=("square",)),
+                                attack=AttackSamplerConfig(p_attack=0.0, presets=())))
+    t, _ = fly_onnx_beside_torch(ctrl, compiled, env, 600, lambda: {
+        "h": ctrl.hidden[0].transpose(0, 1).numpy(), "c": ctrl.hidden[1].transpose(0, 1).numpy(),
+        "prev_action": ctrl.prev_action[None]}, np.random.default_rng(0))
+    assert t >= 200, f"the episode must run well past one BPTT chunk ({t + 1} steps)"
 
 
 def test_the_one_drone_controller_and_the_evaluator_fly_one_function():

@@ -311,13 +311,15 @@ def export(
                                          "pretrained model name (`asgard models list`)."),
     onnx: Path | None = typer.Option(None, help="Write the onboard step as ONNX (opset 17) to this file."),
     artifact: Path | None = typer.Option(None, help="Write the onboard artifact (onboard.safetensors + .json) here."),
+    c: Path | None = typer.Option(None, "--c", help="Write the onboard step as C99 (asgard_onboard.h/.c, no "
+                                                    "runtime, weights inlined) into this folder."),
 ) -> None:
     """Export the deployed onboard pipeline (student encoder -> policy -> student monitor; Recurrent PPO: its
     LSTM policy)."""
     from asgard.deploy import export_onnx, load_onboard
 
-    if onnx is None and artifact is None:
-        raise typer.BadParameter("give --onnx FILE and/or --artifact DIR", param_hint="--onnx")
+    if onnx is None and artifact is None and c is None:
+        raise typer.BadParameter("give --onnx FILE, --artifact DIR and/or --c DIR", param_hint="--onnx")
     from asgard.errors import ConfigError
 
     try:
@@ -330,6 +332,11 @@ def export(
         typer.echo(f"artifact: {controller.save(artifact)}")
     if onnx is not None:
         typer.echo(f"onnx: {export_onnx(controller, onnx)}")
+    if c is not None:
+        from asgard.deploy.c_export import export_c
+
+        header, source = export_c(controller, c)
+        typer.echo(f"c: {header}, {source}")
 
 
 @app.command()

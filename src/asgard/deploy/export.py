@@ -42,7 +42,7 @@ from asgard.deploy.graph import export_module
 from asgard.deploy.onboard import load_onboard
 from asgard.errors import ConfigError, check_array
 
-__all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx", "graph_names"]
+__all__ = ["ONNX_INPUTS", "ONNX_OUTPUTS", "ONNX_STATE", "OnnxOnboard", "export_onnx", "graph_names", "put_checked"]
 
 ONNX_INPUTS: tuple[str, ...] = ("state", "target_rel", "final", "attack_bias", "h", "c", "prev_action",
                                 "prev_received")
@@ -114,6 +114,20 @@ _STEP_INPUTS: tuple[str, ...] = ONNX_INPUTS[:4]
 """The inputs written every step (the rest is the recurrent state)."""
 
 
+def put_checked(row: np.ndarray, field: str, value: np.ndarray) -> None:
+    """Write ``value`` into the float32 input buffer ``row``; raise :func:`check_array`'s error (naming ``field``)
+    if it has the wrong shape or a NaN or inf, also one that float32 rounding makes (abs > 3.4e38). The usual case
+    costs one dot product (the exact check runs only when it fails)."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != row.shape:
+        check_array(field, arr, row.shape)
+    if not arr.dot(arr) <= _SQUARE_MAX and not np.abs(arr).max() <= _FLOAT32_MAX:  # also True for NaN
+        check_array(field, arr, row.shape)
+        raise ConfigError(f"{field}={arr.tolist()} overflows float32 (abs above 3.4e38); the graph's inputs are "
+                          "float32")
+    row[...] = arr
+
+
 class OnnxOnboard:
     """An exported onboard step run by onnxruntime, with :class:`OnboardController`'s ``reset``/``step`` API.
 
@@ -182,17 +196,7 @@ class OnnxOnboard:
         self.session.run_with_iobinding(self._bindings[self._current])
 
     def _put(self, name: str, field: str, value: np.ndarray) -> None:
-        """Write ``value`` into input row ``name``; raise :func:`check_array`'s error (naming ``field``) if it has
-        the wrong shape or a NaN or inf, also one that float32 rounding makes (abs > 3.4e38)."""
-        row = self._rows[name]
-        arr = np.asarray(value, dtype=np.float64)
-        if arr.shape != row.shape:
-            check_array(field, arr, row.shape)
-        if not arr.dot(arr) <= _SQUARE_MAX and not np.abs(arr).max() <= _FLOAT32_MAX:  # also True for NaN
-            check_array(field, arr, row.shape)
-            raise ConfigError(f"{field}={arr.tolist()} overflows float32 (abs above 3.4e38); the graph's inputs are "
-                              "float32")
-        row[...] = arr
+        put_checked(self._rows[name], field, value)
 
     def step(self, state: np.ndarray, target_rel: np.ndarray, *, final: bool = False,
              bias: np.ndarray | None = None) -> np.ndarray:
