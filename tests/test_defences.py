@@ -143,6 +143,50 @@ def test_clip_cuts_exactly_the_part_of_a_command_outside_the_policys_box():
     assert clip.correct(gain, DefenceContext(obs=np.zeros((1, 20))))[0, 3] == 1.0, "a gain bias of +9 on 1: undone"
 
 
+class _Offset(PassThrough):
+    """A toy defence with memory: adds ``steps`` (per drone, counted since its reset) to the received command."""
+
+    def __init__(self, n: int) -> None:
+        self.steps = np.zeros(n)
+
+    def reset(self, mask: np.ndarray) -> None:
+        self.steps[mask] = 0.0
+
+    def take_rows(self, rows: np.ndarray) -> None:
+        self.steps = self.steps[rows]
+
+    def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:
+        self.steps += 1.0
+        return np.asarray(received, dtype=np.float64) + self.steps[:, None] * 0.4
+
+
+def test_own_plus_clip_is_the_own_defence_cut_to_the_box_with_its_memory_intact():
+    """own+clip executes clip(own's output): bitwise the own output inside the box, the bound outside; the own
+    defence's memory still resets and drops rows through it; without an own defence it is the plain clip."""
+    import types
+
+    from asgard.defences.clip import ClipDefence, ClippedDefence
+    from asgard.defences.registry import make_defence, use_defence
+
+    own = _Offset(3)
+    ctrl = types.SimpleNamespace(inner_defence=own)
+    wrapped = make_defence("own+clip", ctrl)
+    assert isinstance(wrapped, ClippedDefence) and wrapped.inner is own
+    context = DefenceContext(obs=np.zeros((3, 20)))
+    received = np.array([[0.1, -0.2, 0.3, 0.0], [0.5, 0.5, 0.5, 0.5], [-3.0, 0.0, 0.0, 9.0]])
+    out = wrapped.correct(received, context)  # own adds 0.4 on step 1
+    assert np.array_equal(out, np.clip(received + 0.4, -1.0, 1.0))
+    assert out[0, 0] == received[0, 0] + 0.4 and out[1, 0] == 0.9 and out[2, 3] == 1.0 and out[2, 0] == -1.0
+    wrapped.reset(np.array([True, False, False]))
+    assert np.array_equal(own.steps, [0.0, 1.0, 1.0]), "the own defence's memory resets through the clip"
+    wrapped.take_rows(np.array([2, 0]))
+    assert np.array_equal(own.steps, [1.0, 0.0]), "and drops rows through it"
+    use_defence(ctrl, "own+clip")
+    assert isinstance(ctrl.inner_defence, ClippedDefence), "use_defence puts it into the controller"
+    assert isinstance(make_defence("own+clip", types.SimpleNamespace(defence=None)), ClipDefence), \
+        "no own defence: the plain clip"
+
+
 def test_eval_help_names_every_defence_and_threat_model():
     """``asgard eval --help`` spells the defence and threat names out by hand (the CLI module stays light); this
     fails when a name is added to the registry or the threat models and not to the help."""

@@ -86,6 +86,8 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
     assert observer == {"none", *ATTACKS}, "the observer on the received command flies beside the blind monitor"
     clip = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "clip"}
     assert clip == {"none", *ATTACKS}, "and the box clip, the rule a learned blind monitor has to beat"
+    clipped = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "own+clip"}
+    assert clipped == {"none", *ATTACKS}, "and the blind monitor with its output cut to the box"
     echo = {e.attack for e in plan.evals if e.run == paper["asgard-student"] and e.threat == "paper+echo"}
     assert echo == {"none", *ATTACKS}, "the paper's student meets the echo attacker it was not trained for"
     detect = {(e.method, e.attack) for e in plan.evals if e.detect}
@@ -369,6 +371,7 @@ def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
                         ("blind-monitor", "blind-monitor", "own"),
                         ("blind-monitor", "blind-monitor", "observer-received"),
                         ("blind-monitor", "blind-monitor", "clip"),
+                        ("blind-monitor", "blind-monitor", "own+clip"),
                         ("paper+echo", "paper+echo", "own"), ("paper", "paper+echo", "own")}
     assert all(int(r["episodes"]) == scale.episodes for r in threat), "one cell each, detection cells left out"
     detection = {(r["method"], r["attack"]): r for r in _read(out / "robustness_detection.csv")}

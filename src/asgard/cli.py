@@ -127,8 +127,9 @@ def evaluate_run(
                                             "<row>-<profile>, see `asgard attack list`), an attack file (.json, "
                                             "e.g. from `asgard attack search`), or none."),
     out: Path | None = typer.Option(None, help="Write the per-episode records (CSV) and summary (JSON) here."),
-    defence: str = typer.Option("own", help="Defence after the attack point: own (the run's), none, clip, "
-                                            "recompute, observer, observer-received (asgard.defences.registry)."),
+    defence: str = typer.Option("own", help="Defence after the attack point: own (the run's), none, clip, own+clip "
+                                            "(the run's, its output clipped), recompute, observer, "
+                                            "observer-received (asgard.defences.registry)."),
     threat: str | None = typer.Option(None, help="Threat model: paper, paper+echo, blind-monitor, "
                                                  "blind-monitor+echo (default: the run's; docs/threat-models.md)."),
     detect: bool = typer.Option(False, help="Also score every step with the encoder's attack-class head (the "

@@ -4,6 +4,8 @@
 * ``none``: no defence (the received action executes);
 * ``clip``: :class:`~asgard.defences.clip.ClipDefence`, ``clip(received, -1, 1)``, the policy's box (reads only the
   received command: every threat model);
+* ``own+clip``: :class:`~asgard.defences.clip.ClippedDefence`, the controller's own defence with its output cut to
+  the box (reads what the own one reads; for a controller without one, as ``clip``);
 * ``recompute``: :class:`~asgard.defences.recompute.RecomputeDefence`, ``clip(pi(l_t))`` (needs the policy's
   latent: ``paper`` only);
 * ``observer``: :class:`~asgard.defences.observer.DisturbanceObserver` on the pipeline's stored previous command
@@ -25,7 +27,7 @@ from asgard.threat import ThreatModel
 
 __all__ = ["DEFENCE_NAMES", "fly_under", "make_defence", "use_defence"]
 
-DEFENCE_NAMES: tuple[str, ...] = ("own", "none", "clip", "recompute", "observer", "observer-received")
+DEFENCE_NAMES: tuple[str, ...] = ("own", "none", "clip", "own+clip", "recompute", "observer", "observer-received")
 """Names :func:`make_defence` knows (see the module docstring)."""
 NEEDS_PAPER: tuple[str, ...] = ("recompute", "observer")
 """Defences that read what ``blind-monitor`` hides (the latent; the stored previous command)."""
@@ -68,6 +70,11 @@ def make_defence(name: str, controller: Any, sim: SimConfig | None = None,
         from asgard.defences.clip import ClipDefence
 
         return ClipDefence()
+    if name == "own+clip":
+        from asgard.defences.clip import ClipDefence, ClippedDefence
+
+        own = make_defence("own", controller, sim, threat)
+        return ClipDefence() if own is None else ClippedDefence(own)
     if name == "recompute":
         from asgard.defences.recompute import RecomputeDefence
 

@@ -341,7 +341,8 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
     * the threat models: an ASGARD student distilled under each ``scale.threat_models`` from the attack-mix
       teacher, under Table 2's attacks (and the paper's student and its recompute rule beside them); a blind
       one also with the disturbance observer on the received command, the classical reference under
-      ``blind-monitor``, and with the ``clip`` rule (the policy's box), the trivial one; the paper's student
+      ``blind-monitor``, and with the ``clip`` rule (the policy's box), the trivial one, and its own blind
+      monitor followed by that clip (``own+clip``); the paper's student
       under each ``paper+echo`` model it was not trained for;
     * detection: a detection cell (:attr:`EvalJob.detect`) of each student under no attack and Table 2's.
     """
@@ -377,9 +378,10 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
             model = ThreatModel.from_label(label)
             student = TrainJob("asgard-student", "attack-mix", seed, sts, teacher=mix["asgard-teacher"], threat=label)
             plan.add_eval(EvalJob(student, attack, n, s0))
-            if model.blind:  # the classical reference and the trivial rule, both on the received command only
-                plan.add_eval(EvalJob(student, attack, n, s0, defence="observer-received"))
-                plan.add_eval(EvalJob(student, attack, n, s0, defence="clip"))
+            if model.blind:  # the classical reference and the trivial rule, both on the received command only,
+                # and the blind monitor with its output cut to the box (the prior it did not learn on gain)
+                for defence in ("observer-received", "clip", "own+clip"):
+                    plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
             else:
                 plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
         for m in ("armor-student", "asgard-student"):

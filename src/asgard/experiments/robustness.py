@@ -133,11 +133,12 @@ def threat_table(rows: Sequence[Row], threat_models: Sequence[str]) -> list[Row]
     """The ASGARD student (trained on attack-mix) under no attack and Table 2's attacks, one row per (attack,
     setting): the paper's student with its monitor and with ``recompute``; per threat model of ``threat_models``
     the student trained under it with its own defence and with the observer on the received command and the
-    ``clip`` rule (blind models), and the paper's student flown under it (``paper+echo``)."""
+    ``clip`` rule and its own defence followed by the clip (``own+clip``; blind models), and the paper's student
+    flown under it (``paper+echo``)."""
     settings = [("paper", "paper", "own"), ("paper", "paper", "recompute")]
     for label in threat_models:
         settings += [(label, label, "own"), (label, label, "observer-received"), (label, label, "clip"),
-                     ("paper", label, "own")]
+                     (label, label, "own+clip"), ("paper", label, "own")]
     wanted = [{**r, "method": "|".join(_setting(r))} for r in rows
               if r["method"] == "asgard-student" and r["train_scenario"] == "attack-mix" and not r.get("detect")
               and not r.get("search_row") and _setting(r) in settings]
@@ -219,7 +220,8 @@ def _markdown_searches(table: Sequence[Row]) -> str:
 
 
 _DEFENCE_NAMES = {"own": "its own", "recompute": "recompute (reference)",
-                  "observer-received": "observer on received (reference)", "clip": "clip (reference)"}
+                  "observer-received": "observer on received (reference)", "clip": "clip (reference)",
+                  "own+clip": "its own, output clipped"}
 
 
 def _markdown_threat(table: Sequence[Row], radius_m: float) -> str:
