@@ -11,6 +11,7 @@ PPO's pipeline) with its weights as ``static const float`` arrays, every buffer 
 
     #define ASGARD_ONBOARD_LAYERS 1            // LSTM layers (L)
     #define ASGARD_ONBOARD_HIDDEN 48           // LSTM units (N)
+    #define ASGARD_ONBOARD_HAS_PREV_RECEIVED 1 // 1 for the students, 0 for Recurrent PPO (no such field)
     typedef struct {
         float h[L][N], c[L][N];                // the LSTM's state
         float prev_action[4];                  // the policy's previous action, as the next observation shows it
@@ -289,6 +290,7 @@ def _source(graph: nn.Module, prefix: str, layers: int, hidden: int) -> tuple[st
 #define {up}_LAYERS {layers}
 #define {up}_HIDDEN {hidden}
 #define {up}_STATE_FLOATS {state_floats}
+#define {up}_HAS_PREV_RECEIVED {int("prev_received" in fields)}
 
 typedef struct {{
     float h[{up}_LAYERS][{up}_HIDDEN];
@@ -395,7 +397,7 @@ class CompiledOnboard:
         self._buf = np.zeros(consts[f"{up}_STATE_FLOATS"], np.float32)
         n = layers * hidden
         views = {"h": self._buf[:n].reshape(layers, 1, hidden), "c": self._buf[n:2 * n].reshape(layers, 1, hidden)}
-        fields = ("prev_action", "prev_received") if self._buf.size == 2 * n + 8 else ("prev_action",)
+        fields = ("prev_action", "prev_received") if consts[f"{up}_HAS_PREV_RECEIVED"] else ("prev_action",)
         for k, name in enumerate(fields):
             views[name] = self._buf[2 * n + 4 * k:2 * n + 4 * (k + 1)].reshape(1, 4)
         self.state = views
