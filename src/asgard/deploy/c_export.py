@@ -61,8 +61,8 @@ C_PREFIX = "asgard_onboard"
 
 C_FLAGS: tuple[str, ...] = ("-O3", "-fno-math-errno")
 """Default compiler flags: full optimisation, and no ``errno`` from the math functions (which lets them inline; the
-results are IEEE's, unchanged). ``-ffast-math`` is about 3x faster again (vectorised ``expf``), at a few ulp
-(docs/benchmarks.md)."""
+results are IEEE's, unchanged). ``-ffast-math`` is about 3.5x faster again (vectorised ``expf``), as close to
+PyTorch in what was measured, but it assumes no NaN or inf inside the step (docs/deployment.md)."""
 
 _ACT_CODE = {nn.Tanh: "v = tanhf(v);", nn.ReLU: "v = v > 0.0f ? v : 0.0f;"}
 
@@ -72,14 +72,14 @@ def _float(x: float) -> str:
     v = float(np.float32(x))
     if not np.isfinite(v):
         raise ConfigError(f"export_c: a weight is {v}; only finite weights can be exported")
-    return f"{v:.9g}f" if ("e" in f"{v:.9g}" or "." in f"{v:.9g}") else f"{v:.9g}.0f"
+    text = f"{v:.9g}"
+    return f"{text}f" if ("e" in text or "." in text) else f"{text}.0f"
 
 
 class _Writer:
     """Accumulates the C file: weight arrays (``const``), the step's statements (``lines``) and stack buffers."""
 
-    def __init__(self, prefix: str) -> None:
-        self.prefix = prefix
+    def __init__(self) -> None:
         self.consts: list[str] = []
         self.lines: list[str] = []
         self._names: set[str] = set()
@@ -269,7 +269,7 @@ def _recurrent_step(w: _Writer, g: RecurrentGraph) -> None:
 
 def _source(graph: nn.Module, prefix: str, layers: int, hidden: int) -> tuple[str, str, tuple[str, ...]]:
     """(header, source, the state struct's fields after h and c) of ``graph``."""
-    w = _Writer(prefix)
+    w = _Writer()
     if isinstance(graph, StudentGraph):
         fields = ("prev_action", "prev_received")
         _student_step(w, graph)
