@@ -62,15 +62,15 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
     for s in plan.searches:
         flown = {(e.method, e.defence) for e in searched if e.search == s}
         assert flown == {(m, "own") for m in ("baseline-rl", "armor-student", "asgard-student")} | \
-            {("asgard-student", "recompute"), ("asgard-student", "observer")}, \
-            f"{s.label}: its attack is flown against its own method and every other (cross-application)"
+            {("asgard-student", "recompute"), ("asgard-student", "observer"), ("baseline-rl", "clip")}, \
+            f"{s.label}: its attack is flown against its own method, every other and the references"
         assert all(e.seed == TOY.eval_seed and e.episodes == TOY.episodes for e in searched if e.search == s)
     assert all(e.run == e.search.run for e in searched if e.defence == "own" and e.method == e.search.method), \
         "the searched-against-itself cell flies the very run searched"
     for row in ("thrust", "gain"):
         draws = {(e.method, e.defence) for e in plan.evals if e.attack == row and e.search is None and not e.detect
                  and e.threat is None and e.run.threat is None}
-        assert ("asgard-student", "observer") in draws and ("baseline-rl", "own") in draws, \
+        assert {("asgard-student", "observer"), ("baseline-rl", "own"), ("baseline-rl", "clip")} <= draws, \
             "the row's Table 1 draws stand beside the searched attacks"
     zoo = {(e.attack, e.method, e.defence) for e in plan.evals if e.attack in TOY.zoo_attacks}
     assert len(zoo) == 2 * len(ZOO_METHODS), "every zoo attack against every deployed method and reference"

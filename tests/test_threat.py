@@ -325,7 +325,8 @@ def test_defences_by_name_fly_through_the_evaluator_and_refuse_what_they_cannot_
     ctrl = use_defence(ScriptedController(), "observer")
     assert isinstance(ctrl.defence, DisturbanceObserver) and type(ScriptedController.defence) is type(None)
     assert len(evaluate(ctrl, env, episodes=2, seed=0, max_steps=40)) == 2
-    assert set(DEFENCE_NAMES) == {"own", "none", "clip", "recompute", "observer", "observer-received"}
+    assert set(DEFENCE_NAMES) == {"own", "none", "clip", "own+clip", "recompute", "observer",
+                                 "observer-received"}
 
 
 def test_an_evaluation_cell_names_its_defence_and_threat_model_only_when_they_are_not_the_runs_own():

@@ -45,6 +45,10 @@ ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-s
 """The deployed methods of the robustness experiment (trained on attack-mix); each is also searched against."""
 REFERENCE_DEFENCES: tuple[str, ...] = ("recompute", "observer")
 """The reference defences flown on the ASGARD student in the robustness experiment (asgard.defences.registry)."""
+RULE_REFERENCES: tuple[tuple[str, str], ...] = (("baseline-rl", "clip"),)
+"""(method, defence) references flown beside them in the robustness experiment: Baseline-RL with the ``clip`` rule,
+the trivial defence on the plain policy (would a one-line rule do as well as ASGARD on the zoo and the searched
+attacks?)."""
 QUICK_ZOO: tuple[str, ...] = ("all-sinusoid", "all-pulse", "all-walk", "all-flip", "all-scale", "all-freeze",
                               "all-replay", "all-noise", "all-levels", "all-flip-noise", "all-freeze-sinusoid",
                               "all-walk-pulse")
@@ -333,7 +337,8 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
     2's missions (``scale.eval_seed``) through Table 2's evaluator:
 
     * the zoo: the deployed methods (:data:`ROBUSTNESS_METHODS`), the ASGARD student with each reference
-      defence (:data:`REFERENCE_DEFENCES`) and the ``baselines`` runs (the robust-RL baselines, where the plan has
+      defence (:data:`REFERENCE_DEFENCES`), Baseline-RL with the clip rule (:data:`RULE_REFERENCES`) and the
+      ``baselines`` runs (the robust-RL baselines, where the plan has
       the ``baselines`` experiment too) under every ``scale.zoo_attacks``;
     * the adaptive attacker: a search (:class:`SearchJob`) of every ``scale.search_rows`` row against each
       deployed method, its attack flown against every method and reference and every ``baselines`` run
@@ -355,7 +360,8 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
         """The cell Table 2 flies (its thrust cells of the own defence also trace Fig. 5), so that it is one cell."""
         return EvalJob(run, attack, n, s0, trace=attack == "thrust" and defence == "own", defence=defence)
 
-    flown = [*((mix[m], "own") for m in ROBUSTNESS_METHODS), *((asgard, d) for d in REFERENCE_DEFENCES)]
+    flown = [*((mix[m], "own") for m in ROBUSTNESS_METHODS), *((asgard, d) for d in REFERENCE_DEFENCES),
+             *((mix[m], d) for m, d in RULE_REFERENCES)]
     for attack in scale.zoo_attacks:
         for run, defence in [*flown, *((b, "own") for b in baselines)]:
             plan.add_eval(EvalJob(run, attack, n, s0, defence=defence))

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from asgard.experiments.presets import ATTACKS, BASELINES, REFERENCE_DEFENCES, ROBUSTNESS_METHODS, Plan
+from asgard.experiments.presets import ATTACKS, BASELINES, REFERENCE_DEFENCES, ROBUSTNESS_METHODS, RULE_REFERENCES, Plan
 from asgard.experiments.tables import (
     attack_table,
     cell_metrics,
@@ -41,9 +41,11 @@ __all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "SEARCH_TARGET", "TABLE_SCENARIOS", 
 
 Row = dict[str, Any]
 
-ZOO_METHODS: tuple[str, ...] = (*ROBUSTNESS_METHODS, *(f"asgard-student+{d}" for d in REFERENCE_DEFENCES))
-"""The methods of the zoo and adaptive tables: the deployed ones and the ASGARD student with each reference defence;
-the robust-RL baselines follow them where the plan has them (:data:`TABLE_SCENARIOS`)."""
+ZOO_METHODS: tuple[str, ...] = (*ROBUSTNESS_METHODS, *(f"asgard-student+{d}" for d in REFERENCE_DEFENCES),
+                                *(f"{m}+{d}" for m, d in RULE_REFERENCES))
+"""The methods of the zoo and adaptive tables: the deployed ones, the ASGARD student with each reference defence and
+Baseline-RL with the clip rule; the robust-RL baselines follow them where the plan has them
+(:data:`TABLE_SCENARIOS`)."""
 TABLE_SCENARIOS: dict[str, str] = {**dict.fromkeys(ZOO_METHODS, "attack-mix"), **BASELINES}
 """Every method the zoo and adaptive tables can hold, in their order -> the training scenario of its runs (the
 robust-RL baselines' own, :data:`asgard.experiments.presets.BASELINES`)."""
