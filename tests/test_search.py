@@ -197,3 +197,26 @@ def test_cli_search_then_eval_replays_the_attack(tmp_path: Path):
     assert csvs[0] == csvs[1] and ",2," in csvs[0].splitlines()[1], "replayed identically, as a roll attack"
     res = runner.invoke(app, ["eval", str(run), "--attack", "nonsense"])
     assert res.exit_code != 0 and "neither none" in res.output
+
+
+def test_cli_runs_one_torch_thread_unless_told_and_refuses_zero():
+    """`asgard attack search` (like every command) ran on PyTorch's default threads: on the 2-core machine a
+    search generation took 2x longer than in one thread beside other work. The root option sets them."""
+    import torch
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        res = CliRunner().invoke(app, ["attack", "list"])
+        assert res.exit_code == 0, res.output
+        assert torch.get_num_threads() == 1, "one thread by default"
+        res = CliRunner().invoke(app, ["--threads", "3", "attack", "list"])
+        assert res.exit_code == 0, res.output
+        assert torch.get_num_threads() == 3
+        res = CliRunner().invoke(app, ["--threads", "0", "attack", "list"])
+        assert res.exit_code != 0 and "--threads" in res.output, res.output
+    finally:
+        torch.set_num_threads(before)

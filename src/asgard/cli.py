@@ -12,8 +12,15 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help="ASGARD: acti
 
 
 @app.callback()
-def _root() -> None:
+def _root(
+    threads: int = typer.Option(1, "--threads", min=1, help="PyTorch threads of this process (torch.set_num_threads; "
+                                "a run config's torch_threads still wins for its training). 1 by default: on a small "
+                                "machine one thread per process, and parallel processes for more work, is fastest."),
+) -> None:
     """ASGARD: train, evaluate and reproduce defences against action-space attacks on quadrotors."""
+    import torch
+
+    torch.set_num_threads(threads)
 
 
 @app.command()
