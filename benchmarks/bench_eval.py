@@ -7,7 +7,9 @@ random (seeded; the timing does not depend on them): the deployed ASGARD student
 the ASGARD teacher's :class:`~asgard.methods.policy.TeacherController` (encoder, policy, F, monitor), Baseline-RL
 a :class:`~asgard.methods.policy.PolicyController`. Figure: env steps per second, the steps the cell simulated
 (every drone of the batch, each step) over its wall time, best of ``--repeats``; and the student's cell time as a
-ratio to the teacher's, measured in the same run.
+ratio to the teacher's, measured in the same run. Each cell is flown with the networks' traced graphs
+(:class:`asgard.nets.invariant.RowFunction`, the default) and eagerly (``TRACE_ROWS = False``), alternating, and
+the ratio of the two rates is printed too.
 
 Prints a table, then as its last line one JSON object, e.g. {"eval_env_steps_per_s_student_n100": ...}.
 """
@@ -31,7 +33,7 @@ from asgard.eval import evaluate  # noqa: E402
 from asgard.methods.policy import PolicyController, TeacherController  # noqa: E402
 from asgard.methods.scenarios import scenario_attacks  # noqa: E402
 from asgard.methods.teacher import TeacherConfig, teacher_parts  # noqa: E402
-from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup  # noqa: E402
+from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup, invariant  # noqa: E402
 from asgard.tasks.waypoint import OBS_DIM  # noqa: E402
 from bench_onboard import default_controller  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
@@ -59,23 +61,18 @@ def baseline():
 CONTROLLERS = {"student": student, "teacher": teacher, "baseline_rl": baseline}
 
 
-def cell_rate(make, drones: int, steps: int, repeats: int) -> tuple[float, float]:
-    """(env steps/s, seconds per cell) of the best of ``repeats`` cells."""
+def cell_rate(make, drones: int, steps: int) -> tuple[float, float]:
+    """(env steps/s, seconds per cell of ``steps`` steps) of one cell."""
     cfg = EnvConfig(attack=scenario_attacks("attack-mix", 1.0))
-    best = (0.0, float("inf"))
-    for _ in range(repeats):
-        controller, count = make(), [0]
+    controller, count = make(), [0]
 
-        def on_step(step, obs, info, recording, count=count) -> None:
-            count[0] += 1
+    def on_step(step, obs, info, recording) -> None:
+        count[0] += 1
 
-        t0 = time.perf_counter()
-        evaluate(controller, cfg, episodes=drones, seed=0, max_steps=steps, on_step=on_step)
-        wall = time.perf_counter() - t0
-        rate = count[0] * drones / wall
-        if rate > best[0]:
-            best = (rate, wall * steps / count[0])
-    return best
+    t0 = time.perf_counter()
+    evaluate(controller, cfg, episodes=drones, seed=0, max_steps=steps, on_step=on_step)
+    wall = time.perf_counter() - t0
+    return count[0] * drones / wall, wall * steps / count[0]
 
 
 def main() -> None:
@@ -87,11 +84,21 @@ def main() -> None:
     torch.set_num_threads(1)
     figures: dict[str, float] = {}
     secs = {}
-    print(f"{'controller':>12} {'env steps/s':>12} {'s per cell of ' + str(args.steps) + ' steps':>24}")
+    print(f"{'controller':>12} {'env steps/s':>12} {'s per cell of ' + str(args.steps) + ' steps':>24} "
+          f"{'eager env steps/s':>18} {'traced / eager':>15}")
     for name, make in CONTROLLERS.items():
-        rate, secs[name] = cell_rate(make, args.drones, args.steps, args.repeats)
+        best = {True: (0.0, float("inf")), False: (0.0, float("inf"))}
+        for _ in range(args.repeats):  # traced and eager cells alternate, so a change of load hits both alike
+            for traced in (True, False):
+                invariant.TRACE_ROWS = traced
+                rate = cell_rate(make, args.drones, args.steps)
+                best[traced] = max(best[traced], rate)
+        invariant.TRACE_ROWS = True
+        (rate, secs[name]), eager = best[True], best[False][0]
         figures[f"eval_env_steps_per_s_{name}_n{args.drones}"] = round(rate)
-        print(f"{name:>12} {rate:>12,.0f} {secs[name]:>24.2f}")
+        figures[f"eval_env_steps_per_s_{name}_n{args.drones}_eager"] = round(eager)
+        figures[f"eval_trace_speedup_{name}"] = round(rate / eager, 2)
+        print(f"{name:>12} {rate:>12,.0f} {secs[name]:>24.2f} {eager:>18,.0f} {rate / eager:>15.2f}")
     figures["eval_student_over_teacher_cell_time_ratio"] = round(secs["student"] / secs["teacher"], 2)
     print(f"student cell / teacher cell: {figures['eval_student_over_teacher_cell_time_ratio']:.2f} (target <= 1.5)")
     print(json.dumps(figures))

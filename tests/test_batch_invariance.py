@@ -15,8 +15,8 @@ from asgard.envs import EnvConfig
 from asgard.eval import evaluate
 from asgard.methods.policy import PolicyController, TeacherController
 from asgard.methods.teacher import TeacherConfig, teacher_parts
-from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup
-from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
+from asgard.nets import ActorCritic, ActorCriticConfig, InputGroup, invariant
+from asgard.nets.invariant import INVARIANT_CHUNK, RowFunction, invariant_rows
 from asgard.tasks import MissionConfig
 from asgard.tasks.waypoint import OBS_DIM
 from test_deploy import random_controller
@@ -142,3 +142,54 @@ def test_cells_flown_as_one_batch_give_exactly_the_records_of_each_cell_flown_al
             assert hooks[g].log == alone_hook.log, f"{attacks[g]}: the hook saw other steps than the cell's own"
         assert all(r.attack_label for r in together[2]) and not any(r.attack_label for r in together[0])
         assert {round(r.length_s * 30) for r in together[2] if r.timeout} <= {300}, "cut at the cell's own cap"
+
+
+# ----------------------------------------------------------------------------- traced row functions
+def test_a_row_function_runs_its_trace_bitwise_as_the_eager_function_and_sees_new_weights():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(20, 64), nn.ELU(), nn.Linear(64, 4)).eval()
+    head = nn.Linear(4, 2).eval()
+    fn = RowFunction(lambda u, k: _Out(net(u) * k[:, None], None), net)
+    pair = RowFunction(lambda u: (net(u), head(net(u)).clamp(-0.1, 0.1)), net, head)
+    x = torch.randn(100, 20)
+    with torch.no_grad():
+        eager = invariant_rows(pair.fn, x)
+        first, again = invariant_rows(pair, x), invariant_rows(pair, x)
+        assert pair.traced_signatures == [(((INVARIANT_CHUNK, 20), torch.float32),)], "one trace, used"
+        assert all(torch.equal(a, b) and torch.equal(a, c) for a, b, c in zip(eager, first, again, strict=True))
+        out = invariant_rows(fn, x[:19], torch.arange(19))
+        assert isinstance(out, _Out) and out.b is None and torch.equal(out.a, net(x[:19]) * torch.arange(19)[:, None])
+        head.weight.add_(1.0)  # in place, as an optimiser step or load_state_dict
+        moved = invariant_rows(pair, x)
+        assert not torch.equal(moved[1], again[1]) and torch.equal(moved[1], invariant_rows(pair.fn, x)[1])
+    with torch.enable_grad():
+        assert pair(x[:3])[0].requires_grad, "with gradients on, the eager function runs (the trace has none)"
+    with pytest.raises(ValueError, match="modules"):
+        RowFunction(net)
+
+
+def test_a_row_function_whose_trace_differs_runs_eagerly_and_says_so():
+    """A trace fixes what the eager call does beside its tensors (here: a fresh random draw each call), so its
+    outputs differ from the eager function's; the check at the first call catches it."""
+    net = nn.Linear(3, 3).eval()
+    noisy = RowFunction(lambda u: net(u) + torch.rand(u.shape), net)
+    with torch.no_grad(), pytest.warns(RuntimeWarning, match="differs from the eager"):
+        noisy(torch.zeros(4, 3))
+    assert noisy.traced_signatures == [], "the eager function runs"
+
+
+@pytest.mark.parametrize("kind", ["teacher", "onboard"])
+def test_traced_and_eager_controllers_fly_the_same_records(kind, monkeypatch):
+    """The whole evaluation path (the teacher's encoder, policy and monitor; the student's LSTM step, policy and
+    monitor) gives the same per-episode records traced and eager, under an attack, in a batch across chunks."""
+    from dataclasses import asdict
+
+    cfg = EnvConfig(mission=MISSIONS, attack_window=ROLL)
+    runs = {}
+    for traced in (True, False):
+        monkeypatch.setattr(invariant, "TRACE_ROWS", traced)
+        controller = CONTROLLERS[kind]()
+        runs[traced] = [repr(asdict(r)) for r in evaluate(controller, cfg, episodes=70, seed=0, max_steps=120)]
+        rows = controller._rows if kind == "teacher" else controller._policy
+        assert bool(rows.traced_signatures) == traced
+    assert runs[True] == runs[False]

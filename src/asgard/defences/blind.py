@@ -30,7 +30,7 @@ from asgard.errors import ConfigError, check_rows
 from asgard.layout import OBS, STATE
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import check_activation, check_positive_int, check_widths
-from asgard.nets.invariant import invariant_rows
+from asgard.nets.invariant import RowFunction, invariant_rows
 
 __all__ = ["BLIND_STATE_COLUMNS", "PAIR_DIM", "BlindMonitor", "BlindMonitorConfig", "BlindMonitorDefence"]
 
@@ -102,6 +102,7 @@ class BlindMonitorDefence:
 
     def __init__(self, monitor: BlindMonitor, chunk: int | None = None) -> None:
         self.monitor, self.chunk = monitor, chunk
+        self._rows = RowFunction(monitor, monitor)
         self.window = np.zeros((0, monitor.cfg.history_steps, PAIR_DIM), dtype=np.float32)
         """``(N, history_steps, PAIR_DIM)`` each drone's pairs, newest first (zeros where none yet)."""
         self.last_window: torch.Tensor | None = None
@@ -137,5 +138,5 @@ class BlindMonitorDefence:
         self.last_window = window = self.push(received, context)
         if self.chunk is None:
             return self.monitor(window).numpy().astype(np.float64)
-        executed = invariant_rows(self.monitor, window, chunk=self.chunk)
+        executed = invariant_rows(self._rows, window, chunk=self.chunk)
         return executed.numpy().astype(np.float64)

@@ -13,7 +13,7 @@ from torch import nn
 
 from asgard.defences.protocol import DefenceContext
 from asgard.errors import ConfigError
-from asgard.nets.invariant import invariant_rows
+from asgard.nets.invariant import RowFunction, invariant_rows
 
 __all__ = ["MonitorDefence"]
 
@@ -31,6 +31,7 @@ class MonitorDefence:
 
     def __init__(self, head: nn.Module, monitor: nn.Module, chunk: int | None = None) -> None:
         self.head, self.monitor, self.chunk = head, monitor, chunk
+        self._rows = RowFunction(self._executed, head, monitor)
 
     def reset(self, mask: np.ndarray) -> None:
         """No memory between steps."""
@@ -46,7 +47,7 @@ class MonitorDefence:
         """The executed action ``(N, 4)`` as a tensor (the torch form, for graphs and batched callers)."""
         if self.chunk is None:
             return self._executed(latent, received)
-        return invariant_rows(self._executed, latent, received, chunk=self.chunk)
+        return invariant_rows(self._rows, latent, received, chunk=self.chunk)
 
     @torch.no_grad()
     def correct(self, received: np.ndarray, context: DefenceContext) -> np.ndarray:

@@ -54,7 +54,7 @@ from asgard.deploy.pipeline import ONBOARD_KIND, ONBOARD_STEM, OnboardPipeline, 
 from asgard.errors import ConfigError, check_array
 from asgard.layout import OBS
 from asgard.nets import StudentMemory
-from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
+from asgard.nets.invariant import INVARIANT_CHUNK, RowFunction, invariant_rows
 from asgard.nets.monitor import STATE_DIM
 from asgard.runner.checkpoint import read_checkpoint, write_checkpoint
 from asgard.threat import ThreatModel
@@ -354,6 +354,7 @@ class OnboardBatchController:
     def __init__(self, pipeline: OnboardPipeline, defence: Defence | None = None,
                  threat: ThreatModel | None = None) -> None:
         self.pipeline = _frozen(pipeline)
+        self._policy = RowFunction(self.pipeline.policy, self.pipeline)
         self.threat = threat or pipeline.spec.threat
         """The threat model it flies under (which action the history records)."""
         self._clean: np.ndarray | None = None  # (N, 4) the clean action of the step in flight
@@ -399,7 +400,7 @@ class OnboardBatchController:
         if obs_t.shape != (m.num_envs, OBS.dim):
             raise ConfigError(f"OnboardBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
                               f"({m.num_envs}, {OBS.dim}) (asgard.layout.OBS)")
-        action, out, h, c = invariant_rows(self.pipeline.policy, OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
+        action, out, h, c = invariant_rows(self._policy, OBS.get(obs_t, "state"), obs_t[:, OBS["state"].stop:],
                                            m.h, m.c, m.prev_received)
         m.hidden = (h, c)
         self._clean = action.numpy().astype(np.float64)

@@ -47,7 +47,7 @@ from asgard.deploy.onboard import OnboardArtifact, artifact_json, attack_point, 
 from asgard.errors import ConfigError, check_choice, check_rows
 from asgard.layout import OBS
 from asgard.nets import ACTION_BOUND, Activation, mlp
-from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
+from asgard.nets.invariant import INVARIANT_CHUNK, RowFunction, invariant_rows
 from asgard.nets.recurrent_actor_critic import LSTMFeatures, RecurrentConfig, zero_rows
 from asgard.runner.checkpoint import read_checkpoint
 
@@ -137,6 +137,7 @@ class RecurrentBatchController:
 
     def __init__(self, pipeline: RecurrentOnboardPipeline, defence: Defence | None = None) -> None:
         self.pipeline = pipeline.eval().requires_grad_(False)
+        self._policy = RowFunction(self.pipeline.policy, self.pipeline)
         self.defence = defence
         """The defence after the attack point (None: Recurrent PPO has no monitor)."""
         self.h: torch.Tensor | None = None
@@ -173,7 +174,7 @@ class RecurrentBatchController:
         if obs_t.shape != (self.h.shape[0], OBS.dim):
             raise ConfigError(f"RecurrentBatchController.act: obs has shape {tuple(obs_t.shape)}; expected "
                               f"({self.h.shape[0]}, {OBS.dim}) (asgard.layout.OBS)")
-        action, features, self.h, self.c = invariant_rows(self.pipeline.policy, obs_t, self.h, self.c,
+        action, features, self.h, self.c = invariant_rows(self._policy, obs_t, self.h, self.c,
                                                           chunk=INVARIANT_CHUNK)
         return PolicyOutput(action.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=features))
 

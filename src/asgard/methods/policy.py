@@ -17,7 +17,7 @@ from asgard.errors import ConfigError
 from asgard.methods.teacher import TEACHER_METHODS, teacher_parts
 from asgard.methods.training import RECURRENT_METHOD, TrainConfig, load_train_config
 from asgard.nets import ActorCritic
-from asgard.nets.invariant import INVARIANT_CHUNK, invariant_rows
+from asgard.nets.invariant import INVARIANT_CHUNK, RowFunction, invariant_rows
 from asgard.runner import IMPORTED_MARKER, latest_checkpoint, read_checkpoint
 from asgard.tasks.waypoint import OBS_DIM
 
@@ -36,6 +36,7 @@ class PolicyController:
 
     def __init__(self, model: ActorCritic) -> None:
         self.model = model.eval()
+        self._rows = RowFunction(self._latent_and_clean, self.model)
 
     def reset(self, mask: np.ndarray) -> None:
         """Start new episodes in ``mask`` (a stateless policy; the defence, if any, is reset)."""
@@ -56,7 +57,7 @@ class PolicyController:
             priv_t = torch.zeros(obs_t.shape[0], self.model.priv_dim)
         else:
             priv_t = torch.from_numpy(np.asarray(privileged, dtype=np.float32))
-        latent, clean = invariant_rows(self._latent_and_clean, obs_t, priv_t, chunk=INVARIANT_CHUNK)
+        latent, clean = invariant_rows(self._rows, obs_t, priv_t, chunk=INVARIANT_CHUNK)
         return PolicyOutput(clean.numpy().astype(np.float64), DefenceContext(obs=np.asarray(obs), latent=latent))
 
     def _latent_and_clean(self, obs: torch.Tensor, privileged: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

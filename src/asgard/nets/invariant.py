@@ -55,21 +55,151 @@ teacher's for a 0.17 ms dearer ``asgard fly`` step.
 
 Not covered: training (rollouts keep their one-call float32 path), and the ONNX export (batch fixed at 1,
 its own kernels: it matches PyTorch to a tolerance, not bitwise).
+
+Traced calls (:class:`RowFunction`). Every chunk has the same shape, so the controllers' row functions are
+traced once per input signature with TorchScript (``torch.jit.trace_module``) and the chunks run the traced
+graph: the same aten kernels on the same shapes, without the Python of the module calls, which at 64 rows was
+most of a call's time. The graph runs unoptimised (``torch.jit.optimized_execution(False)``: no fusion or
+other rewriting, and no specialisation to the strides of the profiled inputs, whose guards failed and fell
+back to a slow path when a batch's first chunk was a view and its padded last one was not). A trace is used
+only if, on its first inputs, it returns outputs ``torch.equal`` to the eager call's; otherwise the function
+runs eagerly (with a warning). Measured (2026-12-25, 2-core AMD EPYC, one thread, load average about 1):
+the deployed student's policy step on 64 rows 286 vs 380 us eager; one generation of the adaptive search (16
+candidates x 100 missions against the committed paper-scale student, 1 600 rows, 25 chunks a step) 56.0 s vs
+61.7 s (best of two each, alternating; the same objectives), 1.10x; a 100-drone evaluation cell of 300 steps
+about 1.0x, since tracing costs 50-70 ms per controller and two chunks a step save little
+(benchmarks/bench_eval.py prints both). The traced graph reads the modules' parameters and buffers, so
+in-place updates (an optimiser step, ``load_state_dict``) are seen; Python control flow is fixed at the trace,
+which a row function must not have beyond its configuration and input shapes. :data:`TRACE_ROWS` turns it off.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 import torch
+from torch import nn
 
-__all__ = ["INVARIANT_CHUNK", "invariant_rows"]
+__all__ = ["INVARIANT_CHUNK", "TRACE_ROWS", "RowFunction", "invariant_rows"]
 
 INVARIANT_CHUNK = 64
 """Rows per network call of :func:`invariant_rows` by default, for every evaluation controller (policy, teacher,
 onboard student: per-call overhead dominates their cost, so fewer, larger chunks cost least; see the module
 docstring)."""
+
+
+TRACE_ROWS = True
+"""Whether :class:`RowFunction` runs its traced graph (False: always the eager function; the outputs are
+bitwise the same either way, only slower)."""
+
+
+def _flatten(out: Any, leaves: list[torch.Tensor]) -> Any:
+    """The structure of ``out`` (tensors, (named) tuples of them, None) with its tensors appended to ``leaves``;
+    None where ``out`` holds something else (then it cannot be traced)."""
+    if isinstance(out, torch.Tensor):
+        leaves.append(out)
+        return "t"
+    if out is None:
+        return "none"
+    if isinstance(out, tuple):
+        parts = [_flatten(x, leaves) for x in out]
+        return None if any(p is None for p in parts) else (type(out), parts)
+    return None
+
+
+def _unflatten(spec: Any, leaves: list[torch.Tensor]) -> Any:
+    """Rebuild what :func:`_flatten` took apart, consuming ``leaves`` from the front."""
+    if spec == "t":
+        return leaves.pop(0)
+    if spec == "none":
+        return None
+    kind, parts = spec
+    fields = [_unflatten(p, leaves) for p in parts]
+    return kind(*fields) if hasattr(kind, "_fields") else kind(fields)
+
+
+class _Flat(nn.Module):
+    """``fn`` with its outputs flattened to a tuple of tensors, owning ``modules`` (so the trace reads their
+    parameters and buffers instead of copying them in as constants)."""
+
+    def __init__(self, fn: Callable[..., Any], spec: Any, modules: tuple[nn.Module, ...]) -> None:
+        super().__init__()
+        object.__setattr__(self, "fn", fn)  # not registered (a module given as ``fn`` is among ``modules``)
+        self.spec = spec
+        self.owned = nn.ModuleList(modules)
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        leaves: list[torch.Tensor] = []
+        _flatten(self.fn(*inputs), leaves)
+        return tuple(leaves)
+
+
+class RowFunction:
+    """A row-wise function of some modules, traced per input signature (see the module docstring).
+
+    Call it as the function; give it to :func:`invariant_rows` (its fixed chunks give one signature).
+
+    Args:
+        fn: the function, of tensors only; returns tensors, (named) tuples of them or None.
+        modules: every module whose parameters or buffers ``fn`` reads.
+    """
+
+    def __init__(self, fn: Callable[..., Any], *modules: nn.Module) -> None:
+        if not modules:
+            raise ValueError("RowFunction: name the modules the function reads")
+        self.fn, self.modules = fn, modules
+        self._traced: dict[tuple[Any, ...], tuple[torch.jit.ScriptModule, Any] | None] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_traced": {}}  # traces do not pickle; they are rebuilt on first use
+
+    @property
+    def traced_signatures(self) -> list[tuple[Any, ...]]:
+        """The input signatures whose trace is in use (not those that fell back to the eager function)."""
+        return [k for k, v in self._traced.items() if v is not None]
+
+    def __call__(self, *inputs: torch.Tensor) -> Any:
+        if not TRACE_ROWS or torch.is_grad_enabled():
+            return self.fn(*inputs)
+        key = tuple((tuple(t.shape), t.dtype) for t in inputs)
+        if key not in self._traced:
+            return self._trace(key, inputs)
+        entry = self._traced[key]
+        if entry is None:
+            return self.fn(*inputs)
+        graph, spec = entry
+        with torch.jit.optimized_execution(False):
+            return _unflatten(spec, list(graph(*inputs)))
+
+    def _trace(self, key: tuple[Any, ...], inputs: tuple[torch.Tensor, ...]) -> Any:
+        """Trace for ``key``, check the trace against the eager call, keep it if equal; returns the eager output."""
+        eager = self.fn(*inputs)
+        leaves: list[torch.Tensor] = []
+        spec = _flatten(eager, leaves)
+        self._traced[key] = None
+        if spec is None or not leaves:
+            return eager
+        name = getattr(self.fn, "__qualname__", type(self.fn).__name__)
+        try:
+            with warnings.catch_warnings():  # TracerWarning: shape checks fixed at the trace, as intended;
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)  # DeprecationWarning: torch.jit (2.13)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                graph = torch.jit.trace_module(_Flat(self.fn, spec, self.modules), {"forward": inputs},
+                                               check_trace=False)
+                with torch.jit.optimized_execution(False):
+                    got = graph(*inputs)
+        except Exception as e:  # what TorchScript cannot trace (or a torch without torch.jit) runs eagerly
+            warnings.warn(f"RowFunction: {name} could not be traced ({type(e).__name__}: {e}); running it eagerly",
+                          RuntimeWarning, stacklevel=3)
+            return eager
+        if len(got) == len(leaves) and all(torch.equal(a, b) for a, b in zip(got, leaves, strict=True)):
+            self._traced[key] = (graph, spec)
+        else:
+            warnings.warn(f"RowFunction: the trace of {name} differs from the eager function; running it eagerly",
+                          RuntimeWarning, stacklevel=3)
+        return eager
 
 
 def _pad(t: torch.Tensor, rows: int) -> torch.Tensor:
