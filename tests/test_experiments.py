@@ -409,3 +409,33 @@ def test_the_observe_xy_migration_renames_old_runs_to_the_jobs_that_now_own_thei
     assert meta == {"method": "baseline-rl/absxy", "episodes": 2}
     with pytest.raises(SystemExit, match="already migrated"):
         migrate.migrate(tmp_path, dry=False)
+
+
+def test_a_scale_gives_every_student_its_distillation_schedule_and_nothing_else_moves():
+    """Scale.student_lr_schedule reaches every student of every experiment (their config and key), and only them:
+    the teachers' keys, and under ``constant`` the students' keys, are those of a plan without the field."""
+    from dataclasses import replace
+
+    from asgard.experiments.presets import EXPERIMENTS
+
+    scale = Scale("tiny", nominal_timesteps=2048, attack_timesteps=2048, student_timesteps=1024,
+                  nominal_student_timesteps=512, seeds=1, episodes=2, flights=1, zeroshot_student_timesteps=256)
+    const, linear = (build_plan(replace(scale, student_lr_schedule=s), EXPERIMENTS) for s in ("constant", "linear"))
+    students = [j for j in linear.train if j.is_student]
+    assert len(students) >= 8 and {j.lr_schedule for j in students} == {"linear"}, "every experiment's students"
+    assert {j.lr_schedule for j in const.train} == {None}
+    assert {j.key() for j in const.train if not j.is_student} == {j.key() for j in linear.train if not j.is_student}
+    assert not {j.key() for j in const.train if j.is_student} & {j.key() for j in students}, "new runs, new keys"
+    nominal = next(j for j in students if j.scenario == "nominal")
+    assert nominal.timesteps == 512 and next(j for j in students if j.scenario == "pitch-only").timesteps == 256
+    cfg = students[0].config(Path("."), run_name="x")
+    assert cfg.distill.lr_schedule.value == "linear"
+    record = next(j for j in const.train if j.is_student).key_record()
+    assert "lr_schedule" not in record["distill"], "constant: the key record of before the field"
+    with pytest.raises(ConfigError, match="student_lr_schedule"):
+        replace(scale, student_lr_schedule="cosine")
+    with pytest.raises(ConfigError, match="only the students"):
+        TrainJob("asgard-teacher", "attack-mix", 0, 1000, lr_schedule="linear")
+    teacher = TrainJob("asgard-teacher", "attack-mix", 0, 1000)
+    with pytest.raises(ConfigError, match="allowed"):
+        TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=teacher, lr_schedule="constant")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -51,8 +52,10 @@ PINNED_DEFAULT_PREFIXES: dict[tuple[str, str, str, int], str] = {
 }
 
 
-TRAINED_WITH: dict[str, dict[str, int]] = {"quick": {"attack_timesteps": 4_096_000}}
-"""The budgets the pinned runs of a preset were trained with, where the preset's own changed since."""
+TRAINED_WITH: dict[str, dict[str, Any]] = {"quick": {"attack_timesteps": 4_096_000, "student_lr_schedule": "constant"}}
+"""The budgets (and the students' schedule) the pinned runs of a preset were trained with, where the preset's own
+changed since (the quick students' learning rate falls linearly since 2026-12-25, which moves their keys on
+purpose)."""
 
 
 def _job(preset: str, method: str, scenario: str, seed: int, shown: bool = False) -> TrainJob:

@@ -411,3 +411,22 @@ def test_student_run_directory_metrics_and_exact_resume(teachers, tmp_path):
     kept = ("student/", "monitor/", "memory/", "optim/")
     diff = [k for k in ta if k.startswith(kept) and not torch.equal(ta[k], tb[k])]
     assert not diff, f"resume must continue bit for bit; differing tensors {diff[:4]}"
+
+
+def test_a_linear_learning_rate_schedule_falls_to_a_quarter_over_four_iterations(teachers, tmp_path):
+    """DistillConfig.lr_schedule = linear: iteration k of 4 steps with lr (1 - k/4), the Adam groups
+    hold it, and the schedule is in the run's config."""
+    cfg = tiny_student_config(teachers["asgard-teacher"], tmp_path / "lin", iterations=4)
+    cfg = replace(cfg, distill=replace(cfg.distill, lr=2e-3, lr_schedule="linear"))
+    run = train_student(cfg)
+    with open(run / "metrics.csv", newline="") as f:
+        lrs = [float(r["train/lr"]) for r in csv.DictReader(f)]
+    assert lrs == pytest.approx([2e-3, 1.5e-3, 1e-3, 5e-4], rel=1e-9), lrs
+    assert load_student_config(run).distill.lr_schedule.value == "linear"
+    env, alg, _ = build_student(replace(cfg, run=replace(cfg.run, out_dir=str(tmp_path / "x"))).resolved())
+    collect(env, alg, 16)
+    alg.set_progress(0.75)
+    alg.update()
+    assert [g["lr"] for g in alg.optimizer.param_groups] == pytest.approx([5e-4]), "Adam stepped at the schedule's lr"
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        DistillConfig(lr_schedule="cosine")

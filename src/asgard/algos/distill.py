@@ -50,6 +50,7 @@ from torch import nn
 
 from asgard.algos.distill_config import DistillConfig
 from asgard.algos.distill_storage import DistillData, DistillRollout, DistillStorage
+from asgard.algos.ppo import LrSchedule
 from asgard.algos.state import (
     load_module_tensors,
     load_optimizer_tensors,
@@ -221,8 +222,15 @@ class Distillation:
         """Rollout length per env, steps (the BPTT length)."""
         return self.cfg.n_steps
 
+    @property
+    def learning_rate(self) -> float:
+        """Learning rate the next update will use (``DistillConfig.lr_schedule``)."""
+        if self.cfg.lr_schedule is LrSchedule.LINEAR:
+            return self.cfg.lr * (1.0 - self.progress)
+        return self.cfg.lr
+
     def set_progress(self, progress: float) -> None:
-        """Fraction of training done (the learning rate is constant; kept for the protocol and the log)."""
+        """Fraction of training done before the next update, in [0, 1] (it sets a ``linear`` learning rate)."""
         if not 0.0 <= progress <= 1.0:
             raise ConfigError(f"Distillation.set_progress: progress={progress} must lie in [0, 1]")
         self.progress = float(progress)
@@ -350,6 +358,9 @@ class Distillation:
         m = data.num_steps * n
         sums: dict[str, float] = {}
         steps = 0
+        lr = self.learning_rate
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         if m > 0:
             size = math.ceil(n / cfg.num_minibatches)
             for _ in range(cfg.n_epochs):
@@ -374,7 +385,7 @@ class Distillation:
                 gap = (s["clean_action"] - self.teacher.model.bound(s["teacher_mean"])).abs().mean()
                 metrics["diag/rollout_action_gap"] = float(gap)
                 metrics["diag/attacked_fraction"] = float((s["label"] > 0).float().mean())
-        metrics.update({"train/lr": cfg.lr, "train/grad_steps": float(steps), "train/samples": float(m)})
+        metrics.update({"train/lr": lr, "train/grad_steps": float(steps), "train/samples": float(m)})
         return metrics
 
     def update(self) -> dict[str, float]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from asgard.algos.ppo import LrSchedule
 from asgard.errors import ConfigError, check_choice
 from asgard.nets.encoder import check_positive_int, check_weight
 from asgard.nets.monitor import MONITOR_LOSSES
@@ -35,7 +36,13 @@ class DistillConfig:
     """Minibatches per epoch: the rollout's envs split into this many groups, each with all its steps (at most
     the number of envs; 8 groups of 8 at the CLI's 64 envs)."""
     lr: float = 1e-3
-    """Adam learning rate of the student encoder and the student monitor."""
+    """Adam learning rate of the student encoder and the student monitor (at the start, under ``lr_schedule``)."""
+    lr_schedule: LrSchedule = LrSchedule.CONSTANT
+    """How the learning rate moves over the run: ``constant`` (``lr`` throughout) or ``linear`` (``lr`` times the
+    fraction of iterations still to come, as PPO's; it ends near 0). Why ``linear`` exists: at a constant 1e-3 the
+    distillation loss does not settle (L_feat swings 0.02-0.2 between iterations late in a 1e6-step run), so where a
+    run stops decides the student's precision: of one quick-preset run (2026-12-25, AMD EPYC, 32 clean missions)
+    the checkpoints at 5.1e5 and 7.7e5 steps flew every mission to 0.5 m, its last (1e6) 72 %."""
     adam_eps: float = 1e-8
     """Adam epsilon."""
     max_grad_norm: float | None = 1.0
@@ -91,5 +98,7 @@ class DistillConfig:
                      "monitor_synthetic_weight"):
             object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
         check_choice("DistillConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
+        check_choice("DistillConfig.lr_schedule", self.lr_schedule, [m.value for m in LrSchedule])
+        object.__setattr__(self, "lr_schedule", LrSchedule(self.lr_schedule))
         if not isinstance(self.sample_latent, bool):
             raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")

@@ -89,6 +89,7 @@ A path here must be a field of the method's config: a renamed field fails loudly
 ADDED_LATER: dict[str, Any] = {
     "teacher.monitor_loss": "mse",
     "distill.monitor_loss": "mse",
+    "distill.lr_schedule": "constant",
     "teacher.monitor.gated": False,
     "teacher.monitor.gate_hidden": [16],
     "teacher.monitor.gate_scale": 0.1,
@@ -175,6 +176,9 @@ class TrainJob:
     monitor: str | None = None
     """An ASGARD teacher's monitor form other than the default (``asgard.methods.teacher.MONITOR_FORMS``:
     ``residual``, ``direct``); its students take it. None: the preset's (gated), and label and key as before."""
+    lr_schedule: str | None = None
+    """A student's ``DistillConfig.lr_schedule`` other than the default (``linear``). None: constant, and the key is
+    the one such runs had before the field existed (:data:`ADDED_LATER`)."""
     observe_xy: bool = False
     """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it). False: the
     default (x, y hidden). True: the absolute x, y shown, as before the default changed; it adds ``_absxy`` to the
@@ -197,6 +201,16 @@ class TrainJob:
                                   "default, gated)")
         if not isinstance(self.observe_xy, bool):
             raise ConfigError(f"TrainJob.observe_xy={self.observe_xy!r} must be True or False")
+        if self.lr_schedule is not None:
+            from asgard.algos.ppo import LrSchedule
+
+            if self.method not in STUDENT_METHODS:
+                raise ConfigError(f"TrainJob.lr_schedule={self.lr_schedule!r}: only the students "
+                                  f"{list(STUDENT_METHODS)} take a distillation schedule here, not {self.method}")
+            allowed = [m.value for m in LrSchedule if m is not LrSchedule.CONSTANT]
+            if self.lr_schedule not in allowed:
+                raise ConfigError(f"TrainJob.lr_schedule={self.lr_schedule!r}: allowed {allowed} (None: constant, "
+                                  "the default, so the job keeps its key)")
         if self.observe_xy and self.method in STUDENT_METHODS:
             raise ConfigError("TrainJob.observe_xy: a student flies its teacher's env; set it on the teacher job")
         if self.threat is not None:
@@ -252,6 +266,8 @@ class TrainJob:
         if self.teacher is not None:
             cfg = student_preset(self.method, self.teacher.run_dir(root), seed=self.seed, timesteps=self.timesteps,
                                  out_dir=out, run_name=run_name, progress=False)
+            if self.lr_schedule is not None:
+                cfg = replace(cfg, distill=replace(cfg.distill, lr_schedule=self.lr_schedule))
             return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
         cfg = preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)

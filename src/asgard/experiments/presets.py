@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from asgard.attacks import ZOO_PRESET_NAMES
-from asgard.errors import ConfigError
+from asgard.errors import ConfigError, check_choice
 from asgard.experiments.jobs import EvalJob, FlightJob, SearchJob, TrainJob
 
 __all__ = ["ATTACKS", "BASELINES", "EXPERIMENTS", "OPT_IN", "SCALES", "Plan", "Scale", "baseline_job", "build_plan",
@@ -82,6 +83,8 @@ class Scale:
     The quick preset trains them smaller, to fit in ``make run``'s time, and its report says so."""
     zeroshot_student_timesteps: int | None = None
     """Distillation budget of the zero-shot students, env steps; None: ``student_timesteps``."""
+    student_lr_schedule: str = "constant"
+    """Every student's ``DistillConfig.lr_schedule`` (``constant`` or ``linear``; :meth:`student_job`)."""
     seeds: int = 1
     """Training seeds per method (0 .. seeds - 1)."""
     episodes: int = 100
@@ -121,6 +124,9 @@ class Scale:
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer or None")
+        from asgard.algos.ppo import LrSchedule
+
+        check_choice("Scale.student_lr_schedule", self.student_lr_schedule, [m.value for m in LrSchedule])
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
         if unknown or not self.experiments:
             raise ConfigError(f"Scale.experiments={list(self.experiments)!r}: unknown {unknown}; allowed: "
@@ -156,6 +162,13 @@ class Scale:
                     self.zeroshot_student_timesteps or self.student_timesteps)
         return self.attack_timesteps, self.student_timesteps
 
+    def student_job(self, teacher: TrainJob, **fields: Any) -> TrainJob:
+        """The student of ``teacher`` at this scale: its method, scenario and seed, the scenario's distillation
+        budget and :attr:`student_lr_schedule` (``fields``: other :class:`TrainJob` fields, e.g. ``threat``)."""
+        schedule = None if self.student_lr_schedule == "constant" else self.student_lr_schedule
+        return TrainJob(teacher.method.replace("teacher", "student"), teacher.scenario, teacher.seed,
+                        self.budgets(teacher.scenario)[1], teacher=teacher, lr_schedule=schedule, **fields)
+
 
 SCALES: dict[str, Scale] = {
     # quick: Table 2 (and the stealthy table and Fig. 4-5, which fly the same runs) at budgets measured to
@@ -178,7 +191,8 @@ SCALES: dict[str, Scale] = {
                    # >= 500 candidates over 100 missions), the three other threat models
                    experiments=tuple(e for e in EXPERIMENTS if e not in ("baselines", *OPT_IN)),
                    zoo_attacks=QUICK_ZOO, search_rows=("thrust",), search_budget=16, search_missions=16),
-    # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds; it gives no
+    # the paper: 10e5 nominal steps (Fig. 3a), 100e5 under attack (Fig. 3b's axis), five seeds (its students at a
+    # constant learning rate, as its committed runs were distilled; the linear schedule came later); it gives no
     # student budget, only that its student reaches the plateau within 3e5 steps (Fig. 3a); the stateful student
     # needs 1e6 (measured: at 3e5 steps it had not left the start of its curve; see DistillConfig.n_epochs), so
     # 1e6 for every student, Fig. 3a's whole axis; 100 episodes per cell (ours)
@@ -276,15 +290,15 @@ class Plan:
 
 
 def _methods(scale: Scale, scenario: str, seed: int) -> dict[str, TrainJob]:
-    ts, sts = scale.budgets(scenario)
+    ts = scale.budgets(scenario)[0]
     at = TrainJob("asgard-teacher", scenario, seed, ts)
     rt = TrainJob("armor-teacher", scenario, seed, ts)
     return {
         "baseline-rl": TrainJob("baseline-rl", scenario, seed, ts),
         "asgard-teacher": at,
         "armor-teacher": rt,
-        "asgard-student": TrainJob("asgard-student", scenario, seed, sts, teacher=at),
-        "armor-student": TrainJob("armor-student", scenario, seed, sts, teacher=rt),
+        "asgard-student": scale.student_job(at),
+        "armor-student": scale.student_job(rt),
     }
 
 
@@ -308,9 +322,8 @@ def _monitor_ablation(plan: Plan, scale: Scale, seed: int) -> None:
     for form in MONITOR_FORMS:
         monitor = None if form == "gated" else form
         for scenario, attacks in (("attack-mix", ("none", *ATTACKS)), *ZERO_SHOT.values()):
-            ts, sts = scale.budgets(scenario)
-            teacher = TrainJob("asgard-teacher", scenario, seed, ts, monitor=monitor)
-            student = TrainJob("asgard-student", scenario, seed, sts, teacher=teacher)
+            teacher = TrainJob("asgard-teacher", scenario, seed, scale.budgets(scenario)[0], monitor=monitor)
+            student = scale.student_job(teacher)
             for attack in attacks:
                 plan.add_eval(EvalJob(student, attack, n, s0, trace=scenario == "attack-mix" and attack == "thrust"))
 
@@ -321,11 +334,11 @@ def _xy_ablation(plan: Plan, scale: Scale, seed: int) -> None:
     attacks on Table 2's missions, the same cells as Table 2's (thrust traced), so the runs and records made while
     x, y were shown by default fill them; the default's rows are Table 2's own cells."""
     n, s0 = scale.episodes, scale.eval_seed
-    ts, sts = scale.budgets("attack-mix")
+    ts = scale.budgets("attack-mix")[0]
     runs = [TrainJob("baseline-rl", "attack-mix", seed, ts, observe_xy=True)]
     for method in ("asgard", "armor"):
         teacher = TrainJob(f"{method}-teacher", "attack-mix", seed, ts, observe_xy=True)
-        runs += [teacher, TrainJob(f"{method}-student", "attack-mix", seed, sts, teacher=teacher)]
+        runs += [teacher, scale.student_job(teacher)]
     for attack in ("none", *ATTACKS):
         for run in runs:
             plan.add_eval(EvalJob(run, attack, n, s0, trace=attack == "thrust"))
@@ -376,13 +389,12 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
             plan.add_eval(EvalJob(run, row, n, s0))
             for search in searches:
                 plan.add_eval(EvalJob.searched(run, search, n))
-    sts = scale.budgets("attack-mix")[1]
     for attack in ("none", *ATTACKS):
         for defence in ("own", "recompute"):
             plan.add_eval(table2_cell(asgard, attack, defence))
         for label in scale.threat_models:
             model = ThreatModel.from_label(label)
-            student = TrainJob("asgard-student", "attack-mix", seed, sts, teacher=mix["asgard-teacher"], threat=label)
+            student = scale.student_job(mix["asgard-teacher"], threat=label)
             plan.add_eval(EvalJob(student, attack, n, s0))
             if model.blind:  # the classical reference and the trivial rule, both on the received command only,
                 # and the blind monitor with its output cut to the box (the prior it did not learn on gain)
