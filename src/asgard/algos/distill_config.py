@@ -42,7 +42,10 @@ class DistillConfig:
     fraction of iterations still to come, as PPO's; it ends near 0). Why ``linear`` exists: at a constant 1e-3 the
     distillation loss does not settle (L_feat swings 0.02-0.2 between iterations late in a 1e6-step run), so where a
     run stops decides the student's precision: of one quick-preset run (2026-12-25, AMD EPYC, 32 clean missions)
-    the checkpoints at 5.1e5 and 7.7e5 steps flew every mission to 0.5 m, its last (1e6) 72 %."""
+    the checkpoints at 5.1e5 and 7.7e5 steps flew every mission to 0.5 m, its last (1e6) 72 %; three linear runs
+    of the same teacher flew 100 % at 0.5 m under every Table 2 attack (``asgard.experiments.presets``, quick).
+    The quick preset distils with ``linear``; the default stays ``constant``, the schedule of every committed
+    paper-scale student (a new default would give them new keys)."""
     adam_eps: float = 1e-8
     """Adam epsilon."""
     max_grad_norm: float | None = 1.0

@@ -181,10 +181,16 @@ SCALES: dict[str, Scale] = {
     # retrained by today's code (same key; its teacher differs at float rounding since commit 6a6a213, see
     # docs/paper-mapping.md) gave a 5.12e5 student 66-78 % at 0.5 m and a 1e6 one 88-97 % (all 100 % within 5 m,
     # no crash; 2026-12-16, 32 missions); the zero-shot and nominal (Fig. 3a) runs
-    # smaller, to fit make run's time (the report says which are not converged)
+    # smaller, to fit make run's time (the report says which are not converged). The students' learning rate
+    # falls linearly (DistillConfig.lr_schedule). At a constant one the loss does not settle and where the run
+    # stops decides the student's precision: make run's 1e6 ASGARD student flew 100 % at 0.5 m on the Intel Xeon
+    # that made the report of 119fe94 and 69-72 % (all within 5 m, no crash; 28-31 % time-outs) on an AMD EPYC,
+    # a float-rounding apart, while its own 5.1e5 and 7.7e5 checkpoints flew 100 %. Measured 2026-12-25 on the
+    # AMD EPYC, one quick teacher, 32 missions per Table 2 attack: constant, seeds 0 / 1: 69-72 % / 100 % at 0.5 m;
+    # linear, seeds 0 / 1 at 1e6 and seed 0 at 5e5: 100 % at 0.5 m under every attack, no crash
     "quick": Scale("quick", nominal_timesteps=400_000, attack_timesteps=2_457_600, student_timesteps=1_000_000,
                    nominal_student_timesteps=200_000, zeroshot_timesteps=400_000, zeroshot_student_timesteps=100_000,
-                   seeds=1, episodes=32, flights=2,
+                   student_lr_schedule="linear", seeds=1, episodes=32, flights=2,
                    # make run's time: the robust-RL baselines (five more trainings) only with --only baselines;
                    # robustness (opt-in: 0.6 h of worker time) at a smoke scale: every zoo profile once on row all,
                    # a 16-candidate search of the thrust row over 16 missions per method (the issue's target is
