@@ -5,9 +5,12 @@ evaluator's batch-invariant network calls) for at most ``--steps`` control steps
 random (seeded; the timing does not depend on them): the deployed ASGARD student is the onboard pipeline behind
 :class:`~asgard.deploy.onboard.OnboardBatchController` (student encoder, policy, F, student monitor), the teacher
 the ASGARD teacher's :class:`~asgard.methods.policy.TeacherController` (encoder, policy, F, monitor), Baseline-RL
-a :class:`~asgard.methods.policy.PolicyController`. Figure: env steps per second, the steps the cell simulated
-(every drone of the batch, each step) over its wall time, best of ``--repeats``; and the student's cell time as a
-ratio to the teacher's, measured in the same run. Each cell is flown with the networks' traced graphs
+a :class:`~asgard.methods.policy.PolicyController`. Figure: env steps per second, the drone steps the cell simulated
+(the evaluator drops finished episodes, and random controllers crash at different times, so the rows flying at
+each step, summed) over its wall time, best of ``--repeats``; and the student's cost per env step as a ratio to
+the teacher's, measured in the same run (until 2026-12-25 the figure counted every drone at every step, which
+after the evaluator began dropping finished episodes, 2026-12-17, credited a controller whose drones crashed
+early with steps it never simulated). Each cell is flown with the networks' traced graphs
 (:class:`asgard.nets.invariant.RowFunction`, the default) and eagerly (``TRACE_ROWS = False``), alternating, and
 the ratio of the two rates is printed too.
 
@@ -62,17 +65,18 @@ CONTROLLERS = {"student": student, "teacher": teacher, "baseline_rl": baseline}
 
 
 def cell_rate(make, drones: int, steps: int) -> tuple[float, float]:
-    """(env steps/s, seconds per cell of ``steps`` steps) of one cell."""
+    """(env steps/s, seconds) of one cell: the env steps are the drone rows simulated, step by step (the evaluator
+    drops finished episodes from its batch, so a cell whose drones crash early simulates fewer)."""
     cfg = EnvConfig(attack=scenario_attacks("attack-mix", 1.0))
     controller, count = make(), [0]
 
     def on_step(step, obs, info, recording) -> None:
-        count[0] += 1
+        count[0] += obs.shape[0]
 
     t0 = time.perf_counter()
     evaluate(controller, cfg, episodes=drones, seed=0, max_steps=steps, on_step=on_step)
     wall = time.perf_counter() - t0
-    return count[0] * drones / wall, wall * steps / count[0]
+    return count[0] / wall, wall
 
 
 def main() -> None:
@@ -83,8 +87,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     figures: dict[str, float] = {}
-    secs = {}
-    print(f"{'controller':>12} {'env steps/s':>12} {'s per cell of ' + str(args.steps) + ' steps':>24} "
+    secs: dict[str, float] = {}
+    print(f"{'controller':>12} {'env steps/s':>12} {'s per cell (<= ' + str(args.steps) + ' steps)':>24} "
           f"{'eager env steps/s':>18} {'traced / eager':>15}")
     for name, make in CONTROLLERS.items():
         best = {True: (0.0, float("inf")), False: (0.0, float("inf"))}
@@ -99,8 +103,11 @@ def main() -> None:
         figures[f"eval_env_steps_per_s_{name}_n{args.drones}_eager"] = round(eager)
         figures[f"eval_trace_speedup_{name}"] = round(rate / eager, 2)
         print(f"{name:>12} {rate:>12,.0f} {secs[name]:>24.2f} {eager:>18,.0f} {rate / eager:>15.2f}")
-    figures["eval_student_over_teacher_cell_time_ratio"] = round(secs["student"] / secs["teacher"], 2)
-    print(f"student cell / teacher cell: {figures['eval_student_over_teacher_cell_time_ratio']:.2f} (target <= 1.5)")
+    n = args.drones
+    ratio = figures[f"eval_env_steps_per_s_teacher_n{n}"] / figures[f"eval_env_steps_per_s_student_n{n}"]
+    figures["eval_student_over_teacher_step_cost_ratio"] = round(ratio, 2)
+    print(f"student / teacher cost per env step: {ratio:.2f} (issue 15's target, for cells of the same missions: "
+          "<= 1.5)")
     print(json.dumps(figures))
 
 
