@@ -145,6 +145,17 @@ def test_cells_flown_as_one_batch_give_exactly_the_records_of_each_cell_flown_al
 
 
 # ----------------------------------------------------------------------------- traced row functions
+class _Owner:
+    """A controller-like owner of two modules and a row function bound to it (as MonitorDefence._executed)."""
+
+    def __init__(self, net: nn.Module, head: nn.Module) -> None:
+        self.net, self.head = net, head
+        self.rows = RowFunction(self._rows, net, head)
+
+    def _rows(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.net(u), self.head(self.net(u)).clamp(-0.1, 0.1)
+
+
 def test_a_row_function_runs_its_trace_bitwise_as_the_eager_function_and_sees_new_weights():
     torch.manual_seed(0)
     net = nn.Sequential(nn.Linear(20, 64), nn.ELU(), nn.Linear(64, 4)).eval()
@@ -162,6 +173,19 @@ def test_a_row_function_runs_its_trace_bitwise_as_the_eager_function_and_sees_ne
         head.weight.add_(1.0)  # in place, as an optimiser step or load_state_dict
         moved = invariant_rows(pair, x)
         assert not torch.equal(moved[1], again[1]) and torch.equal(moved[1], invariant_rows(pair.fn, x)[1])
+        import copy
+
+        owner = _Owner(net, head)
+        invariant_rows(owner.rows, x)
+        twin = copy.deepcopy(owner)  # as OnboardController.batched copies a defence: the copy traces its own modules
+        assert twin.rows.traced_signatures == [] and twin.head is not head
+        assert all(torch.equal(a, b) for a, b in zip(invariant_rows(twin.rows, x), moved, strict=True))
+        assert twin.rows.traced_signatures, "the copy traced"
+        twin.head.weight.sub_(1.0)
+        got = invariant_rows(twin.rows, x)[1]
+        assert torch.equal(got, invariant_rows(twin.rows.fn, x)[1]) and not torch.equal(got, moved[1]), \
+            "the copy reads its own weights"
+        assert torch.equal(invariant_rows(owner.rows, x)[1], moved[1]), "the original keeps its own"
     with torch.enable_grad():
         assert pair(x[:3])[0].requires_grad, "with gradients on, the eager function runs (the trace has none)"
     with pytest.raises(ValueError, match="modules"):
