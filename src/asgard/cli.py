@@ -233,7 +233,7 @@ def detect(
 
 @app.command()
 def reproduce(
-    preset: str = typer.Option("quick", help="quick (every table and figure of the paper, reduced scale, ~20 min on "
+    preset: str = typer.Option("quick", help="quick (every table and figure of the paper, reduced scale, 11-28 min on "
                                              "2 cores) or paper (the paper's timesteps, 5 seeds, 100 episodes per "
                                              "cell, and the robust-RL baselines)."),
     workers: int = typer.Option(2, min=1, help="Parallel worker processes (one torch thread each)."),
