@@ -207,7 +207,7 @@ class DetectionRecorder:
     def __init__(self, controller: Controller, head: nn.Module | None = None, block: int | None = None) -> None:
         self.controller = controller
         self.head = (head if head is not None else attack_head(controller)).eval()
-        self._rows = RowFunction(self.head, self.head)
+        self._head_rows = RowFunction(self.head, self.head)
         self.block = block
         self._rows: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending: tuple[np.ndarray, np.ndarray] | None = None
@@ -254,7 +254,7 @@ class DetectionRecorder:
 
     def _probs(self, latent: torch.Tensor) -> torch.Tensor:
         """The head's class probabilities ``(B, 6)`` (float64) of latents ``(B, D)``."""
-        logits = invariant_rows(self._rows, latent, chunk=INVARIANT_CHUNK)  # (B, 6)
+        logits = invariant_rows(self._head_rows, latent, chunk=INVARIANT_CHUNK)  # (B, 6)
         if logits.shape != (latent.shape[0], NUM_ATTACK_CLASSES):
             raise ConfigError(f"DetectionRecorder: the head gave logits of shape {tuple(logits.shape)}; expected "
                               f"({latent.shape[0]}, {NUM_ATTACK_CLASSES}) (classes none, pitch, ..., multi)")
