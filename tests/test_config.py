@@ -189,6 +189,8 @@ def test_with_changes_sets_fields_by_dotted_path_through_from_plain():
         with_changes(cfg, {"env.attack_window.start_s": 1.0})
     with pytest.raises(ConfigError, match="lr"):
         with_changes(cfg, {"ppo.lr": -1.0})  # the config's own checks still run
+    with pytest.raises(ConfigError, match=r"TrainConfig\.ppo\.lr_schedule='cosine' is not allowed.*'linear'"):
+        with_changes(cfg, {"ppo.lr_schedule": "cosine"})  # an enum field names itself and its values
 
 
 def test_config_defaults_are_a_real_method_and_presets_are_their_changes():

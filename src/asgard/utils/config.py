@@ -131,7 +131,10 @@ def _build(hint: Any, data: Any, where: str) -> Any:
         _, vt = typing.get_args(hint)
         return {k: _build(vt, v, f"{where}[{k}]") for k, v in data.items()}
     if isinstance(hint, type) and issubclass(hint, Enum):
-        return hint(data)
+        try:
+            return hint(data)
+        except ValueError:
+            raise ConfigError(f"{where}={data!r} is not allowed; choose one of {[m.value for m in hint]}") from None
     if hint is float and isinstance(data, int | float) and not isinstance(data, bool):
         return float(data)
     if hint is Path:
