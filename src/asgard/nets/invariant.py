@@ -76,7 +76,7 @@ which a row function must not have beyond its configuration and input shapes. :d
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import torch
@@ -109,10 +109,10 @@ def _flatten(out: Any, leaves: list[torch.Tensor]) -> Any:
     return None
 
 
-def _unflatten(spec: Any, leaves: list[torch.Tensor]) -> Any:
-    """Rebuild what :func:`_flatten` took apart, consuming ``leaves`` from the front."""
+def _unflatten(spec: Any, leaves: Iterator[torch.Tensor]) -> Any:
+    """Rebuild what :func:`_flatten` took apart, taking its tensors from ``leaves`` in order."""
     if spec == "t":
-        return leaves.pop(0)
+        return next(leaves)
     if spec == "none":
         return None
     kind, parts = spec
@@ -124,10 +124,9 @@ class _Flat(nn.Module):
     """``fn`` with its outputs flattened to a tuple of tensors, owning ``modules`` (so the trace reads their
     parameters and buffers instead of copying them in as constants)."""
 
-    def __init__(self, fn: Callable[..., Any], spec: Any, modules: tuple[nn.Module, ...]) -> None:
+    def __init__(self, fn: Callable[..., Any], modules: tuple[nn.Module, ...]) -> None:
         super().__init__()
         object.__setattr__(self, "fn", fn)  # not registered (a module given as ``fn`` is among ``modules``)
-        self.spec = spec
         self.owned = nn.ModuleList(modules)
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -171,7 +170,7 @@ class RowFunction:
             return self.fn(*inputs)
         graph, spec = entry
         with torch.jit.optimized_execution(False):
-            return _unflatten(spec, list(graph(*inputs)))
+            return _unflatten(spec, iter(graph(*inputs)))
 
     def _trace(self, key: tuple[Any, ...], inputs: tuple[torch.Tensor, ...]) -> Any:
         """Trace for ``key``, check the trace against the eager call, keep it if equal; returns the eager output."""
@@ -186,7 +185,7 @@ class RowFunction:
             with warnings.catch_warnings():  # TracerWarning: shape checks fixed at the trace, as intended;
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)  # DeprecationWarning: torch.jit (2.13)
                 warnings.simplefilter("ignore", DeprecationWarning)
-                graph = torch.jit.trace_module(_Flat(self.fn, spec, self.modules), {"forward": inputs},
+                graph = torch.jit.trace_module(_Flat(self.fn, self.modules), {"forward": inputs},
                                                check_trace=False)
                 with torch.jit.optimized_execution(False):
                     got = graph(*inputs)
