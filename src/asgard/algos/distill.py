@@ -50,7 +50,6 @@ from torch import nn
 
 from asgard.algos.distill_config import DistillConfig
 from asgard.algos.distill_storage import DistillData, DistillRollout, DistillStorage
-from asgard.algos.ppo import LrSchedule
 from asgard.algos.state import (
     load_module_tensors,
     load_optimizer_tensors,
@@ -225,9 +224,7 @@ class Distillation:
     @property
     def learning_rate(self) -> float:
         """Learning rate the next update will use (``DistillConfig.lr_schedule``)."""
-        if self.cfg.lr_schedule is LrSchedule.LINEAR:
-            return self.cfg.lr * (1.0 - self.progress)
-        return self.cfg.lr
+        return self.cfg.lr_schedule.rate(self.cfg.lr, self.progress)
 
     def set_progress(self, progress: float) -> None:
         """Fraction of training done before the next update, in [0, 1] (it sets a ``linear`` learning rate)."""

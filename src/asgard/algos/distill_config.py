@@ -101,7 +101,6 @@ class DistillConfig:
                      "monitor_synthetic_weight"):
             object.__setattr__(self, name, check_weight(f"DistillConfig.{name}", getattr(self, name)))
         check_choice("DistillConfig.monitor_loss", self.monitor_loss, MONITOR_LOSSES)
-        check_choice("DistillConfig.lr_schedule", self.lr_schedule, [m.value for m in LrSchedule])
-        object.__setattr__(self, "lr_schedule", LrSchedule(self.lr_schedule))
+        object.__setattr__(self, "lr_schedule", LrSchedule.checked("DistillConfig.lr_schedule", self.lr_schedule))
         if not isinstance(self.sample_latent, bool):
             raise ConfigError(f"DistillConfig.sample_latent={self.sample_latent!r} must be True or False")

@@ -55,6 +55,16 @@ class LrSchedule(str, Enum):
     LINEAR = "linear"
     """``lr * (1 - progress)``, progress = fraction of iterations done before this update."""
 
+    @classmethod
+    def checked(cls, field: str, value: Any) -> LrSchedule:
+        """``value`` (a schedule or its name) as a schedule, or a ConfigError naming ``field`` and the choices."""
+        check_choice(field, value, [m.value for m in cls])
+        return cls(value)
+
+    def rate(self, lr: float, progress: float) -> float:
+        """The learning rate at ``progress`` (fraction of training done) for the initial rate ``lr``."""
+        return lr * (1.0 - progress) if self is LrSchedule.LINEAR else lr
+
 
 @dataclass(frozen=True)
 class PPOConfig:
@@ -94,8 +104,7 @@ class PPOConfig:
     """Scale rewards by the running std of the discounted return before storing them (value targets ~ 1)."""
 
     def __post_init__(self) -> None:
-        check_choice("PPOConfig.lr_schedule", self.lr_schedule, [m.value for m in LrSchedule])
-        object.__setattr__(self, "lr_schedule", LrSchedule(self.lr_schedule))
+        object.__setattr__(self, "lr_schedule", LrSchedule.checked("PPOConfig.lr_schedule", self.lr_schedule))
         for name in ("lr", "clip", "adam_eps"):
             check_positive(f"PPOConfig.{name}", getattr(self, name))
         for name in ("value_coef", "entropy_coef"):
@@ -193,9 +202,7 @@ class PPO:
     @property
     def learning_rate(self) -> float:
         """Learning rate the next update will use."""
-        if self.cfg.lr_schedule is LrSchedule.LINEAR:
-            return self.cfg.lr * (1.0 - self.progress)
-        return self.cfg.lr
+        return self.cfg.lr_schedule.rate(self.cfg.lr, self.progress)
 
     def set_progress(self, progress: float) -> None:
         """Fraction of training done before the next update, in [0, 1]."""

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from asgard.attacks import ZOO_PRESET_NAMES
-from asgard.errors import ConfigError, check_choice
+from asgard.errors import ConfigError
 from asgard.experiments.jobs import EvalJob, FlightJob, SearchJob, TrainJob
 
 __all__ = ["ATTACKS", "BASELINES", "EXPERIMENTS", "OPT_IN", "SCALES", "Plan", "Scale", "baseline_job", "build_plan",
@@ -126,7 +126,7 @@ class Scale:
                 raise ConfigError(f"Scale.{name}={v!r} must be a positive integer or None")
         from asgard.algos.ppo import LrSchedule
 
-        check_choice("Scale.student_lr_schedule", self.student_lr_schedule, [m.value for m in LrSchedule])
+        LrSchedule.checked("Scale.student_lr_schedule", self.student_lr_schedule)
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
         if unknown or not self.experiments:
             raise ConfigError(f"Scale.experiments={list(self.experiments)!r}: unknown {unknown}; allowed: "
