@@ -177,8 +177,8 @@ class TrainJob:
     """An ASGARD teacher's monitor form other than the default (``asgard.methods.teacher.MONITOR_FORMS``:
     ``residual``, ``direct``); its students take it. None: the preset's (gated), and label and key as before."""
     lr_schedule: str | None = None
-    """A student's ``DistillConfig.lr_schedule`` other than the default (``linear``). None: constant, and the key is
-    the one such runs had before the field existed (:data:`ADDED_LATER`)."""
+    """A student's ``DistillConfig.lr_schedule`` where it is not the default ``constant``: ``linear``. None: constant,
+    and the key is the one such runs had before the field existed (:data:`ADDED_LATER`)."""
     observe_xy: bool = False
     """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it). False: the
     default (x, y hidden). True: the absolute x, y shown, as before the default changed; it adds ``_absxy`` to the
