@@ -99,6 +99,31 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
     assert len(flights) == len(both), "a cell of Table 2 and of the robustness experiment is one cell, flown once"
 
 
+def _threat_cells(plan: Plan) -> set[EvalJob]:
+    """The threat-model part of a plan: the cells of the threat students, the paper student flown under another
+    model, and the paper student's Table 2 cells of its own monitor and of recompute."""
+    return {e for e in plan.evals if e.method == "asgard-student" and not e.detect and e.search is None
+            and e.attack in ("none", *ATTACKS)
+            and (e.run.threat is not None or e.threat is not None or e.defence in ("own", "recompute"))}
+
+
+def test_the_threat_models_experiment_is_the_robustness_threat_part_on_every_seed():
+    alone = build_plan(TOY, ["threat-models"])
+    robust = build_plan(TOY, ["robustness"])
+    assert not alone.searches and not [e for e in alone.evals if e.detect or e.attack in TOY.zoo_attacks], \
+        "no search, zoo or detection cell"
+    assert set(alone.evals) == _threat_cells(alone), "nothing but the threat-model cells"
+    by_seed = {s: {e for e in alone.evals if e.run.seed == s} for s in (0, 1)}
+    assert by_seed[0] == _threat_cells(robust), "seed 0: exactly the robustness experiment's threat-model cells"
+    assert len(by_seed[1]) == len(by_seed[0]) and {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[1]} \
+        == {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[0]}, \
+        "seed 1 (beyond robustness_seeds=1): the same settings"
+    assert {j.threat for j in alone.train if j.seed == 1} == {None, "blind-monitor", "paper+echo"}
+    both = build_plan(TOY, ["robustness", "threat-models"])
+    assert set(both.evals) == set(robust.evals) | set(alone.evals) and len(both.evals) == len(set(both.evals)), \
+        "together: the union, each cell once"
+
+
 def test_with_the_baselines_experiment_the_robust_rl_baselines_meet_the_zoo_and_every_searched_attack():
     plan = build_plan(TOY, ["baselines", "robustness"])
     alone = build_plan(TOY, ["robustness"])
@@ -390,6 +415,27 @@ def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
     assert "goal for ASGARD" in section and "not met" in section, "ASGARD crashed under its own worst attack"
 
 
+def test_a_threat_models_report_holds_the_threat_table_at_every_seed_and_no_zoo(tmp_path):
+    plan = build_plan(TOY, ["threat-models"])
+    root = tmp_path / "root"
+    for job in plan.evals:  # the blind student crashes once in four on seed 1, nothing else crashes
+        crashes = 1 if job.run.seed == 1 and job.run.threat == "blind-monitor" and job.defence == "own" else 0
+        _write_cell(job, root, [{"crash_kind": "ground" if i < crashes else "none", "success_5m": i >= crashes,
+                                 "success": i >= crashes, "attack_label": 0} for i in range(TOY.episodes)],
+                    THIS_CODE)
+    out = tmp_path / "out"
+    section = write_report(plan, root, out).read_text().split("## Robustness beyond the paper")[1]
+    assert "### Threat models" in section and "threat models only" in section
+    assert "### The attack zoo" not in section and "### Detection" not in section
+    threat = _read(out / "robustness_threat.csv")
+    assert threat and all(int(r["seeds"]) == 2 and int(r["episodes"]) == 2 * TOY.episodes for r in threat), \
+        "both training seeds in every row"
+    blind = [r for r in threat if (r["trained_under"], r["defence"]) == ("blind-monitor", "own")]
+    assert blind and all(abs(float(r["crash_mean"]) - 0.125) < 1e-12 for r in blind), \
+        "seed 0 no crash, seed 1 one in four: the mean over the two seeds"
+    assert not (out / "robustness_zoo.csv").exists()
+
+
 def test_a_report_without_the_experiment_says_how_to_add_it(tmp_path):
     plan = build_plan(replace(TOY, seeds=1), ["table2"])
     text = write_report(plan, tmp_path / "root", tmp_path / "out").read_text()
@@ -417,6 +463,18 @@ def test_cli_adds_the_experiment_to_the_presets_default_set(tmp_path):
     assert "Not in this plan" in default and "Not in this plan" not in added
     assert "- Experiments: robustness\n" in report("--only", "robustness")
     assert not (tmp_path / "root" / "runs").exists(), "nothing was trained"
+
+
+def test_reproduce_help_names_every_experiment():
+    from typer.testing import CliRunner
+
+    from asgard.cli import app
+    from asgard.experiments.presets import EXPERIMENTS
+
+    res = CliRunner().invoke(app, ["reproduce", "--help"], env={"COLUMNS": "400"})
+    assert res.exit_code == 0, res.output
+    only = " ".join(res.output.split("--only")[1].split("--add")[0].replace("│", " ").split())
+    assert [e for e in EXPERIMENTS if f" {e}," not in f" {only}" and f" {e} " not in f" {only}"] == [], only
 
 
 def test_attack_files_travel_with_the_records_into_a_fresh_root(tmp_path):

@@ -241,7 +241,8 @@ def reproduce(
     address: str | None = typer.Option(None, help="Ray cluster address (backend ray; default: a local Ray)."),
     only: list[str] | None = typer.Option(None, help="Experiments to run (repeat): table2, zeroshot-pitch, "
                                                      "zeroshot-gain, stealthy, fig3a, fig3b, fig4, fig5, "
-                                                     "baselines, robustness, monitor-ablation, xy-ablation "
+                                                     "baselines, robustness, threat-models, monitor-ablation, "
+                                                     "xy-ablation "
                                                      "(default: the preset's set)."),
     add: list[str] | None = typer.Option(None, help="Experiments to run beside the preset's set (repeat), e.g. "
                                                     "baselines for the quick preset, robustness for either "

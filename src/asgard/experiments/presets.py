@@ -32,15 +32,17 @@ BASELINES: dict[str, str] = {"baseline-rl-privcritic": "attack-mix", "recurrent-
 """The robust-RL baselines beyond the paper's two (docs/baselines.md) → their training scenario (the preset's:
 the adversarial methods train against their learned adversary instead of the scripted attacks)."""
 EXPERIMENTS: tuple[str, ...] = ("table2", "zeroshot-pitch", "zeroshot-gain", "stealthy", "fig3a", "fig3b", "fig4",
-                                "fig5", "baselines", "robustness", "monitor-ablation", "xy-ablation")
+                                "fig5", "baselines", "robustness", "threat-models", "monitor-ablation", "xy-ablation")
 """Every table and figure of the paper's evaluation; ``baselines``: the :data:`BASELINES` in Table 2 and the
 stealthy table, with their training curves; ``robustness`` (beyond the paper: the attack zoo, the adaptive attacker
-and its cross-application, the threat models, detection; :func:`_robustness`); ``monitor-ablation``: the ASGARD
+and its cross-application, the threat models, detection; :func:`_robustness`, on ``Scale.robustness_seeds``);
+``threat-models``: the robustness experiment's threat-model part alone, on every seed (:func:`_threat_models`: the
+cheap part of it, so that its students can be reported at every seed); ``monitor-ablation``: the ASGARD
 student with each monitor form (``asgard.methods.teacher.MONITOR_FORMS``) under Table 2's attacks and, trained on
 one channel, under the unseen ones (:func:`_monitor_ablation`); ``xy-ablation``: Baseline-RL and the ASGARD and
 ARMOR teachers and students trained with the absolute x, y shown in the observation
 (``TaskConfig.observe_xy=True``), under none and Table 2's attacks (:func:`_xy_ablation`)."""
-OPT_IN: tuple[str, ...] = ("robustness", "monitor-ablation", "xy-ablation")
+OPT_IN: tuple[str, ...] = ("robustness", "threat-models", "monitor-ablation", "xy-ablation")
 """Experiments no preset runs by default (``Scale.experiments``): ``asgard reproduce --add robustness`` adds one."""
 ROBUSTNESS_METHODS: tuple[str, ...] = ("baseline-rl", "armor-student", "asgard-student")
 """The deployed methods of the robustness experiment (trained on attack-mix); each is also searched against."""
@@ -362,23 +364,11 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
     * the adaptive attacker: a search (:class:`SearchJob`) of every ``scale.search_rows`` row against each
       deployed method, its attack flown against every method and reference and every ``baselines`` run
       (cross-application; the baselines are not searched against themselves), beside the row's Table 1 draws;
-    * the threat models: an ASGARD student distilled under each ``scale.threat_models`` from the attack-mix
-      teacher, under Table 2's attacks (and the paper's student and its recompute rule beside them); a blind
-      one also with the disturbance observer on the received command, the classical reference under
-      ``blind-monitor``, and with the ``clip`` rule (the policy's box), the trivial one, and its own blind
-      monitor followed by that clip (``own+clip``); the paper's student
-      under each ``paper+echo`` model it was not trained for;
+    * the threat models (:func:`_threat_models`);
     * detection: a detection cell (:attr:`EvalJob.detect`) of each student under no attack and Table 2's.
     """
-    from asgard.threat import ThreatModel
-
     n, s0 = scale.episodes, scale.eval_seed
     asgard = mix["asgard-student"]
-
-    def table2_cell(run: TrainJob, attack: str, defence: str = "own") -> EvalJob:
-        """The cell Table 2 flies (its thrust cells of the own defence also trace Fig. 5), so that it is one cell."""
-        return EvalJob(run, attack, n, s0, trace=attack == "thrust" and defence == "own", defence=defence)
-
     flown = [*((mix[m], "own") for m in ROBUSTNESS_METHODS), *((asgard, d) for d in REFERENCE_DEFENCES),
              *((mix[m], d) for m, d in RULE_REFERENCES)]
     for attack in scale.zoo_attacks:
@@ -388,16 +378,40 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
         searches = [SearchJob(mix[m], row, scale.search_budget, scale.search_missions, scale.search_seed,
                               scale.search_population, s0) for m in ROBUSTNESS_METHODS]
         for run, defence in flown:
-            plan.add_eval(table2_cell(run, row, defence))
+            plan.add_eval(_table2_cell(scale, run, row, defence))
             for search in searches:
                 plan.add_eval(EvalJob.searched(run, search, n, defence=defence))
         for run in baselines:  # the row's Table 1 draws: the baselines experiment's own cell
             plan.add_eval(EvalJob(run, row, n, s0))
             for search in searches:
                 plan.add_eval(EvalJob.searched(run, search, n))
+    _threat_models(plan, scale, mix)
+    for attack in ("none", *ATTACKS):
+        for m in ("armor-student", "asgard-student"):
+            plan.add_eval(EvalJob(mix[m], attack, n, s0, detect=True))
+
+
+def _table2_cell(scale: Scale, run: TrainJob, attack: str, defence: str = "own") -> EvalJob:
+    """The cell Table 2 flies (its thrust cells of the own defence also trace Fig. 5), so that it is one cell."""
+    return EvalJob(run, attack, scale.episodes, scale.eval_seed, trace=attack == "thrust" and defence == "own",
+                   defence=defence)
+
+
+def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
+    """The threat models of one training seed (the robustness experiment's part, and the ``threat-models``
+    experiment), on Table 2's missions: an ASGARD student distilled under each ``scale.threat_models`` from the
+    attack-mix teacher, under no attack and Table 2's attacks, beside the paper's student and its recompute rule
+    (Table 2's cells); a blind one also with the disturbance observer on the received command, the classical
+    reference under ``blind-monitor``, and with the ``clip`` rule (the policy's box), the trivial one, and its own
+    blind monitor followed by that clip (``own+clip``); the paper's student under each ``paper+echo`` model it was
+    not trained for."""
+    from asgard.threat import ThreatModel
+
+    n, s0 = scale.episodes, scale.eval_seed
+    asgard = mix["asgard-student"]
     for attack in ("none", *ATTACKS):
         for defence in ("own", "recompute"):
-            plan.add_eval(table2_cell(asgard, attack, defence))
+            plan.add_eval(_table2_cell(scale, asgard, attack, defence))
         for label in scale.threat_models:
             model = ThreatModel.from_label(label)
             student = scale.student_job(mix["asgard-teacher"], threat=label)
@@ -408,8 +422,6 @@ def _robustness(plan: Plan, scale: Scale, seed: int, mix: dict[str, TrainJob],
                     plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
             else:
                 plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
-        for m in ("armor-student", "asgard-student"):
-            plan.add_eval(EvalJob(mix[m], attack, n, s0, detect=True))
 
 
 def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIMENTS) -> Plan:
@@ -455,6 +467,8 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             plan.add_curve(job)
         if "robustness" in experiments and seed < (scale.robustness_seeds or scale.seeds):
             _robustness(plan, scale, seed, mix, baselines)
+        if "threat-models" in experiments:
+            _threat_models(plan, scale, mix)
         if "monitor-ablation" in experiments:
             _monitor_ablation(plan, scale, seed)
         if "xy-ablation" in experiments:

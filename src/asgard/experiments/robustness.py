@@ -25,7 +25,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from asgard.experiments.presets import ATTACKS, BASELINES, REFERENCE_DEFENCES, ROBUSTNESS_METHODS, RULE_REFERENCES, Plan
+from asgard.experiments.presets import (
+    ATTACKS,
+    BASELINES,
+    REFERENCE_DEFENCES,
+    ROBUSTNESS_METHODS,
+    RULE_REFERENCES,
+    Plan,
+    Scale,
+)
 from asgard.experiments.tables import (
     attack_table,
     cell_metrics,
@@ -262,15 +270,38 @@ def _goal(zoo: Sequence[Row], adaptive: Sequence[Row], search_rows: Sequence[str
     return f"{goal}: **not met** under {len(short)} of {len(mine)}: {'; '.join(short)}.{pending}"
 
 
+def _threat_lines(s: Scale, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
+    """The subsection "Threat models" (markdown lines; nothing where no row is there), its table written as
+    ``out_dir/robustness_threat.csv``."""
+    threat = threat_table(rows, s.threat_models)
+    if not threat:
+        return []
+    write_table_csv(threat, out_dir / "robustness_threat.csv")
+    sts = s.budgets("attack-mix")[1]
+    return ["### Threat models", "",
+            f"ASGARD students distilled under {', '.join(f'`{t}`' for t in s.threat_models)} from the "
+            f"attack-mix ASGARD teacher (Table 2's), {sts:,} steps each as Table 2's student, beside the paper's "
+            "student; under `blind-monitor` its defence is the learned blind monitor. `Flown under` another "
+            "model than `trained under`: the paper's student meeting an attacker with the echo capability it "
+            "was not trained for.", "", _markdown_threat(threat, radius_m),
+            "CSV: [robustness_threat.csv](robustness_threat.csv)", ""]
+
+
 def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
     """The report's section "Robustness beyond the paper" (markdown lines), its tables written as CSV (and the
     detection ROC as PNG) into ``out_dir``; where the plan has no robustness experiment, a line on how to add it."""
     s = plan.scale
     title = ["## Robustness beyond the paper", ""]
     if "robustness" not in plan.experiments:
+        if "threat-models" in plan.experiments:
+            return [*title, f"This plan holds the threat models only (the `threat-models` experiment, every training "
+                    f"seed); `asgard reproduce --preset {s.name} --add robustness` adds the attack zoo, the adaptive "
+                    "attacker and detection (docs/robustness.md). Every cell flies Table 2's "
+                    f"{s.episodes} missions (evaluation seed {s.eval_seed}); success ≤{radius_m:g} m is the strict "
+                    "one and ≤5 m the paper's ε.", "", *_threat_lines(s, rows, out_dir, radius_m)]
         return [*title, f"Not in this plan: `asgard reproduce --preset {s.name} --add robustness` adds it (the attack "
                 "zoo, the adaptive attacker and its cross-application, the threat models, detection; "
-                "docs/robustness.md).", ""]
+                "docs/robustness.md); `--add threat-models` its threat models alone, at every seed.", ""]
     from asgard.experiments.detection import markdown_detection_table, plot_roc
 
     covered = min(s.robustness_seeds or s.seeds, s.seeds)
@@ -317,17 +348,10 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
                       "CSV: [robustness_searches.csv](robustness_searches.csv)", ""]
     if zoo or adaptive:
         lines += [_goal(zoo, adaptive, s.search_rows), ""]
-    threat = threat_table(rows, s.threat_models)
-    if threat:
-        write_table_csv(threat, out_dir / "robustness_threat.csv")
-        sts = s.budgets("attack-mix")[1]
-        lines += ["### Threat models", "",
-                  f"ASGARD students distilled under {', '.join(f'`{t}`' for t in s.threat_models)} from the "
-                  f"attack-mix ASGARD teacher (Table 2's), {sts:,} steps each as Table 2's student, beside the paper's "
-                  "student; under `blind-monitor` its defence is the learned blind monitor. `Flown under` another "
-                  "model than `trained under`: the paper's student meeting an attacker with the echo capability it "
-                  "was not trained for.", "", _markdown_threat(threat, radius_m),
-                  "CSV: [robustness_threat.csv](robustness_threat.csv)", ""]
+    if "threat-models" in plan.experiments:
+        lines += ["The threat-model table covers every training seed of the plan (the `threat-models` "
+                  "experiment is in it too): its `Seeds` column says how many.", ""]
+    lines += _threat_lines(s, rows, out_dir, radius_m)
     detection, roc = detection_tables(plan, root)
     if detection:
         write_table_csv(detection, out_dir / "robustness_detection.csv")
