@@ -265,6 +265,36 @@ def test_a_run_and_a_cell_record_the_code_that_made_them(tmp_path, monkeypatch):
     cell = EvalJob(None, "none", 1, seed=3)
     meta = json.loads(run_cell(cell, tmp_path).with_suffix(".json").read_text())
     assert meta["provenance"]["results_version"] == RESULTS_VERSION and "commit" in meta["provenance"]
+    import torch
+
+    from asgard.provenance import _cpu_model
+
+    for stamp in (meta["provenance"], json.loads((fresh.run_dir(tmp_path) / "done.json").read_text())["provenance"]):
+        assert stamp["machine"] == f"{_cpu_model()}, torch {torch.__version__}", "the CPU and torch that made it"
+    assert _cpu_model() and _cpu_model() != "unknown CPU"
+
+
+def test_the_report_says_which_machines_made_what_it_rests_on(tmp_path):
+    import json
+
+    from asgard.experiments.reproduce import reproduce
+    from asgard.provenance import RESULTS_VERSION, read_provenance
+    from test_report import _eps, _write_cell
+
+    plan = _plan()
+    cells = [j for j in plan.evals if j.run is None][:3]
+    hosts = ["CPU A, torch 1", "CPU B, torch 1", None]
+    for job, host in zip(cells, hosts, strict=True):
+        stamp = {"results_version": RESULTS_VERSION, "commit": "c" * 40, "dirty": False}
+        _write_cell(job, tmp_path / "root", _eps([1], [1], ["none"], [0.1]), stamp if host is None else
+                    {**stamp, "machine": host})
+    meta = json.loads(cells[0].path(tmp_path / "root").with_suffix(".json").read_text())
+    assert read_provenance(meta, "x").machine == "CPU A, torch 1"
+    md = reproduce("quick", root=tmp_path / "root", out=tmp_path / "out", experiments=("table2",), report_only=True,
+                   echo=lambda *_: None).read_text()
+    line = next(x for x in md.splitlines() if x.startswith("- Machines"))
+    assert "CPU A, torch 1: 1 cells; CPU B, torch 1: 1 cells; not recorded" in line and line.endswith(": 1 cells"), \
+        line
 
 
 def test_malformed_provenance_is_an_error_naming_the_field():
@@ -276,3 +306,6 @@ def test_malformed_provenance_is_an_error_naming_the_field():
         read_provenance({"provenance": {"results_version": "1", "commit": None, "dirty": None}}, "x.json")
     with pytest.raises(ConfigError, match="dirty"):
         read_provenance({"provenance": {"results_version": 1, "commit": None, "dirty": "no"}}, "x.json")
+    with pytest.raises(ConfigError, match="machine"):
+        read_provenance({"provenance": {"results_version": 1, "commit": None, "dirty": None, "machine": 3}}, "x.json")
+    assert read_provenance({"provenance": {"results_version": 1, "commit": None, "dirty": None}}, "x").machine is None

@@ -1,4 +1,5 @@
-"""Which code made a result: the results version and the git commit, stamped on every run, cell and report.
+"""Which code made a result: the results version and the git commit, stamped on every run, cell and report, with
+the machine that ran it.
 
 A reproduction caches its runs and cells by config hash (:mod:`asgard.experiments.jobs`), and the hash does not
 know the code: a change that alters numbers would reuse old cells beside new ones. So every finished run
@@ -6,10 +7,17 @@ know the code: a change that alters numbers would reuse old cells beside new one
 :data:`RESULTS_VERSION` and the commit (with a dirty flag) of the asgard sources that made it, and
 ``asgard reproduce`` refuses to mix results of different versions (:mod:`asgard.experiments.versions`).
 What was written before versions were recorded reads as :data:`LEGACY_VERSION`, commit unknown.
+
+The machine (:func:`machine`: the CPU model and the torch build) is recorded beside the code because the same
+code, config and seed do not make the same numbers on another CPU: torch's float kernels differ between
+processors at rounding, and attacked training amplifies it into another run (docs/benchmarks.md, 2026-12-25).
+So a retrained run of a lost checkpoint is the same run only on the same machine, and a report says which
+machines made what it rests on. What was written before machines were recorded reads as machine None.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -17,7 +25,7 @@ from typing import Any
 from asgard.errors import ConfigError
 
 __all__ = ["CHANGELOG", "LEGACY_VERSION", "PROVENANCE_KEY", "RESULTS_VERSION", "Provenance", "current",
-           "describe_version", "read_provenance"]
+           "describe_version", "machine", "read_provenance"]
 
 RESULTS_VERSION = 3
 """The version of the numbers this code makes. BUMP IT (and add a :data:`CHANGELOG` line) in the commit that
@@ -65,6 +73,8 @@ class Provenance:
     """Git commit of the asgard sources (None: not known, e.g. outside a repository or legacy)."""
     dirty: bool | None
     """Whether the sources differed from the commit (None: not known)."""
+    machine: str | None = None
+    """The CPU model and torch build that ran it (:func:`machine`; None: not recorded, made before machines were)."""
 
     @property
     def short(self) -> str:
@@ -88,14 +98,38 @@ def describe_version(version: int) -> str:
     return f"results version {version}"
 
 
+def _cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``'s first ``model name``, else :func:`platform.processor`)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name") and ":" in line:
+                    return " ".join(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+@functools.cache
+def machine() -> str:
+    """This machine as provenance records it: ``<CPU model>, torch <version>`` (e.g. ``AMD EPYC, torch
+    2.13.0+cpu``)."""
+    import torch
+
+    return f"{_cpu_model()}, torch {torch.__version__}"
+
+
 def current() -> Provenance:
-    """The provenance of results this process makes now: :data:`RESULTS_VERSION` and the sources' commit."""
+    """The provenance of results this process makes now: :data:`RESULTS_VERSION`, the sources' commit and
+    :func:`machine`."""
     from asgard.runner.logger import git_info
 
     info, _ = git_info()
     if not info.get("available"):
-        return Provenance(RESULTS_VERSION, None, None)
-    return Provenance(RESULTS_VERSION, str(info["commit"]), bool(info["dirty"]))
+        return Provenance(RESULTS_VERSION, None, None, machine())
+    return Provenance(RESULTS_VERSION, str(info["commit"]), bool(info["dirty"]), machine())
 
 
 def read_provenance(meta: Mapping[str, Any], where: str) -> Provenance:
@@ -117,4 +151,7 @@ def read_provenance(meta: Mapping[str, Any], where: str) -> Provenance:
         raise ConfigError(f"{where}: {PROVENANCE_KEY}.commit={commit!r} must be a string or null")
     if dirty is not None and not isinstance(dirty, bool):
         raise ConfigError(f"{where}: {PROVENANCE_KEY}.dirty={dirty!r} must be true, false or null")
-    return Provenance(version, commit, dirty)
+    host = raw.get("machine")
+    if host is not None and not isinstance(host, str):
+        raise ConfigError(f"{where}: {PROVENANCE_KEY}.machine={host!r} must be a string or null")
+    return Provenance(version, commit, dirty, host)

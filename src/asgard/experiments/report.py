@@ -119,10 +119,18 @@ def _provenance_lines(made: Sequence[Made]) -> list[str]:
         counts += f", {n} attack files" if (n := sum(m.kind == "attacks" for m in mine)) else ""
         parts.append(f"{describe_version(v)}, commit(s) {', '.join(sorted({m.provenance.short for m in mine}))}: "
                      f"{counts}")
+    hosts = []
+    for host in sorted({m.provenance.machine for m in made}, key=lambda h: (h is None, h or "")):
+        mine = [m for m in made if m.provenance.machine == host]
+        counts = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights", "attacks")
+                           if (n := sum(m.kind == k for m in mine)))
+        hosts.append(f"{host}: {counts}" if host else f"not recorded (made before asgard recorded machines): {counts}")
     return [f"- Code: written by asgard of {describe_version(RESULTS_VERSION)} (asgard.provenance.RESULTS_VERSION), "
             f"commit {now.short}",
             f"- Built from: {'; '.join(parts) if parts else 'no runs, cells or flights yet'} (each in "
-            "[provenance.json](provenance.json))"]
+            "[provenance.json](provenance.json))",
+            *([f"- Machines (CPU, torch; the same code and seed train another run on another CPU, "
+               f"asgard.provenance): {'; '.join(hosts)}"] if hosts else [])]
 
 
 def _stale_section(bad: Sequence[Made], via_runs: Sequence[str]) -> list[str]:
