@@ -74,8 +74,36 @@ def test_a_students_threat_model_is_set_with_set_and_enters_its_run_key_only_awa
 def test_the_blind_monitor_key_default_is_its_configs_default():
     from asgard.experiments.jobs import ADDED_LATER
 
-    assert ADDED_LATER["blind_monitor"] == to_plain(BlindMonitorConfig()), \
+    later = {k.split(".", 1)[1]: v for k, v in ADDED_LATER.items() if k.startswith("blind_monitor.")}
+    assert later == {"base": "received"} and list(ADDED_LATER).index("blind_monitor.base") < \
+        list(ADDED_LATER).index("blind_monitor"), "the later field is dropped first, then the first form's section"
+    default = to_plain(BlindMonitorConfig())
+    assert {k: v for k, v in default.items() if k not in later} == ADDED_LATER["blind_monitor"] and \
+        all(default[k] == v for k, v in later.items()), \
         "the run keys drop the blind monitor's architecture at its default, so the two must agree"
+
+
+def test_a_clipped_base_blind_monitor_keys_another_run_and_starts_as_the_clip_rule():
+    from asgard.experiments.jobs import TrainJob, config_hash, key_of
+
+    job = TrainJob("asgard-student", "attack-mix", 0, 1000, teacher=TrainJob("asgard-teacher", "attack-mix", 0, 1000),
+                   threat="blind-monitor")
+    record = {**to_plain(job.config(__import__("pathlib").Path("."), run_name="x")), "teacher": job.teacher.key(),
+              "scenario": job.scenario}
+    assert config_hash(key_of(record, job.method, job.scenario)) == job.key()
+    record["blind_monitor"]["base"] = "clipped"
+    assert config_hash(key_of(record, job.method, job.scenario)) != job.key(), "the clipped base is another run"
+    obs = np.zeros((1, OBS.dim), np.float32)
+    received = np.array([[0.3, -2.0, 1.0, 15.0]])
+    clipped = BlindMonitorDefence(BlindMonitor(BlindMonitorConfig(history_steps=3, base="clipped")))
+    assert np.allclose(clipped.correct(received, DefenceContext(obs=obs)), [[0.3, -1.0, 1.0, 1.0]], atol=1e-6), \
+        "untrained, it executes the received command cut to the box"
+    assert np.array_equal(clipped.window[0, 0, 10:14], received[0].astype(np.float32)), \
+        "its window holds the command as received, not as cut"
+    with pytest.raises(ConfigError, match=r"BlindMonitorConfig.base='box'.*\['received', 'clipped'\]"):
+        BlindMonitorConfig(base="box")
+    cfg = with_changes(BlindMonitorConfig(), {"base": "clipped"})
+    assert cfg.base.value == "clipped"
 
 
 # ----------------------------------------------------------------------------- echo

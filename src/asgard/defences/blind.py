@@ -3,7 +3,10 @@
 Under the ``blind-monitor`` threat model (:mod:`asgard.threat`) the defence is physically apart from the policy:
 it reads the received command a'_t and the sensed physical state o_t, nothing of the policy (no latent, no clean
 action, no previous command, no target). This monitor keeps its own window of the last ``history_steps`` pairs
-``(o_k, a'_k)`` per drone and maps it through an MLP to a correction: ``executed = a'_t + net(window)``. Per pair it
+``(o_k, a'_k)`` per drone and maps it through an MLP to a correction of a base command: ``executed = base(a'_t) +
+net(window)``, the base being the received command itself (``BlindMonitorConfig.base = received``, the first form)
+or the received command cut to the policy's box [-1, 1] (``clipped``: the trivial blind rule ``clip`` as the
+starting point, so the net learns only where the box is not enough). Per pair it
 reads the sensed state less the horizontal position (z, roll, pitch, yaw, the velocity and the body rates: the
 horizontal position is the mission's frame, not the drone's response), the received command and a flag that the
 pair exists (0 before the episode's first steps). The last layer starts at zero, so an untrained monitor passes
@@ -19,6 +22,7 @@ such states, which the monitor must learn (docs/threat-models.md).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 import torch
@@ -32,13 +36,23 @@ from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import check_activation, check_positive_int, check_widths
 from asgard.nets.invariant import RowFunction, invariant_rows
 
-__all__ = ["BLIND_STATE_COLUMNS", "PAIR_DIM", "BlindMonitor", "BlindMonitorConfig", "BlindMonitorDefence"]
+__all__ = ["BLIND_STATE_COLUMNS", "PAIR_DIM", "BlindBase", "BlindMonitor", "BlindMonitorConfig", "BlindMonitorDefence"]
 
 BLIND_STATE_COLUMNS: tuple[str, ...] = ("z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")
 """The sensed-state columns a pair holds (:data:`asgard.layout.STATE` names; not the horizontal position)."""
 _STATE_IDX = np.array([STATE.names.index(c) for c in BLIND_STATE_COLUMNS])
 PAIR_DIM: int = len(BLIND_STATE_COLUMNS) + 4 + 1
 """Values per pair: the sensed-state columns, the received command (4) and the pair-exists flag (15)."""
+
+
+class BlindBase(str, Enum):
+    """What the blind monitor's correction is added to."""
+
+    RECEIVED = "received"
+    """The received command a'_t (the first form: an untrained monitor passes every command through)."""
+    CLIPPED = "clipped"
+    """clip(a'_t, -1, 1), the policy's action box (an untrained monitor is the ``clip`` rule; the window still holds
+    the received command as it came)."""
 
 
 @dataclass(frozen=True)
@@ -51,9 +65,16 @@ class BlindMonitorConfig:
     """Hidden widths of the MLP, units."""
     activation: Activation = Activation.ELU
     """Hidden nonlinearity."""
+    base: BlindBase = BlindBase.RECEIVED
+    """What the correction is added to (:class:`BlindBase`): ``received`` or ``clipped``."""
 
     def __post_init__(self) -> None:
         check_positive_int("BlindMonitorConfig.history_steps", self.history_steps)
+        try:
+            object.__setattr__(self, "base", BlindBase(self.base))
+        except ValueError:
+            raise ConfigError(f"BlindMonitorConfig.base={self.base!r} is unknown; allowed: "
+                              f"{[b.value for b in BlindBase]}") from None
         object.__setattr__(self, "hidden", check_widths("BlindMonitorConfig.hidden", self.hidden))
         object.__setattr__(self, "activation", check_activation("BlindMonitorConfig.activation", self.activation))
 
@@ -64,7 +85,8 @@ class BlindMonitorConfig:
 
 
 class BlindMonitor(nn.Module):
-    """``window (B, history_steps * PAIR_DIM) -> executed (B, 4)``: the current received command plus a correction.
+    """``window (B, history_steps * PAIR_DIM) -> executed (B, 4)``: the base of the current received command
+    (:attr:`BlindMonitorConfig.base`) plus a correction.
 
     A pair is ``[state columns, received, exists]``, the newest (current) pair first, so the current received
     command is ``window[:, 10:14]``. The window's running statistics are a buffer (saved with the weights).
@@ -82,8 +104,10 @@ class BlindMonitor(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(self, window: torch.Tensor) -> torch.Tensor:
-        """The executed action ``(B, 4)``: the current received command plus the correction."""
+        """The executed action ``(B, 4)``: the base of the current received command plus the correction."""
         received = window[:, len(BLIND_STATE_COLUMNS):len(BLIND_STATE_COLUMNS) + 4]
+        if self.cfg.base is BlindBase.CLIPPED:
+            received = received.clamp(-1.0, 1.0)
         return received + self.net(self.normalizer(window).float())
 
 

@@ -96,6 +96,7 @@ ADDED_LATER: dict[str, Any] = {
     "recurrent": None,
     "env.threat": {"name": "paper", "echo": False},  # asgard.threat: the paper's threat model
     "threat": {"name": "paper", "echo": False},  # a student's threat model (StudentConfig.threat)
+    "blind_monitor.base": "received",  # before "blind_monitor": the first form's section, once it is left out
     # the blind-monitor ASGARD student's blind monitor (StudentConfig.blind_monitor), at its first architecture
     "blind_monitor": {"history_steps": 20, "hidden": [256, 256], "activation": "elu"},
     "env.sim.reference_force_timing": False,
