@@ -51,6 +51,12 @@ def test_cli_train_then_eval(tmp_path: Path):
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
     assert summary["episodes"] == 3.0 and 0.0 <= summary["success_rate"] <= 1.0
+    from asgard.provenance import RESULTS_VERSION, read_provenance
+
+    assert (summary["run"], summary["attack"], summary["missions"], summary["seed"]) == (str(run_dir), "none", 3,
+                                                                                          12345), "what was flown"
+    made = read_provenance(summary, "summary.json")
+    assert made.results_version == RESULTS_VERSION and made.machine, "the code and machine that flew it"
     assert "success_rate" in res.output and "crash_rate" in res.output
     res = runner.invoke(app, ["train", "nonsense"])
     assert res.exit_code != 0 and "unknown method" in res.output

@@ -191,7 +191,12 @@ def evaluate_run(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_records(records, out / "records.csv")
-        (out / "summary.json").write_text(json.dumps({**summary, "threat": model.label, "defence": defence},
+        from asgard.provenance import PROVENANCE_KEY, current
+        from asgard.utils.config import to_plain
+
+        flown = {"run": str(run), "attack": attack, "missions": missions, "seed": seed, "threat": model.label,
+                 "defence": defence}  # what was flown, and the code and machine that flew it
+        (out / "summary.json").write_text(json.dumps({**summary, **flown, PROVENANCE_KEY: to_plain(current())},
                                                      indent=2))
         if trace is not None:
             trace.save(out / "detection.npz")
