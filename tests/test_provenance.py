@@ -82,12 +82,13 @@ def test_the_default_jobs_find_the_hidden_xy_runs_made_before_the_default_change
     assert job.key() != _job(*what, shown=True).key()
 
 
-@pytest.mark.parametrize("preset", ["paper", "quick"])
-def test_every_committed_record_is_named_by_a_job_of_its_preset(preset):
-    records = REPO / "results" / "reproduce" / preset / "records"
+@pytest.mark.parametrize(("folder", "preset", "experiments"), [("paper", "paper", None), ("quick", "quick", None),
+                                                              ("threat-models", "paper", ["threat-models"])])
+def test_every_committed_record_is_named_by_a_job_of_its_preset(folder, preset, experiments):
+    records = REPO / "results" / "reproduce" / folder / "records"
     if not records.is_dir():
         pytest.skip(f"no committed records under {records}")
-    plan = build_plan(get_scale(preset))
+    plan = build_plan(get_scale(preset), *([experiments] if experiments else []))
     names = {j.path(Path("r")).name for j in [*plan.evals, *plan.flights]}
     have = {p.name for p in records.rglob("*.csv")
             if not p.name.endswith("_attitude.csv") and "runs" not in p.relative_to(records).parts  # runs/: curves
