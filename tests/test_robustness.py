@@ -124,6 +124,20 @@ def test_the_threat_models_experiment_is_the_robustness_threat_part_on_every_see
         "together: the union, each cell once"
 
 
+def test_the_threat_students_take_their_own_schedule_and_nothing_else_moves():
+    plain = build_plan(TOY, ["threat-models"])
+    linear = build_plan(replace(TOY, threat_student_lr_schedule="linear"), ["threat-models"])
+    same = replace(TOY, threat_student_lr_schedule=TOY.student_lr_schedule)
+    assert build_plan(same, ["threat-models"]).train == plain.train, "the scale's own schedule: the same runs"
+    moved = [j for j in linear.train if j not in plain.train]
+    assert moved and all(j.threat is not None and j.lr_schedule == "linear" for j in moved), \
+        "only the threat-model students change, each to the linear rate"
+    assert {j for j in linear.train if j.threat is None} == {j for j in plain.train if j.threat is None}, \
+        "the paper's student and the teacher keep their runs"
+    with pytest.raises(ConfigError, match=r"Scale.threat_student_lr_schedule.*cosine"):
+        replace(TOY, threat_student_lr_schedule="cosine")
+
+
 def test_with_the_baselines_experiment_the_robust_rl_baselines_meet_the_zoo_and_every_searched_attack():
     plan = build_plan(TOY, ["baselines", "robustness"])
     alone = build_plan(TOY, ["robustness"])

@@ -115,6 +115,12 @@ class Scale:
     and evaluates ASGARD students under, beside the paper's."""
     robustness_seeds: int | None = None
     """Training seeds the robustness experiment covers (0 .. n - 1; None: all ``seeds``)."""
+    threat_student_lr_schedule: str | None = None
+    """``DistillConfig.lr_schedule`` of the threat-model students (:func:`_threat_models`); None:
+    ``student_lr_schedule``. Measured at paper scale (docs/robustness.md, 2026-12-25): distilled at the constant
+    rate, the blind-monitor students failed clean flights on 2 of 3 seeds, and with ``linear`` all three flew
+    them; no preset sets it yet (it renames the threat-model students, whose committed records are
+    constant-rate)."""
 
     def __post_init__(self) -> None:
         for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "nominal_student_timesteps",
@@ -129,6 +135,8 @@ class Scale:
         from asgard.algos.ppo import LrSchedule
 
         LrSchedule.checked("Scale.student_lr_schedule", self.student_lr_schedule)
+        if self.threat_student_lr_schedule is not None:
+            LrSchedule.checked("Scale.threat_student_lr_schedule", self.threat_student_lr_schedule)
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
         if unknown or not self.experiments:
             raise ConfigError(f"Scale.experiments={list(self.experiments)!r}: unknown {unknown}; allowed: "
@@ -164,10 +172,12 @@ class Scale:
                     self.zeroshot_student_timesteps or self.student_timesteps)
         return self.attack_timesteps, self.student_timesteps
 
-    def student_job(self, teacher: TrainJob, **fields: Any) -> TrainJob:
+    def student_job(self, teacher: TrainJob, schedule: str | None = None, **fields: Any) -> TrainJob:
         """The student of ``teacher`` at this scale: its method, scenario and seed, the scenario's distillation
-        budget and :attr:`student_lr_schedule` (``fields``: other :class:`TrainJob` fields, e.g. ``threat``)."""
-        schedule = None if self.student_lr_schedule == "constant" else self.student_lr_schedule
+        budget and ``schedule`` (None: :attr:`student_lr_schedule`; ``fields``: other :class:`TrainJob` fields,
+        e.g. ``threat``)."""
+        schedule = schedule or self.student_lr_schedule
+        schedule = None if schedule == "constant" else schedule
         return TrainJob(teacher.method.replace("teacher", "student"), teacher.scenario, teacher.seed,
                         self.budgets(teacher.scenario)[1], teacher=teacher, lr_schedule=schedule, **fields)
 
@@ -414,7 +424,7 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
             plan.add_eval(_table2_cell(scale, asgard, attack, defence))
         for label in scale.threat_models:
             model = ThreatModel.from_label(label)
-            student = scale.student_job(mix["asgard-teacher"], threat=label)
+            student = scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label)
             plan.add_eval(EvalJob(student, attack, n, s0))
             if model.blind:  # the classical reference and the trivial rule, both on the received command only,
                 # and the blind monitor with its output cut to the box (the prior it did not learn on gain)
