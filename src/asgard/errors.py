@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import fields, is_dataclass
-from typing import Any
+from enum import Enum
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -31,6 +32,16 @@ def check_choice(field: str, value: Any, allowed: Iterable[Any]) -> None:
     allowed = list(allowed)
     if value not in allowed:
         raise ConfigError(f"{field}={value!r} is not allowed; choose one of {allowed}")
+
+
+E = TypeVar("E", bound=Enum)
+
+
+def check_enum(field: str, value: Any, kind: type[E]) -> E:
+    """Return ``value`` (a member of the enum ``kind`` or its value) as a member, or raise :class:`ConfigError`
+    naming ``field`` and the allowed values."""
+    check_choice(field, value, [m.value for m in kind])
+    return kind(value)
 
 
 def check_positive(field: str, value: float, *, allow_zero: bool = False) -> None:

@@ -41,7 +41,7 @@ from asgard.algos.state import (
 )
 from asgard.algos.storage import Batch, RolloutStorage
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput
-from asgard.errors import ConfigError, check_choice, check_positive
+from asgard.errors import ConfigError, check_enum, check_positive
 
 if TYPE_CHECKING:
     from asgard.nets.actor_critic import ActorCritic
@@ -58,8 +58,7 @@ class LrSchedule(str, Enum):
     @classmethod
     def checked(cls, field: str, value: Any) -> LrSchedule:
         """``value`` (a schedule or its name) as a schedule, or a ConfigError naming ``field`` and the choices."""
-        check_choice(field, value, [m.value for m in cls])
-        return cls(value)
+        return check_enum(field, value, cls)
 
     def rate(self, lr: float, progress: float) -> float:
         """The learning rate at ``progress`` (fraction of training done) for the initial rate ``lr``."""

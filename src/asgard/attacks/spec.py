@@ -50,7 +50,7 @@ from asgard.attacks.channels import (
     channel_mask,
     parse_channels,
 )
-from asgard.errors import ConfigError, check_choice, check_positive
+from asgard.errors import ConfigError, check_enum, check_positive
 
 __all__ = [
     "MAX_REPLAY_S",
@@ -116,10 +116,7 @@ class Source(str, Enum):
 
 def parse_source(value: Source | str, field: str = "source") -> Source:
     """Return ``value`` as a :class:`Source`, or raise ConfigError listing the allowed names."""
-    if isinstance(value, Source):
-        return value
-    check_choice(field, value, [v.value for v in Source])
-    return Source(value)
+    return check_enum(field, value, Source)
 
 
 MAX_SEGMENTS: int = 8
@@ -135,10 +132,7 @@ SCALE_LIMIT: float = 3.0
 
 def parse_profile(value: Profile | str, field: str = "profile") -> Profile:
     """Return ``value`` as a :class:`Profile`, or raise ConfigError listing the allowed names."""
-    if isinstance(value, Profile):
-        return value
-    check_choice(field, value, [p.value for p in Profile])
-    return Profile(value)
+    return check_enum(field, value, Profile)
 
 
 _PAPER_PARAMS: dict[str, tuple[Profile, ...]] = {

@@ -30,7 +30,7 @@ from torch import nn
 
 from asgard.algos.normalizer import RunningNormalizer
 from asgard.defences.protocol import DefenceContext
-from asgard.errors import ConfigError, check_rows
+from asgard.errors import ConfigError, check_enum, check_rows
 from asgard.layout import OBS, STATE
 from asgard.nets.actor_critic import Activation, mlp
 from asgard.nets.encoder import check_activation, check_positive_int, check_widths
@@ -70,11 +70,7 @@ class BlindMonitorConfig:
 
     def __post_init__(self) -> None:
         check_positive_int("BlindMonitorConfig.history_steps", self.history_steps)
-        try:
-            object.__setattr__(self, "base", BlindBase(self.base))
-        except ValueError:
-            raise ConfigError(f"BlindMonitorConfig.base={self.base!r} is unknown; allowed: "
-                              f"{[b.value for b in BlindBase]}") from None
+        object.__setattr__(self, "base", check_enum("BlindMonitorConfig.base", self.base, BlindBase))
         object.__setattr__(self, "hidden", check_widths("BlindMonitorConfig.hidden", self.hidden))
         object.__setattr__(self, "activation", check_activation("BlindMonitorConfig.activation", self.activation))
 

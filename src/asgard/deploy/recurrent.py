@@ -44,7 +44,7 @@ from asgard.algos.state import load_module_tensors
 from asgard.attacks.channels import NUM_CHANNELS
 from asgard.defences.protocol import Defence, DefenceContext, PolicyOutput, apply_defence, take_defence_rows
 from asgard.deploy.onboard import OnboardArtifact, artifact_json, attack_point, one_drone_obs
-from asgard.errors import ConfigError, check_choice, check_rows
+from asgard.errors import ConfigError, check_enum, check_rows
 from asgard.layout import OBS
 from asgard.nets import ACTION_BOUND, Activation, mlp
 from asgard.nets.invariant import INVARIANT_CHUNK, RowFunction, invariant_rows
@@ -75,8 +75,8 @@ class RecurrentOnboardSpec:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
-        check_choice("RecurrentOnboardSpec.actor_activation", self.actor_activation, [a.value for a in Activation])
-        object.__setattr__(self, "actor_activation", Activation(self.actor_activation))
+        object.__setattr__(self, "actor_activation",
+                           check_enum("RecurrentOnboardSpec.actor_activation", self.actor_activation, Activation))
 
     @property
     def method(self) -> str:

@@ -32,7 +32,7 @@ import torch
 from torch import nn
 
 from asgard.algos.normalizer import RunningNormalizer
-from asgard.errors import ConfigError, check_choice
+from asgard.errors import ConfigError, check_enum
 
 ACTION_BOUND = 1.0
 """Actions leave the policy clipped to [-ACTION_BOUND, ACTION_BOUND]."""
@@ -99,9 +99,7 @@ class ActorCriticConfig:
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
         object.__setattr__(self, "critic_hidden", tuple(int(h) for h in self.critic_hidden))
         for name, enum_t in (("activation", Activation), ("actor_input", InputGroup), ("critic_input", InputGroup)):
-            value = getattr(self, name)
-            check_choice(f"ActorCriticConfig.{name}", value, [m.value for m in enum_t])
-            object.__setattr__(self, name, enum_t(value))
+            object.__setattr__(self, name, check_enum(f"ActorCriticConfig.{name}", getattr(self, name), enum_t))
         for name in ("actor_hidden", "critic_hidden"):
             if any(h <= 0 for h in getattr(self, name)):
                 raise ConfigError(f"ActorCriticConfig.{name}={getattr(self, name)} must hold positive widths")

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from asgard.attacks.channels import NUM_ATTACK_CLASSES
-from asgard.errors import ConfigError, check_choice
+from asgard.errors import ConfigError, check_enum
 from asgard.nets.actor_critic import Activation, mlp
 
 __all__ = [
@@ -62,8 +62,7 @@ def check_widths(field: str, value: Sequence[int], *, allow_empty: bool = True) 
 
 def check_activation(field: str, value: Any) -> Activation:
     """Return ``value`` as an :class:`Activation`, or raise :class:`ConfigError` listing the allowed names."""
-    check_choice(field, value, [m.value for m in Activation])
-    return Activation(value)
+    return check_enum(field, value, Activation)
 
 
 def check_positive_int(field: str, value: Any, minimum: int = 1) -> int:

@@ -19,7 +19,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
 
-from asgard.errors import ConfigError, check_known_keys
+from asgard.errors import ConfigError, check_enum, check_known_keys
 
 T = TypeVar("T")
 
@@ -131,10 +131,7 @@ def _build(hint: Any, data: Any, where: str) -> Any:
         _, vt = typing.get_args(hint)
         return {k: _build(vt, v, f"{where}[{k}]") for k, v in data.items()}
     if isinstance(hint, type) and issubclass(hint, Enum):
-        try:
-            return hint(data)
-        except ValueError:
-            raise ConfigError(f"{where}={data!r} is not allowed; choose one of {[m.value for m in hint]}") from None
+        return check_enum(where, data, hint)
     if hint is float and isinstance(data, int | float) and not isinstance(data, bool):
         return float(data)
     if hint is Path:
