@@ -121,9 +121,7 @@ def _provenance_lines(made: Sequence[Made]) -> list[str]:
                      f"{counts}")
     hosts = []
     for host in sorted({m.provenance.machine for m in made}, key=lambda h: (h is None, h or "")):
-        mine = [m for m in made if m.provenance.machine == host]
-        counts = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights", "attacks")
-                           if (n := sum(m.kind == k for m in mine)))
+        counts = _kind_counts([m for m in made if m.provenance.machine == host])
         hosts.append(f"{host}: {counts}" if host else f"not recorded (made before asgard recorded machines): {counts}")
     return [f"- Code: written by asgard of {describe_version(RESULTS_VERSION)} (asgard.provenance.RESULTS_VERSION), "
             f"commit {now.short}",
@@ -133,12 +131,17 @@ def _provenance_lines(made: Sequence[Made]) -> list[str]:
                f"asgard.provenance): {'; '.join(hosts)}"] if hosts else [])]
 
 
+def _kind_counts(made: Sequence[Made]) -> str:
+    """``<n> runs, <n> cells, ...``: how many of ``made`` are of each kind, the kinds with none left out."""
+    return ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights", "attacks")
+                     if (n := sum(m.kind == k for m in made)))
+
+
 def _stale_section(bad: Sequence[Made], via_runs: Sequence[str]) -> list[str]:
     """The loud section on results of another code version, or nothing when there are none."""
     if not bad and not via_runs:
         return []
-    kinds = ", ".join(f"{n} {k}" for k in ("runs", "cells", "flights", "attacks")
-                      if (n := sum(m.kind == k for m in bad)))
+    kinds = _kind_counts(bad)
     made = f"{kinds} were made by another results version (reused with `--allow-stale`)" if bad else ""
     flown = f"{len(via_runs)} cells or flights were flown by this code from stale runs" if via_runs else ""
     lines = [f"## ⚠ STALE RESULTS: not made by this code's results version {RESULTS_VERSION}", "",
