@@ -119,8 +119,8 @@ class Scale:
     """``DistillConfig.lr_schedule`` of the threat-model students (:func:`_threat_models`); None:
     ``student_lr_schedule``. Measured at paper scale (docs/robustness.md, 2026-12-25): distilled at the constant
     rate, the blind-monitor students failed clean flights on 2 of 3 seeds, and with ``linear`` all three flew
-    them; no preset sets it yet (it renames the threat-model students, whose committed records are
-    constant-rate)."""
+    them; the paper preset sets ``linear`` (since 2026-12-25; the constant-rate threat records are in
+    results/archive/threat_students_constant_lr/)."""
 
     def __post_init__(self) -> None:
         for name in ("nominal_timesteps", "attack_timesteps", "student_timesteps", "nominal_student_timesteps",
@@ -219,7 +219,10 @@ SCALES: dict[str, Scale] = {
                    # robustness (opt-in): every zoo preset; the issue's adaptive target, >= 500 candidates over 100
                    # search missions, on the thrust and gain rows; seed 0 first (the issue's order)
                    zoo_attacks=ZOO_PRESET_NAMES, search_rows=("thrust", "gain"), search_budget=512,
-                   search_missions=100, search_population=16, robustness_seeds=1),
+                   search_missions=100, search_population=16, robustness_seeds=1,
+                   # the threat-model students at the linear rate: at the constant one the blind-monitor students
+                   # failed clean flights on 2 of 3 seeds (docs/robustness.md, 2026-12-25)
+                   threat_student_lr_schedule="linear"),
 }
 """The reproduction presets."""
 
