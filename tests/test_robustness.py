@@ -448,6 +448,21 @@ def test_a_threat_models_report_holds_the_threat_table_at_every_seed_and_no_zoo(
     assert blind and all(abs(float(r["crash_mean"]) - 0.125) < 1e-12 for r in blind), \
         "seed 0 no crash, seed 1 one in four: the mean over the two seeds"
     assert not (out / "robustness_zoo.csv").exists()
+    assert "No records yet" not in section, "every threat student has its cells"
+
+
+def test_a_threat_table_without_a_students_cells_names_the_missing_threat_models(tmp_path):
+    plan = build_plan(TOY, ["threat-models"])
+    root = tmp_path / "root"
+    for job in plan.evals:
+        if job.run.threat != "blind-monitor":  # the blind student's cells not flown (yet)
+            _write_cell(job, root, [{"crash_kind": "none", "success_5m": True, "success": True, "attack_label": 0}],
+                        THIS_CODE)
+    section = write_report(plan, root, tmp_path / "out").read_text().split("### Threat models")[1]
+    note = next(line for line in section.splitlines() if "No records yet" in line)
+    assert "`blind-monitor`:" in note and "`paper+echo`" not in note
+    threat = _read(tmp_path / "out" / "robustness_threat.csv")
+    assert {r["trained_under"] for r in threat} == {"paper", *TOY.threat_models} - {"blind-monitor"}
 
 
 def test_a_report_without_the_experiment_says_how_to_add_it(tmp_path):

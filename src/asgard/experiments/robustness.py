@@ -278,12 +278,16 @@ def _threat_lines(s: Scale, rows: Sequence[Row], out_dir: Path, radius_m: float)
         return []
     write_table_csv(threat, out_dir / "robustness_threat.csv")
     sts = s.budgets("attack-mix")[1]
+    absent = [t for t in s.threat_models if not any(r["trained_under"] == t for r in threat)]
+    missing = ([f"⚠ No records yet of the students distilled under {', '.join(f'`{t}`' for t in absent)}: their "
+                "rows are missing below (the header counts the plan's cells without records); `asgard reproduce` "
+                "with this plan flies them.", ""] if absent else [])
     return ["### Threat models", "",
             f"ASGARD students distilled under {', '.join(f'`{t}`' for t in s.threat_models)} from the "
             f"attack-mix ASGARD teacher (Table 2's), {sts:,} steps each as Table 2's student, beside the paper's "
             "student; under `blind-monitor` its defence is the learned blind monitor. `Flown under` another "
             "model than `trained under`: the paper's student meeting an attacker with the echo capability it "
-            "was not trained for.", "", _markdown_threat(threat, radius_m),
+            "was not trained for.", "", *missing, _markdown_threat(threat, radius_m),
             "CSV: [robustness_threat.csv](robustness_threat.csv)", ""]
 
 
