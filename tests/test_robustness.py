@@ -53,13 +53,19 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
     plan = build_plan(TOY, ["robustness"])
     paper = {m: next(j for j in _runs(plan, m) if j.threat is None)
              for m in ("baseline-rl", "armor-student", "asgard-student", "asgard-teacher")}
-    assert {(s.run, s.row) for s in plan.searches} == {(paper[m], r) for m in ("baseline-rl", "armor-student",
-                                                                                 "asgard-student")
-                                                        for r in ("thrust", "gain")}, \
-        "each deployed method's seed-0 run is searched on each row, and nothing else"
+    threat = {j.threat: j for j in plan.train if j.threat is not None}
+    assert {(s.run, s.row) for s in plan.searches} == {(run, r) for run in [*(paper[m] for m in (
+        "baseline-rl", "armor-student", "asgard-student")), *threat.values()] for r in ("thrust", "gain")}, \
+        "each deployed method's and each threat-model student's seed-0 run is searched on each row, nothing else"
     assert all(s.seed != s.eval_seed == TOY.eval_seed and s.missions == 2 and s.budget == 2 for s in plan.searches)
     searched = [e for e in plan.evals if e.search is not None]
     for s in plan.searches:
+        if s.run.threat is not None:  # a threat-model student's worst attack: flown against it, each defence
+            flown = {(e.run, e.defence) for e in searched if e.search == s}
+            blind = s.run.threat == "blind-monitor"
+            assert flown == {(s.run, d) for d in (("own", "observer-received", "clip", "own+clip") if blind
+                                                  else ("own",))}, f"{s.label}: against the student it was found on"
+            continue
         flown = {(e.method, e.defence) for e in searched if e.search == s}
         assert flown == {(m, "own") for m in ("baseline-rl", "armor-student", "asgard-student")} | \
             {("asgard-student", "recompute"), ("asgard-student", "observer"), ("baseline-rl", "clip")}, \
@@ -74,19 +80,21 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
             "the row's Table 1 draws stand beside the searched attacks"
     zoo = {(e.attack, e.method, e.defence) for e in plan.evals if e.attack in TOY.zoo_attacks}
     assert len(zoo) == 2 * len(ZOO_METHODS), "every zoo attack against every deployed method and reference"
-    threat = {j.threat: j for j in plan.train if j.threat is not None}
     assert set(threat) == {"blind-monitor", "paper+echo"}
     assert all(j.teacher == paper["asgard-teacher"] and j.seed == 0 for j in threat.values()), \
         "the threat-model students distil from the attack-mix teacher of Table 2"
     assert len({j.key() for j in [*threat.values(), paper["asgard-student"]]}) == 3, "each its own run"
     for label, student in threat.items():
-        attacks = {e.attack for e in plan.evals if e.run == student and e.defence == "own"}
+        attacks = {e.attack for e in plan.evals if e.run == student and e.defence == "own" and e.search is None}
         assert attacks == {"none", *ATTACKS}, f"{label}: under Table 2's attacks"
-    observer = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "observer-received"}
+    observer = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "observer-received"
+                and e.search is None}
     assert observer == {"none", *ATTACKS}, "the observer on the received command flies beside the blind monitor"
-    clip = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "clip"}
+    clip = {e.attack for e in plan.evals
+            if e.run == threat["blind-monitor"] and e.defence == "clip" and e.search is None}
     assert clip == {"none", *ATTACKS}, "and the box clip, the rule a learned blind monitor has to beat"
-    clipped = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "own+clip"}
+    clipped = {e.attack for e in plan.evals if e.run == threat["blind-monitor"] and e.defence == "own+clip"
+               and e.search is None}
     assert clipped == {"none", *ATTACKS}, "and the blind monitor with its output cut to the box"
     echo = {e.attack for e in plan.evals if e.run == paper["asgard-student"] and e.threat == "paper+echo"}
     assert echo == {"none", *ATTACKS}, "the paper's student meets the echo attacker it was not trained for"
@@ -100,24 +108,29 @@ def test_the_plan_holds_the_searches_their_cross_application_the_threat_students
 
 
 def _threat_cells(plan: Plan) -> set[EvalJob]:
-    """The threat-model part of a plan: the cells of the threat students, the paper student flown under another
-    model, and the paper student's Table 2 cells of its own monitor and of recompute."""
-    return {e for e in plan.evals if e.method == "asgard-student" and not e.detect and e.search is None
-            and e.attack in ("none", *ATTACKS)
+    """The threat-model part of a plan: the cells of the threat students (the attacks searched against them
+    included), the paper student flown under another model, and the paper student's Table 2 cells of its own
+    monitor and of recompute."""
+    return {e for e in plan.evals if e.method == "asgard-student" and not e.detect
+            and ((e.search is None and e.attack in ("none", *ATTACKS))
+                 or (e.search is not None and e.search.run == e.run and e.run.threat is not None))
             and (e.run.threat is not None or e.threat is not None or e.defence in ("own", "recompute"))}
 
 
 def test_the_threat_models_experiment_is_the_robustness_threat_part_on_every_seed():
     alone = build_plan(TOY, ["threat-models"])
     robust = build_plan(TOY, ["robustness"])
-    assert not alone.searches and not [e for e in alone.evals if e.detect or e.attack in TOY.zoo_attacks], \
-        "no search, zoo or detection cell"
+    assert not [e for e in alone.evals if e.detect or e.attack in TOY.zoo_attacks], "no zoo or detection cell"
+    assert {(s.run.threat, s.run.seed, s.row) for s in alone.searches} == {
+        (t, 0, r) for t in TOY.threat_models for r in TOY.search_rows}, \
+        "searches against the threat-model students of the robustness_seeds seeds only"
     assert set(alone.evals) == _threat_cells(alone), "nothing but the threat-model cells"
     by_seed = {s: {e for e in alone.evals if e.run.seed == s} for s in (0, 1)}
     assert by_seed[0] == _threat_cells(robust), "seed 0: exactly the robustness experiment's threat-model cells"
-    assert len(by_seed[1]) == len(by_seed[0]) and {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[1]} \
-        == {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[0]}, \
-        "seed 1 (beyond robustness_seeds=1): the same settings"
+    unsearched = {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[0] if e.search is None}
+    assert {(e.run.threat, e.attack, e.defence, e.threat) for e in by_seed[1]} == unsearched and \
+        not [e for e in by_seed[1] if e.search is not None], \
+        "seed 1 (beyond robustness_seeds=1): the same settings, no searched attack"
     assert {j.threat for j in alone.train if j.seed == 1} == {None, "blind-monitor", "paper+echo"}
     both = build_plan(TOY, ["robustness", "threat-models"])
     assert set(both.evals) == set(robust.evals) | set(alone.evals) and len(both.evals) == len(set(both.evals)), \
@@ -148,8 +161,9 @@ def test_with_the_baselines_experiment_the_robust_rl_baselines_meet_the_zoo_and_
         cells = [e for e in plan.evals if e.run == run]
         assert {e.attack for e in cells if e.search is None} == {"none", *ATTACKS, *STEALTHY, *TOY.zoo_attacks}, \
             f"{run.label}: Table 2, the stealthy table and every zoo attack, each once"
-        assert {e.search for e in cells if e.search is not None} == set(plan.searches), \
-            f"{run.label}: every searched attack (cross-application)"
+        paper_searches = {s for s in plan.searches if s.run.threat is None}
+        assert {e.search for e in cells if e.search is not None} == paper_searches, \
+            f"{run.label}: every attack searched against a paper pipeline (cross-application)"
         assert all(e.defence == "own" and e.threat is None and not e.detect for e in cells)
     assert not [e for e in plan.evals if e.run in baselines and e.run.seed == 1 and e.attack in TOY.zoo_attacks], \
         "robustness_seeds=1: the seed-1 baselines fly Table 2 only"
@@ -413,6 +427,18 @@ def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
                         ("blind-monitor", "blind-monitor", "own+clip"),
                         ("paper+echo", "paper+echo", "own"), ("paper", "paper+echo", "own")}
     assert all(int(r["episodes"]) == scale.episodes for r in threat), "one cell each, detection cells left out"
+    worst = _read(out / "robustness_threat_adaptive.csv")
+    assert {(r["threat"], r["row"], r["against"], r["defence"]) for r in worst} == {
+        (t, row, against, d) for t, defences in (("blind-monitor", ("own", "observer-received", "clip", "own+clip")),
+                                                 ("paper+echo", ("own",)))
+        for row in ("thrust", "gain") for against in ("table1", "own") for d in defences}, \
+        "each threat student under each row's Table 1 draws and its own worst attack, with each of its defences"
+    assert all(float(r["crash_mean"]) == (0.5 if r["against"] == "own" else 0.0) for r in worst), \
+        "the searched cells crash two of four, the Table 1 draws none"
+    assert {r["label"] for r in _read(out / "robustness_threat_searches.csv")} == {
+        "ASGARD (blind-monitor)", "ASGARD (paper+echo)"}
+    assert len(_read(out / "robustness_searches.csv")) == 6, "the paper pipelines' searches, the threat ones apart"
+    assert "#### The adaptive attacker under the threat models" in section and "**its worst found**" in section
     detection = {(r["method"], r["attack"]): r for r in _read(out / "robustness_detection.csv")}
     assert set(detection) == {(m, a) for m in ("armor-student", "asgard-student") for a in ATTACKS}
     asgard = detection[("asgard-student", "thrust")]

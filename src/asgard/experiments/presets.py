@@ -114,7 +114,8 @@ class Scale:
     """Threat models (``asgard.threat.ThreatModel`` labels other than ``paper``) the robustness experiment trains
     and evaluates ASGARD students under, beside the paper's."""
     robustness_seeds: int | None = None
-    """Training seeds the robustness experiment covers (0 .. n - 1; None: all ``seeds``)."""
+    """Training seeds the robustness experiment covers (0 .. n - 1; None: all ``seeds``), and whose threat-model
+    students the adaptive attacker searches against (both experiments, :func:`_threat_models`)."""
     threat_student_lr_schedule: str | None = None
     """``DistillConfig.lr_schedule`` of the threat-model students (:func:`_threat_models`); None:
     ``student_lr_schedule``. Measured at paper scale (docs/robustness.md, 2026-12-25): distilled at the constant
@@ -417,24 +418,41 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
     (Table 2's cells); a blind one also with the disturbance observer on the received command, the classical
     reference under ``blind-monitor``, and with the ``clip`` rule (the policy's box), the trivial one, and its own
     blind monitor followed by that clip (``own+clip``); the paper's student under each ``paper+echo`` model it was
-    not trained for."""
+    not trained for. On the first ``scale.robustness_seeds`` seeds the adaptive attacker also searches every
+    ``scale.search_rows`` row against each threat-model student (under its own threat model, echo included), and
+    its attack is flown against that student with each of its defences: under these models, unlike ``paper``, a
+    monitor can be beaten, so the worst case there is the question a security reader asks."""
     from asgard.threat import ThreatModel
 
     n, s0 = scale.episodes, scale.eval_seed
     asgard = mix["asgard-student"]
+    students = {label: scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label)
+                for label in scale.threat_models}
     for attack in ("none", *ATTACKS):
         for defence in ("own", "recompute"):
             plan.add_eval(_table2_cell(scale, asgard, attack, defence))
-        for label in scale.threat_models:
-            model = ThreatModel.from_label(label)
-            student = scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label)
-            plan.add_eval(EvalJob(student, attack, n, s0))
-            if model.blind:  # the classical reference and the trivial rule, both on the received command only,
-                # and the blind monitor with its output cut to the box (the prior it did not learn on gain)
-                for defence in ("observer-received", "clip", "own+clip"):
-                    plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
-            else:
+        for label, student in students.items():
+            for defence in _threat_defences(label):
+                plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
+            if not ThreatModel.from_label(label).blind:
                 plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
+    if asgard.seed >= (scale.robustness_seeds or scale.seeds):
+        return
+    for label, student in students.items():
+        for row in scale.search_rows:
+            search = SearchJob(student, row, scale.search_budget, scale.search_missions, scale.search_seed,
+                               scale.search_population, s0)
+            for defence in _threat_defences(label):
+                plan.add_eval(EvalJob.searched(student, search, n, defence=defence))
+
+
+def _threat_defences(label: str) -> tuple[str, ...]:
+    """The defences a threat-model student flies with: its own; a blind one also the classical reference and the
+    trivial rule, both on the received command only, and its blind monitor with its output cut to the box (the
+    prior it did not learn on gain)."""
+    from asgard.threat import ThreatModel
+
+    return ("own", "observer-received", "clip", "own+clip") if ThreatModel.from_label(label).blind else ("own",)
 
 
 def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIMENTS) -> Plan:

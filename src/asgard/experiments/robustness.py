@@ -9,7 +9,8 @@ its numbers compare with Table 2's (:func:`asgard.experiments.presets._robustnes
   the adaptive attacker found against it and under the worst found against each other method (cross-application);
   :func:`search_table`: the searches themselves (their objective on their own search missions);
 * :func:`threat_table`: the ASGARD student under each threat model it was trained and flown under, beside the
-  paper's student and its reference defences;
+  paper's student and its reference defences; :func:`threat_adaptive_table`: the threat-model students under the
+  attack the adaptive attacker found against each, beside the row's Table 1 draws;
 * :func:`detection_tables`: the students' attack-class heads as detectors (:mod:`asgard.experiments.detection`,
   from the detection cells' traces, seeds pooled as episodes).
 
@@ -32,7 +33,6 @@ from asgard.experiments.presets import (
     ROBUSTNESS_METHODS,
     RULE_REFERENCES,
     Plan,
-    Scale,
 )
 from asgard.experiments.tables import (
     attack_table,
@@ -45,7 +45,8 @@ from asgard.experiments.tables import (
 )
 
 __all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "SEARCH_TARGET", "TABLE_SCENARIOS", "ZOO_METHODS", "adaptive_table",
-           "detection_tables", "robustness_section", "search_table", "threat_table", "zoo_table"]
+           "detection_tables", "robustness_section", "search_table", "threat_adaptive_table", "threat_table",
+           "zoo_table"]
 
 Row = dict[str, Any]
 
@@ -114,16 +115,18 @@ def adaptive_table(rows: Sequence[Row], search_rows: Sequence[str]) -> list[Row]
     return table
 
 
-def search_table(plan: Plan, root: Path) -> list[Row]:
-    """One row per finished search of ``plan``: what it searched, and its best and null candidates' objective,
-    crash rate and mean drift on its own search missions (capped flights, as searched), read from its file."""
+def search_table(plan: Plan, root: Path, threat: bool = False) -> list[Row]:
+    """One row per finished search of ``plan`` against a paper run (``threat``: against a threat-model student):
+    what it searched, and its best and null candidates' objective, crash rate and mean drift on its own search
+    missions (capped flights, as searched), read from its file."""
     out = []
     for job in plan.searches:
-        if not job.done(root):
+        if not job.done(root) or (job.run is not None and job.run.threat is not None) != threat:
             continue
         meta = json.loads(job.path(root).read_text())["meta"]
         best, null = meta["best"], meta["null_attack"]
-        out.append({"table": "searches", "row": job.row, "against": job.target, "label": method_label(job.method),
+        label = method_label(job.method) + ("" if job.run is None or job.run.threat is None else f" ({job.run.threat})")
+        out.append({"table": "searches", "row": job.row, "against": job.target, "label": label,
                     "train_seed": -1 if job.run is None else job.run.seed, "budget": job.budget,
                     "candidates": len(meta["candidates"]), "missions": job.missions, "population": job.population,
                     "search_seed": job.seed, "best_objective": best["objective"], "best_crash": best["crash_rate"],
@@ -163,6 +166,42 @@ def threat_table(rows: Sequence[Row], threat_models: Sequence[str]) -> list[Row]
             table.append({"table": "threat", "attack": attack, "trained_under": trained, "flown_under": flown,
                           "defence": defence, "seeds": s["seeds"], "episodes": s["episodes"], **_metric_columns(s),
                           **{k: s[k] for k in ("results_versions",) if k in s}})
+    return table
+
+
+def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], search_rows: Sequence[str]) -> list[Row]:
+    """Per threat model of ``threat_models``, row of ``search_rows`` and defence: the ASGARD student distilled and
+    flown under that model under the row's Table 1 draws (``against`` = :data:`TABLE1_DRAWS`, its threat-model
+    cell) and under the attack the adaptive attacker found against it (``against`` = ``own``), on the same
+    evaluation missions; the seeds of each pooled."""
+    wanted = []
+    for r in rows:
+        if r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect"):
+            continue
+        trained, flown, defence = _setting(r)
+        if trained not in threat_models or flown != trained:
+            continue
+        if r.get("search_row"):
+            if r["search_row"] not in search_rows or r.get("searched_against") != f"asgard-student_{trained}":
+                continue
+            row, against = r["search_row"], "own"
+        elif r["attack"] in search_rows:
+            row, against = r["attack"], TABLE1_DRAWS
+        else:
+            continue
+        wanted.append({**r, "attack": row, "method": "|".join((trained, against, defence))})
+    summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
+    table = []
+    for label in threat_models:
+        for row in search_rows:
+            for against in (TABLE1_DRAWS, "own"):
+                for defence in ("own", "observer-received", "clip", "own+clip"):
+                    s = summary.get((row, "|".join((label, against, defence))))
+                    if s is None:
+                        continue
+                    table.append({"table": "threat-adaptive", "threat": label, "row": row, "against": against,
+                                  "defence": defence, "seeds": s["seeds"], "episodes": s["episodes"],
+                                  **_metric_columns(s), **{k: s[k] for k in ("results_versions",) if k in s}})
     return table
 
 
@@ -239,9 +278,26 @@ def _markdown_threat(table: Sequence[Row], radius_m: float) -> str:
             "Success ≤5 m", "Crash", "Drift under attack, m", "Restore ratio"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:
-        own = "blind monitor" if "blind" in r["trained_under"] else "student monitor"
-        defence = f"its own ({own})" if r["defence"] == "own" else _DEFENCE_NAMES.get(r["defence"], r["defence"])
-        lines.append(f"| {r['attack']} | {r['trained_under']} | {r['flown_under']} | {defence} "
+        lines.append(f"| {r['attack']} | {r['trained_under']} | {r['flown_under']} "
+                     f"| {_defence_name(r['trained_under'], r['defence'])} "
+                     f"| {r['seeds']} × {r['episodes'] // max(r['seeds'], 1)} | {_pct(r, 'success')} "
+                     f"| {_pct(r, 'success_5m')} | {_pct(r, 'crash')} | {_num(r, 'drift_attack_m')} "
+                     f"| {_num(r, 'restore_ratio')} |")
+    return "\n".join(lines) + "\n"
+
+
+def _defence_name(trained_under: str, defence: str) -> str:
+    own = "blind monitor" if "blind" in trained_under else "student monitor"
+    return f"its own ({own})" if defence == "own" else _DEFENCE_NAMES.get(defence, defence)
+
+
+def _markdown_threat_adaptive(table: Sequence[Row], radius_m: float) -> str:
+    head = ["Trained and flown under", "Row", "Attack", "Defence", "Seeds × episodes", f"Success ≤{radius_m:g} m",
+            "Success ≤5 m", "Crash", "Drift under attack, m", "Restore ratio"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table:
+        attack = "Table 1 draws" if r["against"] == TABLE1_DRAWS else "**its worst found**"
+        lines.append(f"| {r['threat']} | {r['row']} | {attack} | {_defence_name(r['threat'], r['defence'])} "
                      f"| {r['seeds']} × {r['episodes'] // max(r['seeds'], 1)} | {_pct(r, 'success')} "
                      f"| {_pct(r, 'success_5m')} | {_pct(r, 'crash')} | {_num(r, 'drift_attack_m')} "
                      f"| {_num(r, 'restore_ratio')} |")
@@ -270,9 +326,11 @@ def _goal(zoo: Sequence[Row], adaptive: Sequence[Row], search_rows: Sequence[str
     return f"{goal}: **not met** under {len(short)} of {len(mine)}: {'; '.join(short)}.{pending}"
 
 
-def _threat_lines(s: Scale, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
-    """The subsection "Threat models" (markdown lines; nothing where no row is there), its table written as
-    ``out_dir/robustness_threat.csv``."""
+def _threat_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
+    """The subsection "Threat models" (markdown lines; nothing where no row is there), its tables written as
+    ``out_dir/robustness_threat.csv`` and, where the threat-model students were searched against,
+    ``robustness_threat_adaptive.csv`` and ``robustness_threat_searches.csv``."""
+    s = plan.scale
     threat = threat_table(rows, s.threat_models)
     if not threat:
         return []
@@ -288,7 +346,36 @@ def _threat_lines(s: Scale, rows: Sequence[Row], out_dir: Path, radius_m: float)
             "student; under `blind-monitor` its defence is the learned blind monitor. `Flown under` another "
             "model than `trained under`: the paper's student meeting an attacker with the echo capability it "
             "was not trained for.", "", *missing, _markdown_threat(threat, radius_m),
-            "CSV: [robustness_threat.csv](robustness_threat.csv)", ""]
+            "CSV: [robustness_threat.csv](robustness_threat.csv)", "",
+            *_threat_adaptive_lines(plan, root, rows, out_dir, radius_m)]
+
+
+def _threat_adaptive_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
+    """The threat-model students against the adaptive attacker (markdown lines; nothing where no search of theirs
+    is done), the tables written as CSV into ``out_dir``."""
+    s = plan.scale
+    adaptive = threat_adaptive_table(rows, s.threat_models, s.search_rows)
+    searches = search_table(plan, root, threat=True)
+    if not (searches or any(r["against"] != TABLE1_DRAWS for r in adaptive)):
+        return []
+    covered = min(s.robustness_seeds or s.seeds, s.seeds)
+    lines = ["#### The adaptive attacker under the threat models", "",
+             f"The same search as against the paper's pipelines ({s.search_budget} candidates, {s.search_missions} "
+             f"search missions of seed {s.search_seed}), against each threat-model student of training seed(s) "
+             f"0 .. {covered - 1}, flown under its own threat model (the echo capability included); its best "
+             "attack is then flown on the evaluation missions against that student with each of its defences, "
+             "beside the row's Table 1 draws. Under these models the monitor does not read the clean command, so "
+             "unlike under `paper` a bias can be chosen to beat it.", ""]
+    if adaptive:
+        write_table_csv(adaptive, out_dir / "robustness_threat_adaptive.csv")
+        lines += [_markdown_threat_adaptive(adaptive, radius_m),
+                  "CSV: [robustness_threat_adaptive.csv](robustness_threat_adaptive.csv)", ""]
+    if searches:
+        write_table_csv(searches, out_dir / "robustness_threat_searches.csv")
+        lines += ["The searches, on their own search missions (flights capped 10 s after the window, as searched):",
+                  "", _markdown_searches(searches),
+                  "CSV: [robustness_threat_searches.csv](robustness_threat_searches.csv)", ""]
+    return lines
 
 
 def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
@@ -302,7 +389,7 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
                     f"seed); `asgard reproduce --preset {s.name} --add robustness` adds the attack zoo, the adaptive "
                     "attacker and detection (docs/robustness.md). Every cell flies Table 2's "
                     f"{s.episodes} missions (evaluation seed {s.eval_seed}); success ≤{radius_m:g} m is the strict "
-                    "one and ≤5 m the paper's ε.", "", *_threat_lines(s, rows, out_dir, radius_m)]
+                    "one and ≤5 m the paper's ε.", "", *_threat_lines(plan, root, rows, out_dir, radius_m)]
         return [*title, f"Not in this plan: `asgard reproduce --preset {s.name} --add robustness` adds it (the attack "
                 "zoo, the adaptive attacker and its cross-application, the threat models, detection; "
                 "docs/robustness.md); `--add threat-models` its threat models alone, at every seed.", ""]
@@ -355,7 +442,7 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
     if "threat-models" in plan.experiments:
         lines += ["The threat-model table covers every training seed of the plan (the `threat-models` "
                   "experiment is in it too): its `Seeds` column says how many.", ""]
-    lines += _threat_lines(s, rows, out_dir, radius_m)
+    lines += _threat_lines(plan, root, rows, out_dir, radius_m)
     detection, roc = detection_tables(plan, root)
     if detection:
         write_table_csv(detection, out_dir / "robustness_detection.csv")
