@@ -475,6 +475,13 @@ def test_a_threat_models_report_holds_the_threat_table_at_every_seed_and_no_zoo(
         "seed 0 no crash, seed 1 one in four: the mean over the two seeds"
     assert not (out / "robustness_zoo.csv").exists()
     assert "No records yet" not in section, "every threat student has its cells"
+    for search in plan.searches:
+        _fake_search(search, root, 0.5)
+    write_report(plan, root, out)
+    worst = _read(out / "robustness_threat_adaptive.csv")
+    assert worst and all(int(r["seeds"]) == 1 for r in worst), \
+        "the Table 1 draws beside a searched attack rest on the searched seed 0 only, not on both"
+    assert {r["against"] for r in worst} == {"table1", "own"}
 
 
 def test_a_threat_table_without_a_students_cells_names_the_missing_threat_models(tmp_path):

@@ -169,14 +169,17 @@ def threat_table(rows: Sequence[Row], threat_models: Sequence[str]) -> list[Row]
     return table
 
 
-def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], search_rows: Sequence[str]) -> list[Row]:
+def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], search_rows: Sequence[str],
+                          seeds: int) -> list[Row]:
     """Per threat model of ``threat_models``, row of ``search_rows`` and defence: the ASGARD student distilled and
     flown under that model under the row's Table 1 draws (``against`` = :data:`TABLE1_DRAWS`, its threat-model
     cell) and under the attack the adaptive attacker found against it (``against`` = ``own``), on the same
-    evaluation missions; the seeds of each pooled."""
+    evaluation missions, over training seeds 0 .. ``seeds`` - 1 (those searched against, so that both rows rest on
+    the same students)."""
     wanted = []
     for r in rows:
-        if r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect"):
+        if (r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect")
+                or int(r["train_seed"]) >= seeds):
             continue
         trained, flown, defence = _setting(r)
         if trained not in threat_models or flown != trained:
@@ -354,18 +357,20 @@ def _threat_adaptive_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir:
     """The threat-model students against the adaptive attacker (markdown lines; nothing where no search of theirs
     is done), the tables written as CSV into ``out_dir``."""
     s = plan.scale
-    adaptive = threat_adaptive_table(rows, s.threat_models, s.search_rows)
+    covered = min(s.robustness_seeds or s.seeds, s.seeds)
+    adaptive = threat_adaptive_table(rows, s.threat_models, s.search_rows, covered)
     searches = search_table(plan, root, threat=True)
     if not (searches or any(r["against"] != TABLE1_DRAWS for r in adaptive)):
         return []
-    covered = min(s.robustness_seeds or s.seeds, s.seeds)
+    seeds = "training seed 0" if covered == 1 else f"training seeds 0 .. {covered - 1}"
     lines = ["#### The adaptive attacker under the threat models", "",
              f"The same search as against the paper's pipelines ({s.search_budget} candidates, {s.search_missions} "
-             f"search missions of seed {s.search_seed}), against each threat-model student of training seed(s) "
-             f"0 .. {covered - 1}, flown under its own threat model (the echo capability included); its best "
-             "attack is then flown on the evaluation missions against that student with each of its defences, "
-             "beside the row's Table 1 draws. Under these models the monitor does not read the clean command, so "
-             "unlike under `paper` a bias can be chosen to beat it.", ""]
+             f"search missions of seed {s.search_seed}), against each threat-model student of {seeds}, flown "
+             "under its own threat model (the echo capability included); its best attack is then flown on the "
+             "evaluation missions against that student with each of its defences, beside the row's Table 1 draws "
+             "flown by the same students (so these rows may hold fewer seeds than the table above). Under these "
+             "models the monitor does not read the clean command, so unlike under `paper` a bias can be chosen "
+             "to beat it.", ""]
     if adaptive:
         write_table_csv(adaptive, out_dir / "robustness_threat_adaptive.csv")
         lines += [_markdown_threat_adaptive(adaptive, radius_m),
