@@ -164,6 +164,11 @@ class Scale:
             if ThreatModel.from_label(label).label == "paper":
                 raise ConfigError("Scale.threat_models: 'paper' is Table 2's student already; list the others")
 
+    @property
+    def robustness_covered(self) -> int:
+        """How many training seeds (0 .. n - 1) the robustness experiment and the threat-model searches cover."""
+        return min(self.robustness_seeds or self.seeds, self.seeds)
+
     def budgets(self, scenario: str) -> tuple[int, int]:
         """``(training, distillation)`` budgets of a scenario's runs, env steps."""
         if scenario == "nominal":
@@ -432,21 +437,21 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
         for defence in ("own", "recompute"):
             plan.add_eval(_table2_cell(scale, asgard, attack, defence))
         for label, student in students.items():
-            for defence in _threat_defences(label):
+            for defence in threat_defences(label):
                 plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
             if not ThreatModel.from_label(label).blind:
                 plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
-    if asgard.seed >= (scale.robustness_seeds or scale.seeds):
+    if asgard.seed >= scale.robustness_covered:
         return
     for label, student in students.items():
         for row in scale.search_rows:
             search = SearchJob(student, row, scale.search_budget, scale.search_missions, scale.search_seed,
                                scale.search_population, s0)
-            for defence in _threat_defences(label):
+            for defence in threat_defences(label):
                 plan.add_eval(EvalJob.searched(student, search, n, defence=defence))
 
 
-def _threat_defences(label: str) -> tuple[str, ...]:
+def threat_defences(label: str) -> tuple[str, ...]:
     """The defences a threat-model student flies with: its own; a blind one also the classical reference and the
     trivial rule, both on the received command only, and its blind monitor with its output cut to the box (the
     prior it did not learn on gain)."""
@@ -496,7 +501,7 @@ def build_plan(scale: Scale, experiments: tuple[str, ...] | list[str] = EXPERIME
             for attack in ("none", *ATTACKS, *STEALTHY):
                 plan.add_eval(EvalJob(job, attack, n, s0))
             plan.add_curve(job)
-        if "robustness" in experiments and seed < (scale.robustness_seeds or scale.seeds):
+        if "robustness" in experiments and seed < scale.robustness_covered:
             _robustness(plan, scale, seed, mix, baselines)
         if "threat-models" in experiments:
             _threat_models(plan, scale, mix)

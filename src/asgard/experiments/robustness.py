@@ -33,6 +33,7 @@ from asgard.experiments.presets import (
     ROBUSTNESS_METHODS,
     RULE_REFERENCES,
     Plan,
+    threat_defences,
 )
 from asgard.experiments.tables import (
     attack_table,
@@ -150,8 +151,7 @@ def threat_table(rows: Sequence[Row], threat_models: Sequence[str]) -> list[Row]
     flown under it (``paper+echo``)."""
     settings = [("paper", "paper", "own"), ("paper", "paper", "recompute")]
     for label in threat_models:
-        settings += [(label, label, "own"), (label, label, "observer-received"), (label, label, "clip"),
-                     (label, label, "own+clip"), ("paper", label, "own")]
+        settings += [*((label, label, d) for d in threat_defences(label)), ("paper", label, "own")]
     wanted = [{**r, "method": "|".join(_setting(r))} for r in rows
               if r["method"] == "asgard-student" and r["train_scenario"] == "attack-mix" and not r.get("detect")
               and not r.get("search_row") and _setting(r) in settings]
@@ -198,7 +198,7 @@ def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], sea
     for label in threat_models:
         for row in search_rows:
             for against in (TABLE1_DRAWS, "own"):
-                for defence in ("own", "observer-received", "clip", "own+clip"):
+                for defence in threat_defences(label):
                     s = summary.get((row, "|".join((label, against, defence))))
                     if s is None:
                         continue
@@ -282,11 +282,14 @@ def _markdown_threat(table: Sequence[Row], radius_m: float) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:
         lines.append(f"| {r['attack']} | {r['trained_under']} | {r['flown_under']} "
-                     f"| {_defence_name(r['trained_under'], r['defence'])} "
-                     f"| {r['seeds']} × {r['episodes'] // max(r['seeds'], 1)} | {_pct(r, 'success')} "
-                     f"| {_pct(r, 'success_5m')} | {_pct(r, 'crash')} | {_num(r, 'drift_attack_m')} "
-                     f"| {_num(r, 'restore_ratio')} |")
+                     f"| {_defence_name(r['trained_under'], r['defence'])} | {_threat_metric_cells(r)} |")
     return "\n".join(lines) + "\n"
+
+
+def _threat_metric_cells(r: Row) -> str:
+    """The threat tables' columns from ``Seeds × episodes`` to ``Restore ratio`` of one row."""
+    return (f"{r['seeds']} × {r['episodes'] // max(r['seeds'], 1)} | {_pct(r, 'success')} | {_pct(r, 'success_5m')} "
+            f"| {_pct(r, 'crash')} | {_num(r, 'drift_attack_m')} | {_num(r, 'restore_ratio')}")
 
 
 def _defence_name(trained_under: str, defence: str) -> str:
@@ -301,9 +304,7 @@ def _markdown_threat_adaptive(table: Sequence[Row], radius_m: float) -> str:
     for r in table:
         attack = "Table 1 draws" if r["against"] == TABLE1_DRAWS else "**its worst found**"
         lines.append(f"| {r['threat']} | {r['row']} | {attack} | {_defence_name(r['threat'], r['defence'])} "
-                     f"| {r['seeds']} × {r['episodes'] // max(r['seeds'], 1)} | {_pct(r, 'success')} "
-                     f"| {_pct(r, 'success_5m')} | {_pct(r, 'crash')} | {_num(r, 'drift_attack_m')} "
-                     f"| {_num(r, 'restore_ratio')} |")
+                     f"| {_threat_metric_cells(r)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -353,21 +354,26 @@ def _threat_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, ra
             *_threat_adaptive_lines(plan, root, rows, out_dir, radius_m)]
 
 
+def _seeds_text(n: int) -> str:
+    """``training seed 0`` or ``training seeds 0 .. n - 1``."""
+    return "training seed 0" if n == 1 else f"training seeds 0 .. {n - 1}"
+
+
 def _threat_adaptive_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
     """The threat-model students against the adaptive attacker (markdown lines; nothing where no search of theirs
     is done), the tables written as CSV into ``out_dir``."""
     s = plan.scale
-    covered = min(s.robustness_seeds or s.seeds, s.seeds)
+    covered = s.robustness_covered
     adaptive = threat_adaptive_table(rows, s.threat_models, s.search_rows, covered)
     searches = search_table(plan, root, threat=True)
     if not (searches or any(r["against"] != TABLE1_DRAWS for r in adaptive)):
         return []
-    seeds = "training seed 0" if covered == 1 else f"training seeds 0 .. {covered - 1}"
     lines = ["#### The adaptive attacker under the threat models", "",
              f"The same search as against the paper's pipelines ({s.search_budget} candidates, {s.search_missions} "
-             f"search missions of seed {s.search_seed}), against each threat-model student of {seeds}, flown "
-             "under its own threat model (the echo capability included); its best attack is then flown on the "
-             "evaluation missions against that student with each of its defences, beside the row's Table 1 draws "
+             f"search missions of seed {s.search_seed}), against each threat-model student of "
+             f"{_seeds_text(covered)}, flown under its own threat model (the echo capability included); its best "
+             "attack is then flown on the evaluation missions against that student with each of its defences, "
+             "beside the row's Table 1 draws "
              "flown by the same students (so these rows may hold fewer seeds than the table above). Under these "
              "models the monitor does not read the clean command, so unlike under `paper` a bias can be chosen "
              "to beat it.", ""]
@@ -400,8 +406,8 @@ def robustness_section(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Pat
                 "docs/robustness.md); `--add threat-models` its threat models alone, at every seed.", ""]
     from asgard.experiments.detection import markdown_detection_table, plot_roc
 
-    covered = min(s.robustness_seeds or s.seeds, s.seeds)
-    seeds = "training seed 0" if covered == 1 else f"training seeds 0 .. {covered - 1}"
+    covered = s.robustness_covered
+    seeds = _seeds_text(covered)
     budget, missions = SEARCH_TARGET
     reduced = s.search_budget < budget or s.search_missions < missions
     lines = [*title,
