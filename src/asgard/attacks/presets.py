@@ -29,13 +29,14 @@ the shortest window and the full bias then holds for the rest of it.
 
 The attack zoo (:mod:`asgard.attacks.zoo`) adds ``<row>-<profile>`` for every Table 1 row and every zoo profile
 (``pitch-sinusoid``, ``roll-flip``, ``all-replay``, ...), inside the row's bound and window; the ``zoo`` mix draws
-from all of them, ``attack-zoo`` from them and Table 1's five.
+from all of them, ``attack-zoo`` from them and Table 1's five. ``<row>-search-space`` draws the adaptive attacker's search space of a
+row at random; the ``attack-search`` mix (adversarial training) draws from those and Table 1's five.
 """
 
 from __future__ import annotations
 
 from asgard.attacks.spec import AttackSpec, Profile
-from asgard.attacks.zoo import ZOO_PROFILES, zoo_presets
+from asgard.attacks.zoo import ZOO_PROFILES, search_space, zoo_presets
 from asgard.errors import ConfigError
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "MIX_NAMES",
     "PRESETS",
     "PRESET_NAMES",
+    "SEARCH_SPACE_PRESET_NAMES",
     "STEALTHY_MIN_DURATION_S",
     "TABLE1",
     "TABLE1_MIN_DURATION_S",
@@ -89,6 +91,7 @@ TABLE1: dict[str, AttackSpec] = {
 """Table 1's five rows (constant profile), by name."""
 
 _ZOO = zoo_presets(TABLE1)
+_SEARCH_SPACE = {spec.name: spec for spec in (search_space(row) for row in TABLE1.values())}
 
 PRESETS: dict[str, AttackSpec] = {
     **TABLE1,
@@ -112,15 +115,19 @@ PRESETS: dict[str, AttackSpec] = {
         step_interval_s=ROLL_STEP_INTERVAL_S,
     ),
     **_ZOO,
+    **_SEARCH_SPACE,
 }
-"""Every named attack: Table 1's five (constant profile), the two stealthy roll attacks, and the zoo's
-``<row>-<profile>`` attacks (:mod:`asgard.attacks.zoo`)."""
+"""Every named attack: Table 1's five (constant profile), the two stealthy roll attacks, the zoo's
+``<row>-<profile>`` attacks (:mod:`asgard.attacks.zoo`) and the adaptive attacker's search space of every row
+drawn at random, ``<row>-search-space`` (:func:`asgard.attacks.zoo.search_space`)."""
 
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)
 """Names of the presets, in registry order."""
 
 ZOO_PRESET_NAMES: tuple[str, ...] = tuple(_ZOO)
 """Names of the zoo's presets: every Table 1 row (outer) with every zoo profile (inner)."""
+SEARCH_SPACE_PRESET_NAMES: tuple[str, ...] = tuple(_SEARCH_SPACE)
+"""Names of the search-space presets, ``<row>-search-space`` for every Table 1 row."""
 
 MIXES: dict[str, tuple[str, ...]] = {
     "attack-mix": ("pitch", "roll", "thrust", "gain", "all"),
@@ -129,10 +136,12 @@ MIXES: dict[str, tuple[str, ...]] = {
     "nominal": (),
     "zoo": ZOO_PRESET_NAMES,
     "attack-zoo": ("pitch", "roll", "thrust", "gain", "all", *ZOO_PRESET_NAMES),
+    "attack-search": ("pitch", "roll", "thrust", "gain", "all", *SEARCH_SPACE_PRESET_NAMES),
 }
 """Training mixes: the presets an attacked episode draws from (uniformly unless weighted). "attack-mix" is
 Table 1's five; "pitch-only" / "gain-only" are the zero-shot training sets; "nominal" has no attacks (use it
-with ``p_attack = 0``); "zoo" is the attack zoo, "attack-zoo" the zoo and Table 1's five."""
+with ``p_attack = 0``); "zoo" is the attack zoo, "attack-zoo" the zoo and Table 1's five; "attack-search" Table 1's
+five and the adaptive attacker's search space of every row (adversarial training against the search)."""
 
 MIX_NAMES: tuple[str, ...] = tuple(MIXES)
 """Names of the mixes."""
@@ -151,8 +160,9 @@ def get_preset(name: str) -> AttackSpec:
 
 def describe_presets() -> str:
     """The preset names, the zoo's as a pattern (for error messages)."""
-    paper = [n for n in PRESET_NAMES if n not in _ZOO]
-    return f"{paper} and the zoo's <row>-<profile> for rows {list(TABLE1)} and profiles {list(ZOO_PROFILES)}"
+    paper = [n for n in PRESET_NAMES if n not in _ZOO and n not in _SEARCH_SPACE]
+    return (f"{paper}, the zoo's <row>-<profile> for rows {list(TABLE1)} and profiles {list(ZOO_PROFILES)}, and "
+            "<row>-search-space for every row")
 
 
 def get_mix(name: str) -> tuple[str, ...]:

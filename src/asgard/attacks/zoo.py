@@ -32,6 +32,7 @@ __all__ = [
     "PULSE_PERIOD_S",
     "REPLAY_S",
     "SCALE_RANGE",
+    "SEARCH_SCALE_RANGE",
     "SEGMENTS",
     "SINUSOID_HZ",
     "WALK_RATE",
@@ -44,6 +45,7 @@ __all__ = [
     "pulse",
     "replay",
     "scale",
+    "search_space",
     "sinusoid",
     "walk",
     "zoo_presets",
@@ -73,6 +75,10 @@ REPLAY_S: float = 5.0
 
 SEGMENTS: int = 4
 """Segments of the zoo's random piecewise-constant levels."""
+
+SEARCH_SCALE_RANGE: tuple[float, float] = (-1.0, 3.0)
+"""Range of the gain on the intercepted clean action that the adaptive attacker searches over
+(:class:`asgard.eval.search.SearchConfig`) and :func:`search_space` draws from: -1 a sign flip, 0 a cut, 3 tripled."""
 
 
 def _name(row: AttackSpec, profile: str) -> str:
@@ -142,6 +148,16 @@ def levels(row: AttackSpec, segments: int = SEGMENTS) -> AttackSpec:
     """Piecewise-constant bias: the window in ``segments`` equal parts, each with its own level drawn in the
     bound. Write access, a timer and a schedule; the shape the adaptive attacker searches over."""
     return _zoo(row, "levels", profile=Profile.LEVELS, segments=segments)
+
+
+def search_space(row: AttackSpec, segments: int = SEGMENTS, k: tuple[float, float] = SEARCH_SCALE_RANGE) -> AttackSpec:
+    """The adaptive attacker's search space as a family each episode draws from (preset ``<row>-search-space``):
+    ``segments`` piecewise-constant levels in the bound on a gain ``k`` on the clean action (a' = k a + level, the
+    bias clipped to the bound), the parameters :func:`asgard.eval.search.search_attack` searches, drawn at random.
+    The attacker needs what the scaling and the levels need (read-and-rewrite access, a timer, a schedule). Not a
+    zoo profile (the ``zoo`` mix keeps its attacks): it is what adversarial training draws from (the
+    ``attack-search`` mix), so a defence is trained on the whole space the searches look for its worst case in."""
+    return compose(f"{row.name}-search-space", levels(row, segments), scale(row, k))
 
 
 _ONE_OF = {"scale": None, "source": Source.CLEAN, "walk_rate": None, "noise": None}

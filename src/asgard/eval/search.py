@@ -40,6 +40,7 @@ import numpy as np
 
 from asgard.attacks import CHANNEL_INDEX, NUM_CHANNELS, AttackSamplerConfig, AttackSpec, AttackWindow, Profile
 from asgard.attacks.spec import MAX_SEGMENTS, SCALE_LIMIT
+from asgard.attacks.zoo import SEARCH_SCALE_RANGE, SEGMENTS
 from asgard.envs import EnvConfig
 from asgard.errors import ConfigError, check_positive
 from asgard.eval.evaluate import Controller, EpisodeRecord, evaluate_cells, evaluate_forks, summarize
@@ -72,9 +73,9 @@ class SearchConfig:
     """Seed of the search missions (as ``asgard eval --seed``) and of the search's own draws."""
     eval_seeds: tuple[int, ...] = (12345,)
     """Seeds of the evaluation missions the search missions must be disjoint from (Table 2's is 12345)."""
-    segments: int = 4
+    segments: int = SEGMENTS
     """Piecewise-constant levels per channel, 1 to :data:`~asgard.attacks.spec.MAX_SEGMENTS`."""
-    scale_range: tuple[float, float] | None = (-1.0, 3.0)
+    scale_range: tuple[float, float] | None = SEARCH_SCALE_RANGE
     """Range of the gain on the intercepted clean action (-1: a sign flip, 0: cut, 3: tripled), inside
     +-:data:`~asgard.attacks.spec.SCALE_LIMIT`; None: no gain (a purely additive attack)."""
     drift_weight: float = 0.01

@@ -180,6 +180,10 @@ class TrainJob:
     lr_schedule: str | None = None
     """A student's ``DistillConfig.lr_schedule`` where it is not the default ``constant``: ``linear``. None: constant,
     and the key is the one such runs had before the field existed (:data:`ADDED_LATER`)."""
+    distill_scenario: str | None = None
+    """A student's distillation scenario where it is not its teacher's (``StudentConfig.scenario``;
+    ``asgard.methods.SCENARIOS``), e.g. ``attack-search``: adversarial training against the adaptive attacker's
+    search space. It adds ``_distill-<scenario>`` to the label. None: the teacher's, and label and key as before."""
     observe_xy: bool = False
     """A teacher's or baseline's ``TaskConfig.observe_xy`` (its students fly its env, so they take it). False: the
     default (x, y hidden). True: the absolute x, y shown, as before the default changed; it adds ``_absxy`` to the
@@ -212,6 +216,16 @@ class TrainJob:
             if self.lr_schedule not in allowed:
                 raise ConfigError(f"TrainJob.lr_schedule={self.lr_schedule!r}: allowed {allowed} (None: constant, "
                                   "the default, so the job keeps its key)")
+        if self.distill_scenario is not None:
+            from asgard.methods import SCENARIOS
+
+            if self.method not in STUDENT_METHODS:
+                raise ConfigError(f"TrainJob.distill_scenario={self.distill_scenario!r}: only the students "
+                                  f"{list(STUDENT_METHODS)} distil, not {self.method}")
+            if self.distill_scenario not in SCENARIOS or self.distill_scenario == self.scenario:
+                raise ConfigError(f"TrainJob.distill_scenario={self.distill_scenario!r}: allowed "
+                                  f"{[s for s in SCENARIOS if s != self.scenario]} (None: the teacher's "
+                                  f"{self.scenario!r}, so the job keeps its key)")
         if self.observe_xy and self.method in STUDENT_METHODS:
             raise ConfigError("TrainJob.observe_xy: a student flies its teacher's env; set it on the teacher job")
         if self.threat is not None:
@@ -256,6 +270,7 @@ class TrainJob:
         tag = ("_privcritic" if self.privileged_critic else "") + ("" if self.threat is None else f"_{self.threat}")
         tag += "" if self.monitor_form is None else f"_monitor-{self.monitor_form}"
         tag += "_absxy" if self.observes_xy else ""
+        tag += "" if self.distill_scenario is None else f"_distill-{self.distill_scenario}"
         return f"{self.method}_{self.scenario}{tag}_seed{self.seed}"
 
     def config(self, root: Path, run_name: str | None = None) -> Any:
@@ -269,6 +284,8 @@ class TrainJob:
                                  out_dir=out, run_name=run_name, progress=False)
             if self.lr_schedule is not None:
                 cfg = replace(cfg, distill=replace(cfg.distill, lr_schedule=self.lr_schedule))
+            if self.distill_scenario is not None:
+                cfg = replace(cfg, scenario=self.distill_scenario)
             return cfg if self.threat is None else replace(cfg, threat=ThreatModel.from_label(self.threat))
         cfg = preset(self.method, self.scenario, seed=self.seed, timesteps=self.timesteps, out_dir=out,
                      privileged_critic=self.privileged_critic, run_name=run_name, progress=False)
@@ -294,7 +311,7 @@ class TrainJob:
         if self.teacher is None:
             record = to_plain(cfg.resolved())
         else:  # resolving would read the teacher's run: its key stands for it, and the scenario is the job's
-            record = {**to_plain(cfg), "teacher": self.teacher.key(), "scenario": self.scenario}
+            record = {**to_plain(cfg), "teacher": self.teacher.key(), "scenario": self.distill_scenario or self.scenario}
         return key_of(record, self.method, self.scenario)
 
     def run_dir(self, root: Path) -> Path:
@@ -402,8 +419,13 @@ class SearchJob(_CellJob):
 
     @property
     def target(self) -> str:
-        """What was searched against: the method, with the run's threat model where it has one."""
-        return self.method + ("" if self.run is None or self.run.threat is None else f"_{self.run.threat}")
+        """What was searched against: the method, with the run's threat model and distillation scenario where it
+        has them (``asgard-student_blind-monitor_distill-attack-search``)."""
+        r = self.run
+        if r is None:
+            return self.method
+        return self.method + ("" if r.threat is None else f"_{r.threat}") + (
+            "" if r.distill_scenario is None else f"_distill-{r.distill_scenario}")
 
     @property
     def attack(self) -> str:
@@ -493,7 +515,7 @@ class EvalJob(_CellJob):
 
     def keys(self) -> dict[str, Any]:
         """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own; the run's
-        ``train_threat`` where it has one; ``detect`` on a detection cell; the search's on a searched attack)."""
+        ``train_threat`` and ``train_distill_scenario`` where it has them; ``detect`` on a detection cell; the search's on a searched attack)."""
         r = self.run
         out: dict[str, Any] = {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
                                "train_seed": -1 if r is None else r.seed,
@@ -504,6 +526,8 @@ class EvalJob(_CellJob):
             out["threat"] = self.threat
         if r is not None and r.threat is not None:
             out["train_threat"] = r.threat
+        if r is not None and r.distill_scenario is not None:
+            out["train_distill_scenario"] = r.distill_scenario
         if self.detect:
             out["detect"] = True
         if self.search is not None:

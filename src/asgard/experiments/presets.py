@@ -116,6 +116,12 @@ class Scale:
     robustness_seeds: int | None = None
     """Training seeds the robustness experiment covers (0 .. n - 1; None: all ``seeds``), and whose threat-model
     students the adaptive attacker searches against (both experiments, :func:`_threat_models`)."""
+    hardened_threat_models: tuple[str, ...] = ()
+    """Threat models of ``threat_models`` whose student is also trained adversarially (:func:`_threat_models`): a
+    second student distilled under the ``attack-search`` scenario (Table 1's five and the adaptive attacker's search
+    space of every row, drawn at random) on the seeds the searches cover, flown with its own defence under no
+    attack and Table 2's attacks, under the attacks found against the attack-mix student (do they transfer?) and
+    under the attacks a search finds against it."""
     threat_student_lr_schedule: str | None = None
     """``DistillConfig.lr_schedule`` of the threat-model students (:func:`_threat_models`); None:
     ``student_lr_schedule``. Measured at paper scale (docs/robustness.md, 2026-12-25): distilled at the constant
@@ -163,6 +169,10 @@ class Scale:
         for label in self.threat_models:
             if ThreatModel.from_label(label).label == "paper":
                 raise ConfigError("Scale.threat_models: 'paper' is Table 2's student already; list the others")
+        bad = [label for label in self.hardened_threat_models if label not in self.threat_models]
+        if bad:
+            raise ConfigError(f"Scale.hardened_threat_models: {bad} not in threat_models; allowed: "
+                              f"{list(self.threat_models)}")
 
     @property
     def robustness_covered(self) -> int:
@@ -228,7 +238,10 @@ SCALES: dict[str, Scale] = {
                    search_missions=100, search_population=16, robustness_seeds=1,
                    # the threat-model students at the linear rate: at the constant one the blind-monitor students
                    # failed clean flights on 2 of 3 seeds (docs/robustness.md, 2026-12-25)
-                   threat_student_lr_schedule="linear"),
+                   threat_student_lr_schedule="linear",
+                   # adversarial training where a searched attack broke the student (docs/robustness.md,
+                   # 2026-12-25: every blind defence crashed under its searched thrust attack)
+                   hardened_threat_models=("blind-monitor", "blind-monitor+echo")),
 }
 """The reproduction presets."""
 
@@ -444,11 +457,24 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
     if asgard.seed >= scale.robustness_covered:
         return
     for label, student in students.items():
+        hardened = (scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label,
+                                      distill_scenario=HARDENED_SCENARIO)
+                    if label in scale.hardened_threat_models else None)
+        if hardened is not None:
+            for attack in ("none", *ATTACKS):
+                plan.add_eval(EvalJob(hardened, attack, n, s0))
         for row in scale.search_rows:
             search = SearchJob(student, row, scale.search_budget, scale.search_missions, scale.search_seed,
                                scale.search_population, s0)
             for defence in threat_defences(label):
                 plan.add_eval(EvalJob.searched(student, search, n, defence=defence))
+            if hardened is not None:  # the attack found against the attack-mix student, and its own search
+                plan.add_eval(EvalJob.searched(hardened, search, n))
+                plan.add_eval(EvalJob.searched(hardened, replace(search, run=hardened), n))
+
+
+HARDENED_SCENARIO = "attack-search"
+"""The distillation scenario of the adversarially trained threat-model students (``Scale.hardened_threat_models``)."""
 
 
 def threat_defences(label: str) -> tuple[str, ...]:
