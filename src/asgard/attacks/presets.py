@@ -29,8 +29,9 @@ the shortest window and the full bias then holds for the rest of it.
 
 The attack zoo (:mod:`asgard.attacks.zoo`) adds ``<row>-<profile>`` for every Table 1 row and every zoo profile
 (``pitch-sinusoid``, ``roll-flip``, ``all-replay``, ...), inside the row's bound and window; the ``zoo`` mix draws
-from all of them, ``attack-zoo`` from them and Table 1's five. ``<row>-search-space`` draws the adaptive attacker's search space of a
-row at random; the ``attack-search`` mix (adversarial training) draws from those and Table 1's five.
+from all of them, ``attack-zoo`` from them and Table 1's five. ``<row>-search-space`` draws the adaptive
+attacker's search space of a row at random; the ``attack-search`` mix (adversarial training) draws from those and
+Table 1's five.
 """
 
 from __future__ import annotations

@@ -311,7 +311,8 @@ class TrainJob:
         if self.teacher is None:
             record = to_plain(cfg.resolved())
         else:  # resolving would read the teacher's run: its key stands for it, and the scenario is the job's
-            record = {**to_plain(cfg), "teacher": self.teacher.key(), "scenario": self.distill_scenario or self.scenario}
+            record = {**to_plain(cfg), "teacher": self.teacher.key(),
+                      "scenario": self.distill_scenario or self.scenario}
         return key_of(record, self.method, self.scenario)
 
     def run_dir(self, root: Path) -> Path:
@@ -515,7 +516,8 @@ class EvalJob(_CellJob):
 
     def keys(self) -> dict[str, Any]:
         """The cell's columns in every record row (``defence`` and ``threat`` where not the run's own; the run's
-        ``train_threat`` and ``train_distill_scenario`` where it has them; ``detect`` on a detection cell; the search's on a searched attack)."""
+        ``train_threat`` and ``train_distill_scenario`` where it has them; ``detect`` on a detection cell; the
+        search's on a searched attack)."""
         r = self.run
         out: dict[str, Any] = {"method": self.method, "train_scenario": "none" if r is None else r.scenario,
                                "train_seed": -1 if r is None else r.seed,
