@@ -151,6 +151,44 @@ def test_the_threat_students_take_their_own_schedule_and_nothing_else_moves():
         replace(TOY, threat_student_lr_schedule="cosine")
 
 
+def test_a_hardened_threat_student_distils_on_the_search_space_meets_both_searches_and_is_searched_again():
+    scale = replace(TOY, hardened_threat_models=("blind-monitor",))
+    plain, plan = build_plan(TOY, ["threat-models"]), build_plan(scale, ["threat-models"])
+    (hardened,) = [j for j in plan.train if j.distill_scenario is not None]
+    student = next(j for j in plan.train if j.threat == "blind-monitor" and j.distill_scenario is None and j.seed == 0)
+    assert (hardened.threat, hardened.seed, hardened.scenario, hardened.distill_scenario) == \
+        ("blind-monitor", 0, "attack-mix", "attack-search"), "seed 0 only (robustness_seeds=1), the blind model only"
+    assert (hardened.teacher, hardened.timesteps, hardened.lr_schedule) == \
+        (student.teacher, student.timesteps, student.lr_schedule), "the same teacher, budget and schedule"
+    assert hardened.label == "asgard-student_attack-mix_blind-monitor_distill-attack-search_seed0"
+    assert hardened.key() != student.key() and hardened.key_record()["scenario"] == "attack-search"
+    assert hardened.config(Path("r")).scenario == "attack-search" and student.config(Path("r")).scenario is None
+    assert set(plain.train) < set(plan.train) and set(plain.evals) < set(plan.evals), "nothing else moves"
+    new = set(plan.evals) - set(plain.evals)
+    assert all(e.run == hardened and e.defence == "own" and e.threat is None for e in new)
+    assert {e.attack for e in new if e.search is None} == {"none", *ATTACKS}, "Table 2's attacks"
+    assert {(e.search.run, e.search.row) for e in new if e.search is not None} == \
+        {(run, row) for run in (student, hardened) for row in TOY.search_rows}, \
+        "the attacks found against the attack-mix student (transfer) and those found against itself"
+    mine = [s for s in plan.searches if s.run == hardened]
+    theirs = {s.row: s for s in plan.searches if s.run == student}
+    assert sorted(s.row for s in mine) == sorted(TOY.search_rows)
+    assert all(replace(s, run=student) == theirs[s.row] for s in mine), "searched exactly as the student was"
+    assert mine[0].target == "asgard-student_blind-monitor_distill-attack-search" != theirs[mine[0].row].target
+    assert EvalJob(hardened, "none", 4).keys()["train_distill_scenario"] == "attack-search", "its records say so"
+    student_columns = EvalJob(student, "none", 4).keys()
+    assert "train_distill_scenario" not in student_columns
+    assert len({e.path(Path("r")) for e in plan.evals}) == len(plan.evals), "no two cells share a file"
+    with pytest.raises(ConfigError, match=r"hardened_threat_models.*allowed"):
+        replace(TOY, hardened_threat_models=("blind-monitor+echo",))
+    teacher = student.teacher
+    with pytest.raises(ConfigError, match="only the students"):
+        replace(teacher, distill_scenario="attack-search")
+    for bad in ("attack-mix", "sideways"):
+        with pytest.raises(ConfigError, match=r"distill_scenario.*allowed"):
+            replace(student, distill_scenario=bad)
+
+
 def test_with_the_baselines_experiment_the_robust_rl_baselines_meet_the_zoo_and_every_searched_attack():
     plan = build_plan(TOY, ["baselines", "robustness"])
     alone = build_plan(TOY, ["robustness"])
@@ -453,6 +491,43 @@ def test_the_report_section_has_the_right_rows_from_hand_made_records(tmp_path):
     assert paper and all(int(r["episodes"]) == scale.episodes for r in paper), \
         "Table 2's ASGARD rows rest on Table 2's cells only, not on the detection or threat-model cells"
     assert "goal for ASGARD" in section and "not met" in section, "ASGARD crashed under its own worst attack"
+
+
+def test_the_hardened_table_sets_each_student_beside_the_other_and_leaves_the_other_tables_alone(tmp_path):
+    scale = replace(TOY, hardened_threat_models=("blind-monitor",))
+    plan = build_plan(scale, ["threat-models"])
+    root = tmp_path / "root"
+    for job in plan.evals:  # the hardened student crashes 1 of 4 under each searched attack, 3 of 4 under its own
+        crashes = 0
+        if job.run.distill_scenario is not None and job.search is not None:
+            crashes = 3 if job.search.run == job.run else 1
+        elif job.search is not None:
+            crashes = 4 if job.search.run == job.run else 0
+        _write_cell(job, root, [{"crash_kind": "ground" if i < crashes else "none", "success_5m": i >= crashes,
+                                 "success": i >= crashes, "attack_label": 0} for i in range(TOY.episodes)],
+                    THIS_CODE)
+    for s in plan.searches:
+        _fake_search(s, root, 0.5)
+    out = tmp_path / "out"
+    section = write_report(plan, root, out).read_text().split("## Robustness beyond the paper")[1]
+    assert "#### Adversarial training under the threat models" in section and "**worst found vs itself**" in section
+    hardened = _read(out / "robustness_threat_hardened.csv")
+    got = {(r["attack"], r["against"], r["student"]): float(r["crash_mean"]) for r in hardened}
+    want = {(a, "table1", d): 0.0 for a in ("none", *ATTACKS) for d in ("attack-mix", "attack-search")}
+    for row in TOY.search_rows:
+        want |= {(row, "attack-mix student", "attack-mix"): 1.0, (row, "attack-mix student", "attack-search"): 0.25,
+                 (row, "hardened student", "attack-search"): 0.75}
+    assert got == want, "each student under each attack, from its own cells; the other's search not flown by it"
+    assert {r["threat"] for r in hardened} == {"blind-monitor"} and all(r["seeds"] == "1" for r in hardened), \
+        "seed 0 only, where the hardened student is"
+    threat = _read(out / "robustness_threat.csv")
+    assert all(float(r["crash_mean"]) == 0.0 and int(r["episodes"]) == TOY.episodes * 2 for r in threat
+               if r["trained_under"] == "blind-monitor"), "the threat table holds the attack-mix students only"
+    worst = _read(out / "robustness_threat_adaptive.csv")
+    assert {float(r["crash_mean"]) for r in worst if r["against"] == "own"} == {1.0}, \
+        "the threat adaptive table: the attack-mix student under its own searches only"
+    labels = {r["label"] for r in _read(out / "robustness_threat_searches.csv")}
+    assert "ASGARD (blind-monitor, distilled on attack-search)" in labels and "ASGARD (blind-monitor)" in labels
 
 
 def test_a_threat_models_report_holds_the_threat_table_at_every_seed_and_no_zoo(tmp_path):

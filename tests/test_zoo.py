@@ -16,6 +16,7 @@ import pytest
 from asgard.attacks import (
     CHANNELS,
     PRESETS,
+    SEARCH_SPACE_PRESET_NAMES,
     TABLE1,
     ZOO_PRESET_NAMES,
     ZOO_PROFILES,
@@ -207,7 +208,7 @@ def test_every_zoo_preset_stays_inside_its_bound_and_window_over_random_draws(se
     rng = np.random.default_rng(seed)
     windows: list[AttackWindow | None] = []
     bounds = []
-    for name in ZOO_PRESET_NAMES:
+    for name in (*ZOO_PRESET_NAMES, *SEARCH_SPACE_PRESET_NAMES):
         spec = get_preset(name)
         drawn = AttackSampler(AttackSamplerConfig(1.0, (name,)), HZ).sample(rng, rng.uniform(160, 200, 4))
         windows += drawn.to_windows()
@@ -236,6 +237,28 @@ def test_every_zoo_preset_stays_inside_its_bound_and_window_over_random_draws(se
     assert np.all(bias[~inside] == 0), "a bias outside the window"
     assert np.all(bias[:, ~batch.channel_mask] == 0), "a bias on a channel the attack does not target"
     assert np.mean(np.abs(bias[inside[:, :, None] & batch.channel_mask]) > 0) > 0.5, "the attacks do attack"
+
+
+def test_the_search_space_presets_draw_the_adaptive_attackers_whole_space_and_leave_the_zoo_alone():
+    from asgard.eval.search import SearchConfig
+
+    search = SearchConfig()
+    assert tuple(f"{row}-search-space" for row in TABLE1) == SEARCH_SPACE_PRESET_NAMES
+    assert get_mix("attack-search") == (*TABLE1, *SEARCH_SPACE_PRESET_NAMES)
+    assert not set(SEARCH_SPACE_PRESET_NAMES) & {*get_mix("zoo"), *get_mix("attack-zoo")}, "the zoo mixes keep theirs"
+    rng = np.random.default_rng(4)
+    s = AttackSampler(AttackSamplerConfig(1.0, ("thrust-search-space",)), HZ).sample(rng, np.full(4000, 200.0))
+    th = CHANNELS.index("thrust")
+    assert np.all(s.segments == search.segments), "as many levels as the search sets"
+    k = s.scale[:, th]
+    lo, hi = search.scale_range
+    assert np.all((k >= lo) & (k <= hi)) and k.min() < lo + 0.01 and k.max() > hi - 0.01, "the search's gain range"
+    assert np.all(np.delete(s.scale, th, axis=1) == 1.0), "no gain off the row's channel"
+    lv = s.levels[:, : search.segments, th]
+    assert np.all(np.abs(lv) <= 5.0) and lv.min() < -4.99 and lv.max() > 4.99, "levels over thrust's whole bound"
+    assert np.all(s.levels[:, search.segments:] == 0) and np.all(np.delete(s.levels, th, axis=2) == 0)
+    d = s.duration_steps / HZ
+    assert d.min() >= 10.0 and d.max() <= 120.0 and d.max() > 119.0, "thrust's Table 1 window"
 
 
 def test_zoo_windows_round_trip_and_fit_their_missions():

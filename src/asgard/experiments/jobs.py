@@ -28,7 +28,7 @@ from asgard.threat import ThreatModel
 from asgard.utils.config import absent_value, to_plain
 
 __all__ = ["ADDED_LATER", "DETECTION_SUFFIX", "UNUSED", "EvalJob", "FlightJob", "SearchJob", "TrainJob", "Unused",
-           "config_hash", "key_of"]
+           "config_hash", "key_of", "search_target"]
 
 ADVERSARIAL_METHODS = ("rarl", "nr-ppo", "pr-ppo")
 BASE_METHODS = ("baseline-rl", "asgard-teacher", "armor-teacher", *ADVERSARIAL_METHODS, "recurrent-ppo")
@@ -147,6 +147,13 @@ def key_of(record: dict[str, Any], method: str, scenario: str) -> dict[str, Any]
         if part is not None and name in part and part[name] == old:
             del part[name]
     return out
+
+
+def search_target(method: str, threat: str | None = None, distill_scenario: str | None = None) -> str:
+    """What a search against a run of ``method`` (with the run's threat model and distillation scenario where it has
+    them) is called in the records' ``searched_against``: ``asgard-student_blind-monitor_distill-attack-search``."""
+    return method + ("" if threat is None else f"_{threat}") + (
+        "" if distill_scenario is None else f"_distill-{distill_scenario}")
 
 
 _TRAIN_KEYS: dict[Any, str] = {}
@@ -423,10 +430,7 @@ class SearchJob(_CellJob):
         """What was searched against: the method, with the run's threat model and distillation scenario where it
         has them (``asgard-student_blind-monitor_distill-attack-search``)."""
         r = self.run
-        if r is None:
-            return self.method
-        return self.method + ("" if r.threat is None else f"_{r.threat}") + (
-            "" if r.distill_scenario is None else f"_distill-{r.distill_scenario}")
+        return self.method if r is None else search_target(self.method, r.threat, r.distill_scenario)
 
     @property
     def attack(self) -> str:

@@ -26,9 +26,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from asgard.experiments.jobs import search_target
 from asgard.experiments.presets import (
     ATTACKS,
     BASELINES,
+    HARDENED_SCENARIO,
     REFERENCE_DEFENCES,
     ROBUSTNESS_METHODS,
     RULE_REFERENCES,
@@ -45,9 +47,9 @@ from asgard.experiments.tables import (
     write_table_csv,
 )
 
-__all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "SEARCH_TARGET", "TABLE_SCENARIOS", "ZOO_METHODS", "adaptive_table",
-           "detection_tables", "robustness_section", "search_table", "threat_adaptive_table", "threat_table",
-           "zoo_table"]
+__all__ = ["GOAL_CRASH", "GOAL_SUCCESS_5M", "HARDENED_AGAINST", "SEARCH_TARGET", "TABLE_SCENARIOS", "ZOO_METHODS",
+           "adaptive_table", "detection_tables", "hardened_table", "robustness_section", "search_table",
+           "threat_adaptive_table", "threat_table", "zoo_table"]
 
 Row = dict[str, Any]
 
@@ -126,7 +128,9 @@ def search_table(plan: Plan, root: Path, threat: bool = False) -> list[Row]:
             continue
         meta = json.loads(job.path(root).read_text())["meta"]
         best, null = meta["best"], meta["null_attack"]
-        label = method_label(job.method) + ("" if job.run is None or job.run.threat is None else f" ({job.run.threat})")
+        label = method_label(job.method) + ("" if job.run is None or job.run.threat is None else f" ({job.run.threat}"
+                                            + ("" if job.run.distill_scenario is None else
+                                               f", distilled on {job.run.distill_scenario}") + ")")
         out.append({"table": "searches", "row": job.row, "against": job.target, "label": label,
                     "train_seed": -1 if job.run is None else job.run.seed, "budget": job.budget,
                     "candidates": len(meta["candidates"]), "missions": job.missions, "population": job.population,
@@ -154,7 +158,7 @@ def threat_table(rows: Sequence[Row], threat_models: Sequence[str]) -> list[Row]
         settings += [*((label, label, d) for d in threat_defences(label)), ("paper", label, "own")]
     wanted = [{**r, "method": "|".join(_setting(r))} for r in rows
               if r["method"] == "asgard-student" and r["train_scenario"] == "attack-mix" and not r.get("detect")
-              and not r.get("search_row") and _setting(r) in settings]
+              and not r.get("search_row") and not r.get("train_distill_scenario") and _setting(r) in settings]
     summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
     table = []
     for attack in ("none", *ATTACKS):
@@ -179,13 +183,14 @@ def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], sea
     wanted = []
     for r in rows:
         if (r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect")
-                or int(r["train_seed"]) >= seeds):
+                or r.get("train_distill_scenario") or int(r["train_seed"]) >= seeds):
             continue
         trained, flown, defence = _setting(r)
         if trained not in threat_models or flown != trained:
             continue
         if r.get("search_row"):
-            if r["search_row"] not in search_rows or r.get("searched_against") != f"asgard-student_{trained}":
+            if r["search_row"] not in search_rows or r.get("searched_against") != search_target(
+                    "asgard-student", trained):
                 continue
             row, against = r["search_row"], "own"
         elif r["attack"] in search_rows:
@@ -205,6 +210,59 @@ def threat_adaptive_table(rows: Sequence[Row], threat_models: Sequence[str], sea
                     table.append({"table": "threat-adaptive", "threat": label, "row": row, "against": against,
                                   "defence": defence, "seeds": s["seeds"], "episodes": s["episodes"],
                                   **_metric_columns(s), **{k: s[k] for k in ("results_versions",) if k in s}})
+    return table
+
+
+HARDENED_AGAINST: tuple[str, ...] = (TABLE1_DRAWS, "attack-mix student", "hardened student")
+"""The ``against`` of :func:`hardened_table`'s rows: Table 2's draws, the attack found against the student distilled
+on attack-mix, the attack found against the adversarially trained one."""
+
+
+def hardened_table(rows: Sequence[Row], hardened: Sequence[str], search_rows: Sequence[str], seeds: int) -> list[Row]:
+    """Adversarial training under the threat models: per threat model of ``hardened``, attack and student, the
+    ASGARD student distilled under that model on attack-mix (Table 2's scenario) and the one distilled on
+    :data:`~asgard.experiments.presets.HARDENED_SCENARIO` (``student``), each with its own defence under no attack,
+    Table 2's attacks and the attacks the searches of ``search_rows`` found against each of them (``against``, one
+    of :data:`HARDENED_AGAINST`), on training seeds 0 .. ``seeds`` - 1 (those with a hardened student)."""
+    targets = {search_target("asgard-student", label, distill): (label, against)
+               for label in hardened for distill, against in ((None, HARDENED_AGAINST[1]),
+                                                              (HARDENED_SCENARIO, HARDENED_AGAINST[2]))}
+    wanted = []
+    for r in rows:
+        if (r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect")
+                or int(r["train_seed"]) >= seeds):
+            continue
+        trained, flown, defence = _setting(r)
+        distill = r.get("train_distill_scenario") or "attack-mix"
+        if trained not in hardened or flown != trained or defence != "own" or distill not in ("attack-mix",
+                                                                                             HARDENED_SCENARIO):
+            continue
+        if r.get("search_row"):
+            label, against = targets.get(r.get("searched_against"), (None, None))
+            if label != trained or r["search_row"] not in search_rows:
+                continue
+            attack = r["search_row"]
+        elif r["attack"] in ("none", *ATTACKS):
+            attack, against = r["attack"], TABLE1_DRAWS
+        else:
+            continue
+        wanted.append({**r, "attack": f"{attack}|{against}", "method": f"{trained}|{distill}"})
+    summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
+    table = []
+    for label in hardened:
+        seen = {a for a, m in summary if m == f"{label}|{HARDENED_SCENARIO}"}
+        if not seen:
+            continue  # no records of its hardened student: the attack-mix rows are in the tables above
+        attacks = [(a, TABLE1_DRAWS) for a in ("none", *ATTACKS)] + [
+            (row, against) for row in search_rows for against in HARDENED_AGAINST[1:]]
+        for attack, against in attacks:
+            for distill in ("attack-mix", HARDENED_SCENARIO):
+                s = summary.get((f"{attack}|{against}", f"{label}|{distill}"))
+                if s is None:
+                    continue
+                table.append({"table": "hardened", "threat": label, "attack": attack, "against": against,
+                              "student": distill, "seeds": s["seeds"], "episodes": s["episodes"],
+                              **_metric_columns(s), **{k: s[k] for k in ("results_versions",) if k in s}})
     return table
 
 
@@ -308,6 +366,41 @@ def _markdown_threat_adaptive(table: Sequence[Row], radius_m: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+_HARDENED_ATTACKS = {HARDENED_AGAINST[1]: "worst found vs the attack-mix student",
+                     HARDENED_AGAINST[2]: "**worst found vs itself**"}
+
+
+def _markdown_hardened(table: Sequence[Row], radius_m: float) -> str:
+    head = ["Threat model", "Attack", "Distilled on", "Seeds × episodes", f"Success ≤{radius_m:g} m", "Success ≤5 m",
+            "Crash", "Drift under attack, m", "Restore ratio"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table:
+        attack = r["attack"] if r["against"] == TABLE1_DRAWS else f"{r['attack']}: {_HARDENED_ATTACKS[r['against']]}"
+        student = "attack-mix" if r["student"] == "attack-mix" else f"**{r['student']}** (adversarial)"
+        lines.append(f"| {r['threat']} | {attack} | {student} | {_threat_metric_cells(r)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _hardened_lines(plan: Plan, rows: Sequence[Row], out_dir: Path, radius_m: float) -> list[str]:
+    """Adversarial training under the threat models (markdown lines; nothing where no hardened student has
+    records), the table written as ``out_dir/robustness_threat_hardened.csv``."""
+    s = plan.scale
+    table = hardened_table(rows, s.hardened_threat_models, s.search_rows, s.robustness_covered)
+    if not table:
+        return []
+    write_table_csv(table, out_dir / "robustness_threat_hardened.csv")
+    return ["#### Adversarial training under the threat models", "",
+            f"A second student per threat model of {', '.join(f'`{t}`' for t in s.hardened_threat_models)}, "
+            f"distilled on `{HARDENED_SCENARIO}`: Table 1's five and the adaptive attacker's search space of every "
+            "row drawn at random (`<row>-search-space`: the levels and the gain on the clean command that the search "
+            "tunes), from the same teacher with the same budget, for "
+            f"{_seeds_text(s.robustness_covered)}. Both students fly with their own blind monitor under Table 2's "
+            "attacks, the attack found against the attack-mix student, and the attack the same search finds against "
+            "the adversarially trained one (the real test: a defence trained on the search space may still have a "
+            "worst case inside it).", "", _markdown_hardened(table, radius_m),
+            "CSV: [robustness_threat_hardened.csv](robustness_threat_hardened.csv)", ""]
+
+
 def _goal(zoo: Sequence[Row], adaptive: Sequence[Row], search_rows: Sequence[str]) -> str:
     """Whether ASGARD (paper, own monitor) meets the issue's goal under every zoo attack and the worst adaptive
     attack found against it, and where not; names the rows of ``search_rows`` whose search against ASGARD has no
@@ -351,7 +444,8 @@ def _threat_lines(plan: Plan, root: Path, rows: Sequence[Row], out_dir: Path, ra
             "model than `trained under`: the paper's student meeting an attacker with the echo capability it "
             "was not trained for.", "", *missing, _markdown_threat(threat, radius_m),
             "CSV: [robustness_threat.csv](robustness_threat.csv)", "",
-            *_threat_adaptive_lines(plan, root, rows, out_dir, radius_m)]
+            *_threat_adaptive_lines(plan, root, rows, out_dir, radius_m),
+            *_hardened_lines(plan, rows, out_dir, radius_m)]
 
 
 def _seeds_text(n: int) -> str:
