@@ -12,7 +12,8 @@ import pytest
 
 from asgard.errors import ConfigError
 from asgard.experiments.cells import read_cells
-from asgard.experiments.jobs import EvalJob, TrainJob, config_hash
+from asgard.experiments import sweep
+from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob, config_hash
 from asgard.experiments.presets import ATTACKS, Scale, build_plan, get_scale
 from asgard.experiments.sweep import run_jobs
 from asgard.utils.config import to_plain
@@ -127,6 +128,49 @@ def test_a_cell_without_its_run_is_refused(tmp_path):
         run_jobs([EvalJob(run, "none", 2)], tmp_path)
     with pytest.raises(ConfigError, match="backend"):
         run_jobs([EvalJob(None, "none", 2)], tmp_path, backend="slurm")
+
+
+class _InlineBackend:
+    """One job at a time, in this process: "runs" a job by writing the file its ``done`` looks for, and records
+    the order jobs were submitted in."""
+
+    order: list[str] = []
+
+    def __init__(self, workers: int) -> None:
+        _InlineBackend.order = []
+
+    def submit(self, job, root: Path):
+        _InlineBackend.order.append(job.label)
+        for member in getattr(job, "cells", (job,)):
+            path = member.path(root)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("done")
+        return job.label
+
+    def wait(self, pending):
+        return list(pending)
+
+    @staticmethod
+    def result(handle):
+        return handle, 0.0
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_searched_attacks_cells_fly_as_soon_as_their_search_is_done_not_after_every_search(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep, "_LocalBackend", _InlineBackend)
+    run = TrainJob("baseline-rl", "attack-mix", 0, 1000)
+    (run.run_dir(tmp_path)).mkdir(parents=True)
+    (run.run_dir(tmp_path) / "done.json").write_text("{}")
+    long, short = SearchJob(run, "thrust", 64, 16), SearchJob(run, "gain", 8, 16)
+    cells = [EvalJob.searched(run, s, 4) for s in (long, short)]
+    table2 = EvalJob(run, "thrust", 4)
+    run_jobs([short, *cells, long, table2], tmp_path, workers=1)
+    order = _InlineBackend.order
+    assert order == [long.label, f"{cells[0].label} (+0 cells)", short.label, f"{cells[1].label} (+0 cells)",
+                     f"{table2.label} (+0 cells)"], \
+        "each search's cell as soon as its search is done, before the next search; then longest first"
 
 
 @pytest.mark.slow

@@ -79,8 +79,9 @@ def train(
     method: str = typer.Argument(..., help="Method to train: baseline-rl, baseline-rl-privcritic, asgard-teacher, "
                                            "armor-teacher, rarl, nr-ppo, pr-ppo, recurrent-ppo, asgard-student, "
                                            "armor-student."),
-    scenario: str | None = typer.Option(None, help="Training attacks: nominal, attack-mix, pitch-only, gain-only "
-                                                   "(default: the method's; students: the teacher's)."),
+    scenario: str | None = typer.Option(None, help="Training attacks: nominal, attack-mix, pitch-only, gain-only, zoo, "
+                                                   "attack-zoo, attack-search (default: the method's; students: the "
+                                                   "teacher's)."),
     seed: int = typer.Option(0, help="Seed of the run."),
     timesteps: int = typer.Option(1_000_000, min=1, help="Training budget, env steps over all envs."),
     out: Path = typer.Option(Path("runs"), help="Parent folder of run directories."),

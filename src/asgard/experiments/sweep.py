@@ -55,13 +55,15 @@ class CellGroup:
 
 
 def group_cells(jobs: Sequence[Job], size: int = GROUP_CELLS) -> list[Job | CellGroup]:
-    """``jobs`` with the evaluation cells of one ``EvalJob.group_key`` (run, episodes, seed, defence, threat)
-    gathered into :class:`CellGroup`s of at most ``size`` cells, in their order; other jobs unchanged."""
+    """``jobs`` with the evaluation cells of one ``EvalJob.group_key`` (run, episodes, seed, defence, threat) and
+    one searched attack (or none) gathered into :class:`CellGroup`s of at most ``size`` cells, in their order;
+    other jobs unchanged. A searched attack's cells are a group of their own, so they wait for their search only,
+    not for every search of the run."""
     out: list[Job | CellGroup] = []
     groups: dict[tuple[Any, ...], list[EvalJob]] = {}
     for j in jobs:
         if isinstance(j, EvalJob):
-            groups.setdefault(j.group_key, []).append(j)
+            groups.setdefault((*j.group_key, j.search), []).append(j)
         else:
             out.append(j)
     for cells in groups.values():
@@ -144,6 +146,13 @@ def _deps(job: Job | CellGroup) -> list[TrainJob | SearchJob]:
     cells = job.cells if isinstance(job, CellGroup) else (job,)
     searches = {c.search: None for c in cells if isinstance(c, EvalJob) and c.search is not None}
     return [*runs, *searches]
+
+
+def _order(job: Job | CellGroup) -> tuple[bool, float]:
+    """Dispatch order among ready jobs: the cells of a searched attack first, as soon as their search is done (they
+    take minutes and give a result that otherwise waits behind every search yet to start), then longest first,
+    which balances the workers."""
+    return not any(isinstance(d, SearchJob) for d in _deps(job)), -estimate_cost_s(job)
 
 
 def _worker_init() -> None:
@@ -265,7 +274,7 @@ def run_jobs(jobs: Sequence[Job], root: Path, workers: int = 2, backend: str = "
     if not queue:
         return times
     queue = group_cells(queue)  # a run's cells fly together: one batch costs less per drone than many
-    queue.sort(key=estimate_cost_s, reverse=True)  # longest first balances the workers
+    queue.sort(key=_order)
     runner = _LocalBackend(workers) if backend == "local" else _RayBackend(workers, address)
     running: dict[Any, Job | CellGroup] = {}
     try:
