@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from asgard.errors import ConfigError
-from asgard.experiments.cells import read_cells
 from asgard.experiments import sweep
+from asgard.experiments.cells import read_cells
 from asgard.experiments.jobs import EvalJob, SearchJob, TrainJob, config_hash
 from asgard.experiments.presets import ATTACKS, Scale, build_plan, get_scale
 from asgard.experiments.sweep import run_jobs
