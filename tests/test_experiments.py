@@ -7,6 +7,7 @@ import importlib.util
 import json
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import pytest
 
@@ -134,7 +135,7 @@ class _InlineBackend:
     """One job at a time, in this process: "runs" a job by writing the file its ``done`` looks for, and records
     the order jobs were submitted in."""
 
-    order: list[str] = []
+    order: ClassVar[list[str]] = []
 
     def __init__(self, workers: int) -> None:
         _InlineBackend.order = []
