@@ -439,7 +439,9 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
     not trained for. On the first ``scale.robustness_seeds`` seeds the adaptive attacker also searches every
     ``scale.search_rows`` row against each threat-model student (under its own threat model, echo included), and
     its attack is flown against that student with each of its defences: under these models, unlike ``paper``, a
-    monitor can be beaten, so the worst case there is the question a security reader asks."""
+    monitor can be beaten, so the worst case there is the question a security reader asks. For each model of
+    ``scale.hardened_threat_models`` a second student, distilled on :data:`HARDENED_SCENARIO` (adversarial training
+    on the search space), flies Table 2's attacks, the attacks found against the first, and its own searches."""
     from asgard.threat import ThreatModel
 
     n, s0 = scale.episodes, scale.eval_seed
