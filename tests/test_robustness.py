@@ -154,17 +154,22 @@ def test_the_threat_students_take_their_own_schedule_and_nothing_else_moves():
 def test_a_hardened_threat_student_distils_on_the_search_space_meets_both_searches_and_is_searched_again():
     scale = replace(TOY, hardened_threat_models=("blind-monitor",))
     plain, plan = build_plan(TOY, ["threat-models"]), build_plan(scale, ["threat-models"])
-    (hardened,) = [j for j in plan.train if j.distill_scenario is not None]
+    both = [j for j in plan.train if j.distill_scenario is not None]
+    assert sorted(j.seed for j in both) == [0, 1] and {j.threat for j in both} == {"blind-monitor"}, \
+        "one per seed (Table 2's attacks on every seed), the hardened model only"
+    assert {e.attack for e in plan.evals if e.run == both[1]} == {"none", *ATTACKS}, \
+        "seed 1 (beyond robustness_seeds=1): Table 2's attacks, no search"
+    hardened = next(j for j in both if j.seed == 0)
     student = next(j for j in plan.train if j.threat == "blind-monitor" and j.distill_scenario is None and j.seed == 0)
     assert (hardened.threat, hardened.seed, hardened.scenario, hardened.distill_scenario) == \
-        ("blind-monitor", 0, "attack-mix", "attack-search"), "seed 0 only (robustness_seeds=1), the blind model only"
+        ("blind-monitor", 0, "attack-mix", "attack-search")
     assert (hardened.teacher, hardened.timesteps, hardened.lr_schedule) == \
         (student.teacher, student.timesteps, student.lr_schedule), "the same teacher, budget and schedule"
     assert hardened.label == "asgard-student_attack-mix_blind-monitor_distill-attack-search_seed0"
     assert hardened.key() != student.key() and hardened.key_record()["scenario"] == "attack-search"
     assert hardened.config(Path("r")).scenario == "attack-search" and student.config(Path("r")).scenario is None
     assert set(plain.train) < set(plan.train) and set(plain.evals) < set(plan.evals), "nothing else moves"
-    new = set(plan.evals) - set(plain.evals)
+    new = {e for e in set(plan.evals) - set(plain.evals) if e.run.seed == 0}
     assert all(e.run == hardened and e.defence == "own" and e.threat is None for e in new)
     assert {e.attack for e in new if e.search is None} == {"none", *ATTACKS}, "Table 2's attacks"
     assert {(e.search.run, e.search.row) for e in new if e.search is not None} == \
@@ -518,8 +523,9 @@ def test_the_hardened_table_sets_each_student_beside_the_other_and_leaves_the_ot
         want |= {(row, "attack-mix student", "attack-mix"): 1.0, (row, "attack-mix student", "attack-search"): 0.25,
                  (row, "hardened student", "attack-search"): 0.75}
     assert got == want, "each student under each attack, from its own cells; the other's search not flown by it"
-    assert {r["threat"] for r in hardened} == {"blind-monitor"} and all(r["seeds"] == "1" for r in hardened), \
-        "seed 0 only, where the hardened student is"
+    assert {r["threat"] for r in hardened} == {"blind-monitor"}
+    assert all(r["seeds"] == ("2" if r["against"] == "table1" else "1") for r in hardened), \
+        "Table 2's attacks on both seeds, the searched attacks on seed 0 (the one searched) only"
     threat = _read(out / "robustness_threat.csv")
     assert all(float(r["crash_mean"]) == 0.0 and int(r["episodes"]) == TOY.episodes * 2 for r in threat
                if r["trained_under"] == "blind-monitor"), "the threat table holds the attack-mix students only"

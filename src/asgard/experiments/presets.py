@@ -119,9 +119,9 @@ class Scale:
     hardened_threat_models: tuple[str, ...] = ()
     """Threat models of ``threat_models`` whose student is also trained adversarially (:func:`_threat_models`): a
     second student distilled under the ``attack-search`` scenario (Table 1's five and the adaptive attacker's search
-    space of every row, drawn at random) on the seeds the searches cover, flown with its own defence under no
-    attack and Table 2's attacks, under the attacks found against the attack-mix student (do they transfer?) and
-    under the attacks a search finds against it."""
+    space of every row, drawn at random), flown with its own defence under no attack and Table 2's attacks on every
+    seed, and on the seeds the searches cover under the attacks found against the attack-mix student (do they
+    transfer?) and under the attacks a search finds against it."""
     threat_student_lr_schedule: str | None = None
     """``DistillConfig.lr_schedule`` of the threat-model students (:func:`_threat_models`); None:
     ``student_lr_schedule``. Measured at paper scale (docs/robustness.md, 2026-12-25): distilled at the constant
@@ -441,7 +441,8 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
     its attack is flown against that student with each of its defences: under these models, unlike ``paper``, a
     monitor can be beaten, so the worst case there is the question a security reader asks. For each model of
     ``scale.hardened_threat_models`` a second student, distilled on :data:`HARDENED_SCENARIO` (adversarial training
-    on the search space), flies Table 2's attacks, the attacks found against the first, and its own searches."""
+    on the search space), flies Table 2's attacks on every seed and, on the searched seeds, the attacks found
+    against the first student and its own searches."""
     from asgard.threat import ThreatModel
 
     n, s0 = scale.episodes, scale.eval_seed
@@ -456,23 +457,22 @@ def _threat_models(plan: Plan, scale: Scale, mix: dict[str, TrainJob]) -> None:
                 plan.add_eval(EvalJob(student, attack, n, s0, defence=defence))
             if not ThreatModel.from_label(label).blind:
                 plan.add_eval(EvalJob(asgard, attack, n, s0, threat=label))
+    hardened = {label: scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label,
+                                         distill_scenario=HARDENED_SCENARIO) for label in scale.hardened_threat_models}
+    for job in hardened.values():
+        for attack in ("none", *ATTACKS):
+            plan.add_eval(EvalJob(job, attack, n, s0))
     if asgard.seed >= scale.robustness_covered:
         return
     for label, student in students.items():
-        hardened = (scale.student_job(mix["asgard-teacher"], scale.threat_student_lr_schedule, threat=label,
-                                      distill_scenario=HARDENED_SCENARIO)
-                    if label in scale.hardened_threat_models else None)
-        if hardened is not None:
-            for attack in ("none", *ATTACKS):
-                plan.add_eval(EvalJob(hardened, attack, n, s0))
         for row in scale.search_rows:
             search = SearchJob(student, row, scale.search_budget, scale.search_missions, scale.search_seed,
                                scale.search_population, s0)
             for defence in threat_defences(label):
                 plan.add_eval(EvalJob.searched(student, search, n, defence=defence))
-            if hardened is not None:  # the attack found against the attack-mix student, and its own search
-                plan.add_eval(EvalJob.searched(hardened, search, n))
-                plan.add_eval(EvalJob.searched(hardened, replace(search, run=hardened), n))
+            if label in hardened:  # the attack found against the attack-mix student, and its own search
+                plan.add_eval(EvalJob.searched(hardened[label], search, n))
+                plan.add_eval(EvalJob.searched(hardened[label], replace(search, run=hardened[label]), n))
 
 
 HARDENED_SCENARIO = "attack-search"

@@ -221,16 +221,16 @@ on attack-mix, the attack found against the adversarially trained one."""
 def hardened_table(rows: Sequence[Row], hardened: Sequence[str], search_rows: Sequence[str], seeds: int) -> list[Row]:
     """Adversarial training under the threat models: per threat model of ``hardened``, attack and student, the
     ASGARD student distilled under that model on attack-mix (Table 2's scenario) and the one distilled on
-    :data:`~asgard.experiments.presets.HARDENED_SCENARIO` (``student``), each with its own defence under no attack,
-    Table 2's attacks and the attacks the searches of ``search_rows`` found against each of them (``against``, one
-    of :data:`HARDENED_AGAINST`), on training seeds 0 .. ``seeds`` - 1 (those with a hardened student)."""
+    :data:`~asgard.experiments.presets.HARDENED_SCENARIO` (``student``), each with its own defence under no attack
+    and Table 2's attacks (every training seed with records) and under the attacks the searches of ``search_rows``
+    found against each of them (``against``, one of :data:`HARDENED_AGAINST`; training seeds 0 .. ``seeds`` - 1,
+    those searched)."""
     targets = {search_target("asgard-student", label, distill): (label, against)
                for label in hardened for distill, against in ((None, HARDENED_AGAINST[1]),
                                                               (HARDENED_SCENARIO, HARDENED_AGAINST[2]))}
     wanted = []
     for r in rows:
-        if (r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect")
-                or int(r["train_seed"]) >= seeds):
+        if r["method"] != "asgard-student" or r["train_scenario"] != "attack-mix" or r.get("detect"):
             continue
         trained, flown, defence = _setting(r)
         distill = r.get("train_distill_scenario") or "attack-mix"
@@ -239,7 +239,7 @@ def hardened_table(rows: Sequence[Row], hardened: Sequence[str], search_rows: Se
             continue
         if r.get("search_row"):
             label, against = targets.get(r.get("searched_against"), (None, None))
-            if label != trained or r["search_row"] not in search_rows:
+            if label != trained or r["search_row"] not in search_rows or int(r["train_seed"]) >= seeds:
                 continue
             attack = r["search_row"]
         elif r["attack"] in ("none", *ATTACKS):
@@ -250,8 +250,7 @@ def hardened_table(rows: Sequence[Row], hardened: Sequence[str], search_rows: Se
     summary = {(s["attack"], s["method"]): s for s in summarize_cells(cell_metrics(wanted))}
     table = []
     for label in hardened:
-        seen = {a for a, m in summary if m == f"{label}|{HARDENED_SCENARIO}"}
-        if not seen:
+        if not any(m == f"{label}|{HARDENED_SCENARIO}" for _, m in summary):
             continue  # no records of its hardened student: the attack-mix rows are in the tables above
         attacks = [(a, TABLE1_DRAWS) for a in ("none", *ATTACKS)] + [
             (row, against) for row in search_rows for against in HARDENED_AGAINST[1:]]
@@ -393,11 +392,11 @@ def _hardened_lines(plan: Plan, rows: Sequence[Row], out_dir: Path, radius_m: fl
             f"A second student per threat model of {', '.join(f'`{t}`' for t in s.hardened_threat_models)}, "
             f"distilled on `{HARDENED_SCENARIO}`: Table 1's five and the adaptive attacker's search space of every "
             "row drawn at random (`<row>-search-space`: the levels and the gain on the clean command that the search "
-            "tunes), from the same teacher with the same budget, for "
-            f"{_seeds_text(s.robustness_covered)}. Both students fly with their own blind monitor under Table 2's "
-            "attacks, the attack found against the attack-mix student, and the attack the same search finds against "
-            "the adversarially trained one (the real test: a defence trained on the search space may still have a "
-            "worst case inside it).", "", _markdown_hardened(table, radius_m),
+            "tunes), from the same teacher with the same budget. Both students fly with their own blind monitor "
+            "under Table 2's attacks (every training seed) and, for "
+            f"{_seeds_text(s.robustness_covered)}, under the attack found against the attack-mix student and the "
+            "attack the same search finds against the adversarially trained one (the real test: a defence trained on "
+            "the search space may still have a worst case inside it).", "", _markdown_hardened(table, radius_m),
             "CSV: [robustness_threat_hardened.csv](robustness_threat_hardened.csv)", ""]
 
 
