@@ -317,9 +317,9 @@ class TrainJob:
         cfg = self.config(Path("."), run_name="x")
         if self.teacher is None:
             record = to_plain(cfg.resolved())
-        else:  # resolving would read the teacher's run: its key stands for it, and the scenario is the job's
-            record = {**to_plain(cfg), "teacher": self.teacher.key(),
-                      "scenario": self.distill_scenario or self.scenario}
+        else:  # resolving would read the teacher's run: its key stands for it; the scenario is the config's own
+            # (a distill_scenario) or else the teacher's, the job's
+            record = {**to_plain(cfg), "teacher": self.teacher.key(), "scenario": cfg.scenario or self.scenario}
         return key_of(record, self.method, self.scenario)
 
     def run_dir(self, root: Path) -> Path:

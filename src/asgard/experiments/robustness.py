@@ -128,9 +128,10 @@ def search_table(plan: Plan, root: Path, threat: bool = False) -> list[Row]:
             continue
         meta = json.loads(job.path(root).read_text())["meta"]
         best, null = meta["best"], meta["null_attack"]
-        label = method_label(job.method) + ("" if job.run is None or job.run.threat is None else f" ({job.run.threat}"
-                                            + ("" if job.run.distill_scenario is None else
-                                               f", distilled on {job.run.distill_scenario}") + ")")
+        label, r = method_label(job.method), job.run
+        if r is not None and r.threat is not None:
+            distilled = "" if r.distill_scenario is None else f", distilled on {r.distill_scenario}"
+            label += f" ({r.threat}{distilled})"
         out.append({"table": "searches", "row": job.row, "against": job.target, "label": label,
                     "train_seed": -1 if job.run is None else job.run.seed, "budget": job.budget,
                     "candidates": len(meta["candidates"]), "missions": job.missions, "population": job.population,
